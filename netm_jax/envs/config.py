@@ -1,0 +1,95 @@
+"""Environment configuration: one frozen dataclass, validated at construction.
+
+Every constant of the task lives here (reward constants in :class:`RewardConfig`), with the
+paper's value where it gives one and our choice, explained in docs/environment.md, where not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional, Tuple
+
+from netm_jax import validation
+from netm_jax.rewards import RewardConfig
+
+SCENARIOS = ("static", "dynamic")
+BACKENDS = ("mjx", "cpu")
+DYNAMICS = ("physics", "kinematic")
+OBSTACLE_OBS = ("all", "nearest")
+
+Vec3 = Tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    scenario: str = "static"
+    backend: str = "mjx"
+    dynamics: str = "physics"
+    obstacle_obs: str = "all"
+    reward: RewardConfig = RewardConfig()
+    episode_length: int = 100
+    ctrl_dt: float = 0.05
+    success_window: int = 10
+    # Action: end-effector displacement per step (m), a box.
+    action_low: Vec3 = (-0.1, -0.1, -0.1)
+    action_high: Vec3 = (0.1, 0.1, 0.1)
+    # The IK target is clipped to this box (m, robot base frame; table top at z = 0).
+    workspace_low: Vec3 = (0.15, -0.45, 0.05)
+    workspace_high: Vec3 = (0.75, 0.45, 0.75)
+    # Targets are drawn (and in "dynamic" move) inside this box, well inside the reachable space.
+    target_low: Vec3 = (0.3, -0.3, 0.15)
+    target_high: Vec3 = (0.65, 0.3, 0.55)
+    target_amplitude: Tuple[float, float] = (0.03, 0.12)  # per-axis sinusoid amplitude (m)
+    target_frequency: Tuple[float, float] = (0.05, 0.2)  # per-axis frequency (Hz)
+    # Cubes move at constant speed and bounce off the walls of this region.
+    obstacle_low: Vec3 = (0.2, -0.5, 0.05)
+    obstacle_high: Vec3 = (0.8, 0.5, 0.7)
+    obstacle_speed: Tuple[float, float] = (0.05, 0.15)  # m/s
+    obstacle_clearance: float = 0.15  # initial cubes keep this far from the target and the hand (m)
+    # Damped-least-squares IK.
+    ik_iterations: int = 4
+    ik_damping: float = 0.03
+    ik_rest_gain: float = 0.05
+    ik_orientation_gain: float = 0.3
+    ik_max_step: float = 0.5  # rad per iteration
+    contacts: bool = False
+    scene_path: Optional[str] = None
+
+    def __post_init__(self):
+        validation.choice("scenario", self.scenario, SCENARIOS)
+        validation.choice("backend", self.backend, BACKENDS)
+        validation.choice("dynamics", self.dynamics, DYNAMICS)
+        validation.choice("obstacle_obs", self.obstacle_obs, OBSTACLE_OBS)
+        if not isinstance(self.reward, RewardConfig):
+            raise validation.ConfigError(f"reward must be a RewardConfig, got {type(self.reward).__name__}")
+        validation.number("episode_length", self.episode_length, 1, 100000, integer=True)
+        validation.number("ctrl_dt", self.ctrl_dt, 0.0, 1.0, lo_open=True)
+        validation.number("success_window", self.success_window, 1, self.episode_length, integer=True)
+        for name in ("action", "workspace", "target", "obstacle"):
+            validation.box(f"{name}_low/{name}_high", getattr(self, f"{name}_low"), getattr(self, f"{name}_high"))
+        for name in ("target_amplitude", "target_frequency", "obstacle_speed"):
+            lo, hi = getattr(self, name)
+            validation.number(f"{name}[0]", lo, 0.0, None)
+            validation.number(f"{name}[1]", hi, lo, None)
+        validation.number("obstacle_clearance", self.obstacle_clearance, 0.0, 1.0)
+        validation.number("ik_iterations", self.ik_iterations, 1, 100, integer=True)
+        validation.number("ik_damping", self.ik_damping, 0.0, None, lo_open=True)
+        validation.number("ik_rest_gain", self.ik_rest_gain, 0.0, 1.0)
+        validation.number("ik_orientation_gain", self.ik_orientation_gain, 0.0, 1.0)
+        validation.number("ik_max_step", self.ik_max_step, 0.0, None, lo_open=True)
+        for i in range(3):
+            if not (self.workspace_low[i] <= self.target_low[i] and self.target_high[i] <= self.workspace_high[i]):
+                raise validation.ConfigError(
+                    f"target_low/target_high must lie inside workspace_low/workspace_high (axis {i})"
+                )
+
+    @property
+    def action_size(self) -> int:
+        return 3
+
+    @property
+    def observation_size(self) -> int:
+        return 12 + 6 * (3 if self.obstacle_obs == "all" else 1)
+
+    def replace(self, **changes) -> "EnvConfig":
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,106 @@
+"""The MJX backend: the whole environment step is pure JAX (jit, vmap and scan all work).
+
+Implements brax's ``Env`` interface, so brax's wrappers and trainers can drive it. The brax
+``State.pipeline_state`` is a :class:`PandaState` holding both the ``mjx.Data`` and the task
+state; brax's auto-reset wrapper therefore restores the whole environment, cubes and counters
+included, not only the physics.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+from flax import struct
+from mujoco import mjx
+
+from netm_jax.envs import ik, motion, task
+from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.scene import load_scene
+
+
+@struct.dataclass
+class PandaState:
+    data: mjx.Data
+    task: task.TaskState
+
+
+class PandaMjxEnv(Env):
+    def __init__(self, cfg: EnvConfig):
+        self.cfg = cfg
+        self.scene = load_scene(cfg.scene_path, cfg.contacts)
+        self.n_substeps = substeps(cfg, self.scene.model.opt.timestep)
+        self.consts = task.constants(self.scene)
+        self.mx = mjx.put_model(self.scene.model)
+        self._caps = jnp.asarray(self.scene.capsule_geoms)
+        self._jnt_body = jnp.asarray(self.scene.model.jnt_bodyid)
+
+    # -- brax Env interface ------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self.cfg.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self.cfg.action_size
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array) -> State:
+        c = self.consts
+        m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand)
+        d = mjx.make_data(self.mx)
+        d = d.replace(qpos=c.q_rest, ctrl=c.q_rest, mocap_pos=self._mocap(d, m))
+        d = mjx.kinematics(self.mx, d)
+        ee, _, cx, cm = self._frames(d)
+        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm)
+        zero = jnp.zeros(())
+        return State(PandaState(d, t), obs, zero, zero, task.zero_metrics(), info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        cfg, c = self.cfg, self.consts
+        d, t = state.pipeline_state.data, state.pipeline_state.task
+        action, invalid = task.clean_action(cfg, action)
+        target = task.ik_target(cfg, t.ee_pos, action)
+        q = d.qpos
+        for _ in range(cfg.ik_iterations):
+            ee, rot, jacp, jacr = self.kinematics(d, q)
+            q = ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
+        m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
+        d = d.replace(mocap_pos=self._mocap(d, m_new))
+        if cfg.dynamics == "kinematic":
+            d = d.replace(qpos=q, qvel=(q - d.qpos) / cfg.ctrl_dt, ctrl=q)
+        else:
+            d = d.replace(ctrl=q)
+            d = jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.mx, x), d)
+        d = mjx.kinematics(self.mx, d)
+        ee, _, cx, cm = self._frames(d)
+        t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
+        return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+
+    # -- backend pieces ----------------------------------------------------------------------
+    def kinematics(self, d: mjx.Data, q):
+        """End-effector position, orientation and (position, rotation) Jacobians at joints ``q``."""
+        d = mjx.kinematics(self.mx, d.replace(qpos=q))
+        s = self.scene.ee_site
+        jacp, jacr = ik.hinge_jacobian(d.xaxis, d.xanchor, d.site_xpos[s])
+        return d.site_xpos[s], d.site_xmat[s], jacp, jacr
+
+    def _frames(self, d: mjx.Data):
+        s = self.scene.ee_site
+        return d.site_xpos[s], d.site_xmat[s], d.geom_xpos[self._caps], d.geom_xmat[self._caps]
+
+    def _mocap(self, d: mjx.Data, m: motion.Motion):
+        pos = d.mocap_pos.at[jnp.asarray(self.scene.obstacle_mocap)].set(m.obstacle_pos)
+        return pos.at[self.scene.target_mocap].set(m.target_pos)
+
+
+def substeps(cfg: EnvConfig, timestep: float) -> int:
+    n = round(cfg.ctrl_dt / timestep)
+    if n < 1 or abs(n * timestep - cfg.ctrl_dt) > 1e-9:
+        from netm_jax.validation import ConfigError
+
+        raise ConfigError(f"ctrl_dt={cfg.ctrl_dt} must be a whole multiple of the scene timestep {timestep}")
+    return n

@@ -1,0 +1,90 @@
+"""How the cubes and the target move: pure functions of a small state and the time step.
+
+Cubes move at constant speed in a random direction and bounce (mirror reflection) off the walls
+of their region, so they never leave it. The static scenario's target stands still; the dynamic
+scenario's target follows a per-axis sinusoid around a random centre, which is smooth (its
+velocity is continuous) and stays inside the target box by construction.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.scene import N_OBSTACLES
+
+SPAWN_CANDIDATES = 16  # fixed-shape rejection sampling for cube spawn positions
+
+
+@struct.dataclass
+class Motion:
+    time: jax.Array  # seconds since reset
+    obstacle_pos: jax.Array  # (3, 3) cube centres
+    obstacle_vel: jax.Array  # (3, 3)
+    target_centre: jax.Array  # (3,)
+    target_amp: jax.Array  # (3,) zero in the static scenario
+    target_omega: jax.Array  # (3,) rad/s
+    target_phase: jax.Array  # (3,)
+
+    @property
+    def target_pos(self):
+        return self.target_centre + self.target_amp * jnp.sin(self.target_omega * self.time + self.target_phase)
+
+    @property
+    def target_vel(self):
+        return self.target_amp * self.target_omega * jnp.cos(self.target_omega * self.time + self.target_phase)
+
+
+def _segment_distance(p, a, b):
+    ab = b - a
+    t = jnp.clip(jnp.sum((p - a) * ab, axis=-1) / jnp.dot(ab, ab), 0.0, 1.0)
+    return jnp.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def init_motion(key, cfg: EnvConfig, shoulder, hand) -> Motion:
+    """Random initial target and cubes. ``shoulder`` and ``hand`` (arm at its ready pose) are
+    kept ``obstacle_clearance`` away from spawning cubes, as is the target."""
+    k_tc, k_amp, k_om, k_ph, k_obs, k_dir, k_speed = jax.random.split(key, 7)
+    t_lo, t_hi = jnp.asarray(cfg.target_low), jnp.asarray(cfg.target_high)
+    if cfg.scenario == "dynamic":
+        amp = jax.random.uniform(k_amp, (3,), minval=cfg.target_amplitude[0], maxval=cfg.target_amplitude[1])
+        amp = jnp.minimum(amp, 0.5 * (t_hi - t_lo))
+        omega = 2 * jnp.pi * jax.random.uniform(k_om, (3,), minval=cfg.target_frequency[0], maxval=cfg.target_frequency[1])
+        phase = jax.random.uniform(k_ph, (3,), minval=0.0, maxval=2 * jnp.pi)
+    else:
+        amp = jnp.zeros(3)
+        omega = jnp.zeros(3)
+        phase = jnp.zeros(3)
+    centre = jax.random.uniform(k_tc, (3,), minval=t_lo + amp, maxval=t_hi - amp)
+    target0 = centre + amp * jnp.sin(phase)
+
+    o_lo, o_hi = jnp.asarray(cfg.obstacle_low), jnp.asarray(cfg.obstacle_high)
+    cand = jax.random.uniform(k_obs, (N_OBSTACLES, SPAWN_CANDIDATES, 3), minval=o_lo, maxval=o_hi)
+    clear = jnp.minimum(jnp.linalg.norm(cand - target0, axis=-1), _segment_distance(cand, shoulder, hand))
+    ok = clear > cfg.obstacle_clearance
+    # First candidate that keeps clear; if none does, the last one (rare with these regions).
+    pick = jnp.where(jnp.any(ok, axis=1), jnp.argmax(ok, axis=1), SPAWN_CANDIDATES - 1)
+    pos = cand[jnp.arange(N_OBSTACLES), pick]
+    direction = jax.random.normal(k_dir, (N_OBSTACLES, 3))
+    direction = direction / jnp.linalg.norm(direction, axis=-1, keepdims=True)
+    speed = jax.random.uniform(k_speed, (N_OBSTACLES, 1), minval=cfg.obstacle_speed[0], maxval=cfg.obstacle_speed[1])
+    return Motion(
+        time=jnp.zeros(()),
+        obstacle_pos=pos,
+        obstacle_vel=direction * speed,
+        target_centre=centre,
+        target_amp=amp,
+        target_omega=omega,
+        target_phase=phase,
+    )
+
+
+def advance(m: Motion, cfg: EnvConfig, dt: float) -> Motion:
+    lo, hi = jnp.asarray(cfg.obstacle_low), jnp.asarray(cfg.obstacle_high)
+    pos = m.obstacle_pos + m.obstacle_vel * dt
+    above, below = pos > hi, pos < lo
+    pos = jnp.where(above, 2 * hi - pos, jnp.where(below, 2 * lo - pos, pos))
+    vel = jnp.where(above | below, -m.obstacle_vel, m.obstacle_vel)
+    return m.replace(time=m.time + dt, obstacle_pos=jnp.clip(pos, lo, hi), obstacle_vel=vel)

@@ -1,0 +1,89 @@
+"""The paper's two rewards, OSR and GSR (section 3.2), with signs restored as DESIGN.md reads them.
+
+Both are pure functions of one step's quantities, so they are shared by the MJX and CPU
+backends and can be unit-tested by hand. Each returns ``(reward, terms)``; ``terms`` holds every
+term on its own (already signed as it enters the sum) so a user can plot them.
+
+    OSR: r = -c1 dT^2 - Ro,   Ro = c2 (phi / max(dO, floor) - 1) if dO <= phi else 0
+    GSR: r = -c1 dT^2 - c3 |v_e - v_t|^2 - c2 (1 / (1 + max(dO, 0)))^n + R1 + R2
+         R1 = +tau if dT shrank this step, -tau if it grew, 0 if equal
+         R2 = +delta if dT <= eps
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+
+from netm_jax import validation
+
+REWARDS = ("osr", "gsr")
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Reward constants; defaults are the paper's Table 1 where it gives them.
+
+    ``c3`` and ``phi`` are not in the paper: c3 = 10 makes a 0.2 m/s velocity mismatch cost
+    0.4 per step, comparable to c1 dT^2 at dT = eps (0.625); phi = 0.1 m is the local repulsion
+    range (two cube half-sizes). ``distance_floor`` keeps OSR's phi / dO finite at contact.
+    """
+
+    name: str = "osr"
+    c1: float = 250.0
+    c2: float = 15.0
+    c3: float = 10.0
+    n: float = 35.0
+    tau: float = 0.2
+    delta: float = 4.0
+    eps: float = 0.05
+    phi: float = 0.1
+    distance_floor: float = 0.01
+
+    def __post_init__(self):
+        validation.choice("reward", self.name, REWARDS)
+        for field in ("c1", "c2", "c3", "tau", "delta"):
+            validation.number(f"reward.{field}", getattr(self, field), 0.0, None)
+        validation.number("reward.n", self.n, 0.0, None, lo_open=True)
+        validation.number("reward.eps", self.eps, 0.0, None, lo_open=True)
+        validation.number("reward.phi", self.phi, 0.0, None, lo_open=True)
+        validation.number("reward.distance_floor", self.distance_floor, 0.0, self.phi, lo_open=True)
+
+
+def osr(cfg: RewardConfig, d_target, d_obstacle):
+    """Original safety reward: attraction to the target, repulsion inside phi of an obstacle."""
+    attraction = -cfg.c1 * d_target**2
+    d = jnp.maximum(d_obstacle, cfg.distance_floor)
+    repulsion = jnp.where(d_obstacle <= cfg.phi, -cfg.c2 * (cfg.phi / d - 1.0), 0.0)
+    terms = {"attraction": attraction, "repulsion": repulsion}
+    return attraction + repulsion, terms
+
+
+def gsr(cfg: RewardConfig, d_target, d_target_prev, d_obstacle, ee_vel, target_vel):
+    """Generalised safety reward: velocity matching, global repulsion, progress and arrival bonuses."""
+    attraction = -cfg.c1 * d_target**2
+    velocity = -cfg.c3 * jnp.sum((ee_vel - target_vel) ** 2, axis=-1)
+    repulsion = -cfg.c2 * (1.0 / (1.0 + jnp.maximum(d_obstacle, 0.0))) ** cfg.n
+    progress = cfg.tau * jnp.sign(d_target_prev - d_target)
+    arrival = jnp.where(d_target <= cfg.eps, cfg.delta, 0.0)
+    terms = {
+        "attraction": attraction,
+        "velocity": velocity,
+        "repulsion": repulsion,
+        "progress": progress,
+        "arrival": arrival,
+    }
+    return attraction + velocity + repulsion + progress + arrival, terms
+
+
+def reward(cfg: RewardConfig, d_target, d_target_prev, d_obstacle, ee_vel, target_vel):
+    """Dispatch on ``cfg.name``; the term dict always holds all five GSR keys (zeros where unused),
+    so both rewards give the same pytree structure and can be vmapped or logged together."""
+    if cfg.name == "osr":
+        r, terms = osr(cfg, d_target, d_obstacle)
+    else:
+        r, terms = gsr(cfg, d_target, d_target_prev, d_obstacle, ee_vel, target_vel)
+    zero = jnp.zeros_like(r)
+    full = {k: terms.get(k, zero) for k in ("attraction", "velocity", "repulsion", "progress", "arrival")}
+    return r, full
