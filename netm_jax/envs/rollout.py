@@ -1,0 +1,28 @@
+"""Roll a policy through whole episodes of the MJX env: vmapped over episodes, scanned over steps."""
+
+from __future__ import annotations
+
+import jax
+
+
+def rollout(env, policy, key, n_episodes: int, keep_path: bool = False):
+    """Returns (final per-episode metrics, per-step trajectory dict), leading axis = episode.
+
+    ``policy(obs) -> action`` must be pure JAX. The trajectory holds reward, within, collision,
+    and with ``keep_path`` the end-effector and target positions (for plots).
+    """
+    length = env.cfg.episode_length
+
+    def episode(k):
+        def body(state, _):
+            state = env.step(state, policy(state.obs))
+            out = {"reward": state.reward, "within": state.metrics["within"], "collision": state.metrics["collision"]}
+            if keep_path:
+                t = state.pipeline_state.task
+                out.update(ee_pos=t.ee_pos, target_pos=t.motion.target_pos, obstacle_pos=t.motion.obstacle_pos)
+            return state, out
+
+        final, traj = jax.lax.scan(body, env.reset(k), None, length=length)
+        return final.metrics, traj
+
+    return jax.vmap(episode)(jax.random.split(key, n_episodes))

@@ -1,0 +1,42 @@
+"""Test setup: CPU XLA flags before jax is imported, a persistent compile cache, shared envs.
+
+MJX on CPU needs --xla_cpu_use_fusion_emitters=false (DESIGN.md, "A trap on CPU"): without it
+the Panda's kinematics takes seconds a call. Compiling an MJX step still takes 10-20 s here, so
+compiled environments are built once per session and shared by the tests that need them.
+"""
+
+import os
+import pathlib
+
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+_CACHE = pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"
+jax.config.update("jax_compilation_cache_dir", str(_CACHE))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+from netm_jax import envs  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def cpu_env_factory():
+    cache = {}
+
+    def get(scenario="dynamic", reward="gsr", **kw):
+        key = (scenario, reward, tuple(sorted(kw.items())))
+        if key not in cache:
+            cache[key] = envs.make(scenario, reward, "cpu", **kw)
+        return cache[key]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def mjx_dynamic():
+    """The MJX env (dynamic scenario, GSR, physics) with jitted reset and step, compiled once."""
+    env = envs.make("dynamic", "gsr", "mjx")
+    return env, jax.jit(env.reset), jax.jit(env.step)

@@ -1,0 +1,70 @@
+"""The analytic capsule-box distance against MuJoCo's own mj_geomDistance."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from netm_jax.envs import distance
+from netm_jax.envs.scene import load_scene
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    """Our distances and MuJoCo's for every capsule-box pair over random arms and cube positions."""
+    sc = load_scene()
+    m, d = sc.model, mujoco.MjData(sc.model)
+    rng = np.random.default_rng(0)
+    f = jax.jit(distance.arm_obstacle_distances)
+    ours, ref = [], []
+    full_mask = jnp.ones(sc.pair_mask.shape, bool)
+    for _ in range(150):
+        d.qpos[:] = rng.uniform(sc.joint_low, sc.joint_high)
+        d.mocap_pos[sc.obstacle_mocap] = rng.uniform([0.0, -0.6, 0.0], [0.8, 0.6, 0.8], (3, 3))
+        mujoco.mj_kinematics(m, d)
+        caps = sc.capsule_geoms
+        p0, p1 = distance.capsule_endpoints(d.geom_xpos[caps], d.geom_xmat[caps].reshape(-1, 3, 3), sc.capsule_half_length)
+        D = f(p0, p1, sc.capsule_radius, d.geom_xpos[sc.box_geoms], d.geom_xmat[sc.box_geoms].reshape(-1, 3, 3), sc.box_half, full_mask)
+        ours.append(np.asarray(D))
+        ref.append([[mujoco.mj_geomDistance(m, d, int(g), int(b), 0.5, None) for b in sc.box_geoms] for g in caps])
+    return np.array(ours), np.array(ref)
+
+
+def test_matches_mj_geom_distance_within_1mm(pairs):
+    ours, ref = pairs
+    near = (ref < 0.3) & (ref >= 0.0)
+    assert near.sum() > 1000
+    err = np.abs(ours - ref)[near]
+    assert err.max() < 1e-3, err.max()
+
+
+def test_penetration_sign_agrees(pairs):
+    # Penetration depths differ by definition when a capsule passes deep through a box (ours is
+    # the exact signed distance of the deepest point; MuJoCo's is its collider's contact depth),
+    # but whether a pair collides must agree.
+    ours, ref = pairs
+    near = ref < 0.3
+    assert ((ours <= 0) == (ref <= 0))[near].all()
+    assert (ref < 0).sum() > 50
+
+
+def test_segment_box_hand_cases():
+    eye = jnp.eye(3)
+    half = jnp.array([0.5, 0.5, 0.5])
+    c = jnp.zeros(3)
+    # Segment parallel to a face, 1 m above the top: distance 0.5.
+    d, _ = distance.segment_box_distance(jnp.array([-2.0, 0, 1.0]), jnp.array([2.0, 0, 1.0]), c, eye, half)
+    assert np.isclose(d, 0.5, atol=1e-6)
+    # Segment through the centre: deepest point is the centre, sdf = -0.5.
+    d, t = distance.segment_box_distance(jnp.array([-2.0, 0, 0]), jnp.array([2.0, 0, 0]), c, eye, half)
+    assert np.isclose(d, -0.5, atol=1e-6) and np.isclose(t, 0.5, atol=1e-3)
+    # Closest at an end point: towards a corner.
+    d, t = distance.segment_box_distance(jnp.array([1.5, 1.5, 1.5]), jnp.array([3.0, 3.0, 3.0]), c, eye, half)
+    assert np.isclose(d, np.sqrt(3.0), atol=1e-6) and t == 0.0
+
+
+def test_closest_pair():
+    pair = jnp.array([[0.3, 0.2, jnp.inf], [0.5, -0.1, 0.4]])
+    d, cap, box = distance.closest(pair)
+    assert np.isclose(d, -0.1) and int(cap) == 1 and int(box) == 1

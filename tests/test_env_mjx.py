@@ -1,0 +1,54 @@
+"""The MJX backend against the CPU backend (MuJoCo C), and under jit / vmap / scan."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from netm_jax import envs, expert
+from netm_jax.envs.rollout import rollout
+
+
+def test_mjx_matches_cpu_for_100_steps(mjx_dynamic, cpu_env_factory):
+    env, reset, step = mjx_dynamic
+    cpu = cpu_env_factory("dynamic", "gsr")
+    key = jax.random.PRNGKey(11)
+    actions = np.random.default_rng(0).uniform(-0.1, 0.1, (100, 3))
+    s_m, s_c = reset(key), cpu.reset(key)
+    assert np.allclose(s_m.obs, s_c.obs, atol=1e-5)
+    worst_ee, worst_r = 0.0, 0.0
+    for a in actions:
+        s_m, s_c = step(s_m, jnp.asarray(a)), cpu.step(s_c, a)
+        worst_ee = max(worst_ee, float(np.linalg.norm(s_m.pipeline_state.task.ee_pos - s_c.pipeline_state.task.ee_pos)))
+        worst_r = max(worst_r, float(abs(s_m.reward - s_c.reward) / max(abs(float(s_c.reward)), 1.0)))
+    assert worst_ee < 1e-3, worst_ee
+    assert worst_r < 1e-3, worst_r
+    for k in ("accuracy", "safe_rate", "episode_reward"):
+        assert np.isclose(s_m.metrics[k], s_c.metrics[k], rtol=1e-3, atol=1e-3), k
+    assert float(s_m.done) == float(s_c.done) == 1.0
+
+
+def test_nan_action_is_clipped_and_flagged(mjx_dynamic):
+    env, reset, step = mjx_dynamic
+    s = step(reset(jax.random.PRNGKey(0)), jnp.array([jnp.nan, 0.05, 0.0]))
+    assert bool(s.info["invalid_action"])
+    assert np.isfinite(np.asarray(s.obs)).all() and np.isfinite(float(s.reward))
+    s = step(s, jnp.array([0.0, 0.05, 0.0]))
+    assert not bool(s.info["invalid_action"])
+
+
+def test_vmap_and_scan_rollout_equals_cpu_stepping(cpu_env_factory):
+    """rollout() vmaps episodes and scans steps; each episode equals the CPU backend's."""
+    kw = dict(dynamics="kinematic", episode_length=10, success_window=3)
+    env = envs.make("static", "osr", "mjx", **kw)
+    policy = expert.make_policy(env.cfg)
+    key = jax.random.PRNGKey(5)
+    final, traj = jax.jit(lambda k: rollout(env, policy, k, 2))(key)
+    cpu = cpu_env_factory("static", "osr", **kw)
+    for i, k in enumerate(jax.random.split(key, 2)):
+        s = cpu.reset(k)
+        rewards = []
+        for _ in range(10):
+            s = cpu.step(s, np.asarray(policy(s.obs), np.float64))
+            rewards.append(float(s.reward))
+        assert np.allclose(traj["reward"][i], rewards, rtol=1e-3, atol=1e-3)
+        assert np.isclose(final["accuracy"][i], s.metrics["accuracy"])
