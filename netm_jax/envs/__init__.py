@@ -8,7 +8,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
+
+# mujoco.mjx prints "Failed to import warp" to stdout when the optional MJX-Warp backend is
+# absent (it is: its wheel is too large for the GPU machine). Import it once here, quietly.
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx  # noqa: F401
 
 from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS, EnvConfig
 from netm_jax.rewards import RewardConfig
