@@ -1,6 +1,10 @@
 """The ``netm-jax`` command line.
 
-    netm-jax expert --scenario dynamic --episodes 5 --backend cpu   # scripted expert, metrics
+    netm-jax train --algo sac --replay uniform --reward osr --scenario static --seeds 3 \
+                   --episodes 1000 --backend mjx --out runs/sac-static
+    netm-jax eval runs/sac-static --episodes 100       # greedy policy, mean and std over seeds
+    netm-jax plot runs/sac-static [runs/other ...]     # learning curves to PNG
+    netm-jax expert --scenario dynamic --episodes 5    # the scripted expert's metrics
 
 Errors in flags or values print one line and exit with status 2, like argparse's own.
 """
@@ -73,9 +77,139 @@ def cmd_expert(args) -> int:
     return 0
 
 
+def _train_config(args):
+    from netm_jax import config_io
+
+    data = config_io.load_file(args.config) if args.config else {}
+    flags = {
+        "episodes": args.episodes,
+        "seeds": args.seeds,
+        "seed": args.seed,
+        "num_envs": args.num_envs,
+        "updates_per_step": args.updates_per_step,
+        "batch_size": args.batch_size,
+        "warmup_steps": args.warmup_steps,
+        "chunk_episodes": args.chunk_episodes,
+        "agent": {"algo": args.algo},
+        "replay": {"name": args.replay, "capacity": args.capacity},
+        "env": {
+            "scenario": args.scenario,
+            "backend": args.backend,
+            "dynamics": args.dynamics,
+            "obstacle_obs": args.obstacle_obs,
+            "reward": {"name": args.reward},
+        },
+    }
+
+    def prune(d):
+        return {k: prune(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None and v != {}}
+
+    data = config_io.merge(data, prune(flags))
+    for item in args.set or []:
+        data = config_io.merge(data, config_io.parse_set(item))
+    return config_io.from_dict(data)
+
+
+def cmd_train(args) -> int:
+    from netm_jax import runner
+
+    if args.resume:
+        raise _usage("--resume needs checkpoints, which are not implemented yet (issue 8); nothing was changed")
+    config = _train_config(args)
+    summary = runner.train(config, args.out, overwrite=args.overwrite, progress=not args.quiet, stop_accuracy=args.stop_accuracy)
+    f = summary["final_100"]
+    print(
+        f"{args.out}: {summary['episodes']} episodes x {summary['seeds']} seeds in {summary['wall_s']:.1f} s on {summary['device']}; "
+        f"last-100 accuracy {100 * f['accuracy']['mean']:.1f}% (std {100 * f['accuracy']['std_over_seeds']:.1f}), "
+        f"safe rate {100 * f['safe_rate']['mean']:.1f}%, reward {f['reward']['mean']:.0f}"
+    )
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from netm_jax import evaluate
+
+    result = evaluate.evaluate_run(args.run_dir, args.episodes, backend=args.backend, seed=args.seed)
+    for k in ("accuracy", "safe_rate", "reward", "success"):
+        r = result[k]
+        scale, unit = (100, "%") if k != "reward" else (1, "")
+        print(f"{k:10s} {scale * r['mean']:9.2f}{unit}  std over seeds {scale * r['std']:.2f}{unit}")
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from netm_jax import plotting
+
+    out = plotting.plot_runs(args.run_dirs, args.out, smooth=args.smooth)
+    print(f"wrote {out}")
+    return 0
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _usage(message: str) -> "_UsageError":
+    return _UsageError(message)
+
+
+class _Parser(argparse.ArgumentParser):
+    """One line per error (and exit status 2), not the whole usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="netm-jax", description="Expert-guided replay for obstacle-avoiding Panda trajectories.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    from netm_jax.agents.config import ALGOS
+    from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS
+    from netm_jax.replay import REPLAYS
+    from netm_jax.rewards import REWARDS
+
+    parser = _Parser(prog="netm-jax", description="Expert-guided replay for obstacle-avoiding Panda trajectories.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("train", help="train agents side by side over seeds and write a run folder")
+    p.add_argument("--out", required=True, help="run folder (refused if it already holds a run)")
+    p.add_argument("--config", help="YAML or JSON file with any TrainConfig fields; flags override it")
+    p.add_argument("--algo", choices=ALGOS)
+    p.add_argument("--replay", choices=REPLAYS)
+    p.add_argument("--reward", choices=REWARDS)
+    p.add_argument("--scenario", choices=SCENARIOS)
+    p.add_argument("--backend", choices=BACKENDS)
+    p.add_argument("--dynamics", choices=DYNAMICS)
+    p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS)
+    p.add_argument("--seeds", type=_positive_int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--episodes", type=_positive_int)
+    p.add_argument("--num-envs", type=_positive_int)
+    p.add_argument("--updates-per-step", type=int)
+    p.add_argument("--batch-size", type=_positive_int)
+    p.add_argument("--warmup-steps", type=int)
+    p.add_argument("--capacity", type=_positive_int, help="replay capacity (transitions per agent)")
+    p.add_argument("--chunk-episodes", type=_positive_int, help="episodes per jitted chunk between progress lines")
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="any config field, e.g. env.ik_iterations=3")
+    p.add_argument("--stop-accuracy", type=float, help="stop when the last-100-episode mean accuracy reaches this")
+    p.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out (needs checkpoints; not yet)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("eval", help="evaluate a run's greedy policies")
+    p.add_argument("run_dir")
+    p.add_argument("--episodes", type=_positive_int, default=100)
+    p.add_argument("--backend", choices=BACKENDS, help="default: the run's own")
+    p.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("plot", help="learning curves (mean and band over seeds) of one or more runs")
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--out", default=None, help="PNG path (default: RUN_DIR/curves.png of the first run)")
+    p.add_argument("--smooth", type=_positive_int, default=10, help="moving-average window in episodes")
+    p.set_defaults(func=cmd_plot)
     p = sub.add_parser("expert", help="run the scripted expert and print its metrics")
     _env_flags(p)
     p.add_argument("--episodes", type=_positive_int, default=5)
@@ -93,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return args.func(args)
-    except ConfigError as err:
+    except (ConfigError, _UsageError) as err:
         print(f"netm-jax {args.command}: error: {err}", file=sys.stderr)
         return 2
 

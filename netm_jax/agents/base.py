@@ -1,0 +1,42 @@
+"""What DDPG and SAC share: the transition batch, action scaling, soft target updates."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class Transition:
+    obs: jax.Array
+    action: jax.Array  # in the environment's units
+    reward: jax.Array
+    next_obs: jax.Array
+    terminal: jax.Array  # 1.0 where the episode truly ended (never, here: episodes are time limits)
+
+
+@struct.dataclass
+class ActionScale:
+    centre: jax.Array
+    half: jax.Array
+
+    @classmethod
+    def from_box(cls, low, high):
+        low, high = jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32)
+        return cls(centre=(low + high) / 2, half=(high - low) / 2)
+
+    def to_env(self, a):
+        return self.centre + self.half * a
+
+    def to_unit(self, a):
+        return (a - self.centre) / self.half
+
+
+def soft_update(target, online, tau: float):
+    """theta' <- tau theta + (1 - tau) theta'."""
+    return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
+
+
+def weighted_mse(pred, target, weights):
+    return jnp.mean(weights * (pred - target) ** 2)

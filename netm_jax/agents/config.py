@@ -1,0 +1,39 @@
+"""Agent hyperparameters; defaults from the paper's Table 1 where it gives them."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Tuple
+
+from netm_jax import validation
+
+ALGOS = ("ddpg", "sac")
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentConfig:
+    algo: str = "sac"
+    actor_lr: float = 1.5e-4
+    critic_lr: float = 1.5e-3
+    gamma: float = 0.99
+    tau: float = 0.001  # soft (Polyak) target update rate
+    hidden: Tuple[int, ...] = (256, 256)  # not in the paper; the common choice for both algorithms
+    # DDPG: Gaussian exploration noise, as a fraction of the action box's half-width.
+    exploration_noise: float = 0.2
+    # SAC: learned temperature with target entropy -|A| (in the normalised action space [-1, 1]^3).
+    alpha_lr: float = 3e-4
+    init_alpha: float = 1.0
+    log_std_min: float = -5.0
+    log_std_max: float = 2.0
+
+    def __post_init__(self):
+        validation.choice("algo", self.algo, ALGOS)
+        for f in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha"):
+            validation.number(f"agent.{f}", getattr(self, f), 0.0, None, lo_open=True)
+        validation.number("agent.gamma", self.gamma, 0.0, 1.0)
+        validation.number("agent.tau", self.tau, 0.0, 1.0, lo_open=True)
+        validation.number("agent.exploration_noise", self.exploration_noise, 0.0, None)
+        if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
+            raise validation.ConfigError(f"agent.hidden={self.hidden!r} must be a non-empty sequence of positive integers")
+        if not self.log_std_min < self.log_std_max:
+            raise validation.ConfigError("agent.log_std_min must be below agent.log_std_max")

@@ -1,0 +1,48 @@
+"""Learning curves of one or more run folders: mean over seeds with a min-max band."""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Optional, Sequence
+
+import numpy as np
+
+from netm_jax.logger import read_metrics
+from netm_jax.validation import ConfigError
+
+PANELS = (("reward", "episode reward", 1.0), ("accuracy", "accuracy (%)", 100.0), ("safe_rate", "safe rate (%)", 100.0))
+
+
+def _smooth(x: np.ndarray, window: int) -> np.ndarray:
+    if window <= 1 or x.shape[-1] < window:
+        return x
+    kernel = np.ones(window) / window
+    return np.stack([np.convolve(row, kernel, mode="valid") for row in x])
+
+
+def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 10, labels: Optional[Sequence[str]] = None) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for i, run in enumerate(run_dirs):
+        if not (pathlib.Path(run) / "metrics.jsonl").is_file():
+            raise ConfigError(f"{run!r} has no metrics.jsonl (not a run folder)")
+        m = read_metrics(run)
+        label = labels[i] if labels else pathlib.Path(run).name
+        for ax, (key, title, scale) in zip(axes, PANELS):
+            y = _smooth(scale * m[key], smooth)
+            x = np.arange(y.shape[1]) + (smooth if y.shape[1] < m[key].shape[1] else 1)
+            mean = y.mean(axis=0)
+            ax.plot(x, mean, label=f"{label} ({y.shape[0]} seeds)")
+            ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2)
+            ax.set_title(title)
+            ax.set_xlabel("episode")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    out = out or str(pathlib.Path(run_dirs[0]) / "curves.png")
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

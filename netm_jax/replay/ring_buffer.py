@@ -1,0 +1,58 @@
+"""A fixed-capacity ring buffer over a pytree of arrays (flashbax-style: pure functions over state).
+
+    buf = ring_buffer.init(capacity, example_transition)
+    buf = ring_buffer.add(buf, transitions)          # leading axis = number of items added
+    items, idx = ring_buffer.sample(buf, key, batch_size)
+
+Jit-safe and fixed-shape: ``add`` writes at (insert + arange(n)) % capacity, overwriting the
+oldest items once full; ``sample`` draws uniformly among the ``size`` items held. Sampling an
+empty buffer returns item 0 (zeros) rather than failing: the training loop waits for its
+warm-up before it uses samples, and under vmap a branch cannot be skipped anyway.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class RingBuffer:
+    data: Any  # pytree, every leaf (capacity, ...)
+    insert: jax.Array  # int32 next write position
+    size: jax.Array  # int32 number of valid items
+
+    @property
+    def capacity(self) -> int:
+        return jax.tree.leaves(self.data)[0].shape[0]
+
+
+def init(capacity: int, example: Any) -> RingBuffer:
+    data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
+    zero = jnp.zeros((), jnp.int32)
+    return RingBuffer(data=data, insert=zero, size=zero)
+
+
+def add(buf: RingBuffer, items: Any) -> RingBuffer:
+    n = jax.tree.leaves(items)[0].shape[0]
+    cap = buf.capacity
+    idx = (buf.insert + jnp.arange(n)) % cap
+    data = jax.tree.map(lambda d, x: d.at[idx].set(x), buf.data, items)
+    return RingBuffer(data=data, insert=(buf.insert + n) % cap, size=jnp.minimum(buf.size + n, cap))
+
+
+def sample(buf: RingBuffer, key, batch_size: int):
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
+    return gather(buf, idx), idx
+
+
+def gather(buf: RingBuffer, idx):
+    return jax.tree.map(lambda d: d[idx], buf.data)
+
+
+def nbytes(capacity: int, example: Any) -> int:
+    """Bytes the buffer's data will take, computed before allocating it."""
+    return int(sum(capacity * jnp.asarray(x).size * jnp.asarray(x).dtype.itemsize for x in jax.tree.leaves(example)))

@@ -1,0 +1,187 @@
+"""The thin host loop: runs jitted chunks of episodes, prints progress, writes the run folder.
+
+    summary = runner.train(config, "runs/sac-static")
+
+Run folder: ``config.json`` (the resolved config), ``metrics.jsonl`` (per episode, every seed),
+``tensorboard/``, ``agent.msgpack`` (final agent states of all seeds), ``summary.json``.
+The MJX backend runs each chunk as one ``jit(vmap(...))`` program over the seeds; the CPU
+backend steps MuJoCo C from Python and calls the same learner functions, jitted and vmapped over
+the seeds, around it.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import shutil
+import sys
+import time
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+from netm_jax import config_io, envs
+from netm_jax.agents.base import Transition
+from netm_jax.logger import RunLogger
+from netm_jax.train import EPISODE_METRICS, make_chunk, make_learner
+from netm_jax.train_config import TrainConfig
+from netm_jax.validation import ConfigError
+
+RUN_MARKERS = ("config.json", "metrics.jsonl")
+
+
+def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
+    run_dir = pathlib.Path(out)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError(f"--out {out!r} exists and is not a folder")
+    if run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS):
+        if not overwrite:
+            raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
+        for m in RUN_MARKERS + ("agent.msgpack", "summary.json"):
+            (run_dir / m).unlink(missing_ok=True)
+        shutil.rmtree(run_dir / "tensorboard", ignore_errors=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write-test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as err:
+        raise ConfigError(f"--out {out!r} is not writable: {err.strerror}") from None
+    return run_dir
+
+
+def seed_keys(config: TrainConfig):
+    return jnp.stack([jax.random.PRNGKey(config.seed + i) for i in range(config.seeds)])
+
+
+class Progress:
+    def __init__(self, total: int, stream=sys.stderr, enabled: bool = True):
+        self.total, self.stream, self.enabled = total, stream, enabled
+        self.t0 = time.perf_counter()
+
+    def update(self, done: int, env_steps: int, metrics: dict):
+        if not self.enabled:
+            return
+        dt = time.perf_counter() - self.t0
+        last = {k: float(np.mean(np.asarray(v)[:, -1])) for k, v in metrics.items()}
+        width = 24
+        filled = int(width * done / self.total)
+        self.stream.write(
+            f"[{'#' * filled}{'.' * (width - filled)}] episode {done}/{self.total} | {env_steps / max(dt, 1e-9):,.0f} steps/s | "
+            f"acc {100 * last['accuracy']:.1f}% | safe {100 * last['safe_rate']:.1f}% | reward {last['reward']:.0f}\n"
+        )
+        self.stream.flush()
+
+
+def _run_mjx(config: TrainConfig, on_chunk: Callable):
+    init, run = make_chunk(config)
+    ts = jax.jit(jax.vmap(init))(seed_keys(config))
+    chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
+    done = 0
+    while done < config.episodes:
+        n = min(config.chunk_episodes, config.episodes - done)
+        ts, metrics = chunk(ts, n)
+        done += n
+        if on_chunk(done, n, ts, metrics):
+            break
+    return ts
+
+
+def _run_cpu(config: TrainConfig, on_chunk: Callable):
+    env = envs.from_config(config.env)
+    learner = make_learner(config, env.observation_size)
+    # The training state is donated: without it every call would copy the whole replay buffer.
+    v = lambda f: jax.jit(jax.vmap(f), donate_argnums=0)  # noqa: E731
+    episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
+    init = jax.jit(jax.vmap(learner.init))
+
+    @jax.jit
+    @jax.vmap
+    def act(ts, obs, key):
+        k_act, k_learn = jax.random.split(key)  # the same split as the MJX loop's step
+        return learner.act(ts, obs, k_act), k_learn
+
+    ts = init(seed_keys(config))
+    seeds, length = config.seeds, config.env.episode_length
+    done, pending = 0, []
+    while done < config.episodes:
+        ts, reset_keys, step_keys = episode_keys(ts)
+        states = [env.reset(reset_keys[s, 0]) for s in range(seeds)]
+        infos = []
+        for t in range(length):
+            obs = jnp.stack([s.obs for s in states])[:, None]
+            action, k_learn = act(ts, obs, step_keys[:, t])
+            action_np = np.asarray(action, np.float64)
+            states = [env.step(s, action_np[i, 0]) for i, s in enumerate(states)]
+            nxt = jnp.stack([s.obs for s in states])[:, None]
+            reward = jnp.stack([s.reward for s in states])[:, None]
+            ts, info = learn(ts, Transition(obs, action, reward, nxt, jnp.zeros_like(reward)), k_learn)
+            infos.append(info)
+        final = {k: jnp.stack([s.metrics[k] for s in states])[:, None] for k in states[0].metrics}
+        infos = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *infos)
+        ts, m = end_episode(ts, final, infos)
+        pending.append(m)
+        done += 1
+        if len(pending) == config.chunk_episodes or done == config.episodes:
+            metrics = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *pending)
+            n, pending = len(pending), []
+            if on_chunk(done, n, ts, metrics):
+                break
+    return ts
+
+
+def train(
+    config: TrainConfig,
+    out: str,
+    overwrite: bool = False,
+    progress: bool = True,
+    stop_accuracy: Optional[float] = None,
+) -> dict:
+    """Train ``config.seeds`` agents side by side and write the run folder. Returns the summary."""
+    run_dir = prepare_run_dir(out, overwrite)
+    (run_dir / "config.json").write_text(json.dumps(config_io.to_dict(config), indent=2))
+    log = RunLogger(run_dir, config.seeds)
+    bar = Progress(config.episodes, enabled=progress)
+    history: list[dict] = []
+    steps_per_episode = config.env.episode_length * config.num_envs
+    t0 = time.perf_counter()
+
+    def on_chunk(done, n, ts, metrics):
+        metrics = {k: np.asarray(v) for k, v in metrics.items()}
+        log.write(done - n, metrics)
+        history.append(metrics)
+        bar.update(done, done * steps_per_episode * config.seeds, metrics)
+        if stop_accuracy is not None:
+            recent = np.concatenate([h["accuracy"] for h in history], axis=1)[:, -100:]
+            if recent.mean() >= stop_accuracy:
+                print(f"stopping early: mean accuracy over the last {recent.shape[1]} episodes reached {recent.mean():.3f}", file=sys.stderr)
+                return True
+        return False
+
+    run = _run_mjx if config.env.backend == "mjx" else _run_cpu
+    try:
+        ts = run(config, on_chunk)
+    finally:
+        log.close()
+    wall = time.perf_counter() - t0
+    (run_dir / "agent.msgpack").write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))
+    all_m = {k: np.concatenate([h[k] for h in history], axis=1) for k in history[0]}
+    tail = slice(-min(100, all_m["accuracy"].shape[1]), None)
+    summary = {
+        "episodes": int(all_m["accuracy"].shape[1]),
+        "seeds": config.seeds,
+        "wall_s": wall,
+        "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
+        "final_100": {
+            k: {"mean": float(all_m[k][:, tail].mean()), "std_over_seeds": float(all_m[k][:, tail].mean(axis=1).std())}
+            for k in ("reward", "accuracy", "safe_rate", "success")
+        },
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+__all__ = ["train", "prepare_run_dir", "EPISODE_METRICS"]

@@ -1,0 +1,166 @@
+"""The training loop: pure, jitted, vmapped across seeds (PureJaxRL / Brax style).
+
+    train = make_train(config)                     # config.env.backend == "mjx"
+    final, metrics = jax.jit(jax.vmap(train))(jax.random.split(key, seeds))
+
+One episode is a ``lax.scan`` over its 100 steps; each step the agent acts (uniform random
+actions during the warm-up), the ``num_envs`` environments step, the replay mechanism takes the
+transitions, and ``updates_per_step`` gradient updates run (a nested ``lax.scan``) once the
+warm-up is over. Episodes are scanned in chunks by :func:`make_chunk`, so a thin host loop
+(:mod:`netm_jax.runner`) can print progress, write metrics and stop early between chunks.
+
+The learner's pieces (:class:`Learner`) are pure functions of the training state and one step's
+data; the MJX loop composes them inside ``lax.scan``, and the CPU-backend loop
+(:mod:`netm_jax.runner`) calls the same pieces from Python around MuJoCo C steps, with the same
+keys, so both backends train the same way.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from netm_jax import agents, envs, replay
+from netm_jax.agents.base import Transition
+from netm_jax.replay.base import EpisodeEnd
+from netm_jax.train_config import TrainConfig
+
+EPISODE_METRICS = ("reward", "accuracy", "safe_rate", "success", "critic_loss", "actor_loss", "temperature", "updates")
+
+
+@struct.dataclass
+class TrainState:
+    agent: Any
+    replay: Any
+    key: jax.Array
+    env_steps: jax.Array  # int32, per agent, all of its envs counted
+    episode: jax.Array  # int32 episodes finished
+
+
+class Learner(NamedTuple):
+    init: Any  # key -> TrainState
+    episode_keys: Any  # TrainState -> (TrainState, reset keys (num_envs,), step keys (T,))
+    act: Any  # (TrainState, obs (num_envs, O), key) -> actions (num_envs, 3)
+    learn: Any  # (TrainState, Transition (num_envs, ...), key) -> (TrainState, step info)
+    end_episode: Any  # (TrainState, final env metrics, per-step infos) -> (TrainState, episode metrics)
+
+
+def make_learner(config: TrainConfig, obs_size: int) -> Learner:
+    cfg_env, n_envs = config.env, config.num_envs
+    agent = agents.get(config.agent.algo)
+    mech = replay.make(config.replay)
+    low, high = jnp.asarray(cfg_env.action_low), jnp.asarray(cfg_env.action_high)
+    length = cfg_env.episode_length
+
+    def init(key) -> TrainState:
+        k_agent, k_loop = jax.random.split(key)
+        agent_state = agent.init(k_agent, obs_size, cfg_env.action_size, config.agent, low, high)
+        obs = jnp.zeros(obs_size)
+        example = Transition(obs, jnp.zeros(3), jnp.zeros(()), obs, jnp.zeros(()))
+        zero = jnp.zeros((), jnp.int32)
+        return TrainState(agent=agent_state, replay=mech.init(example), key=k_loop, env_steps=zero, episode=zero)
+
+    def episode_keys(ts: TrainState):
+        key, k_reset, k_steps = jax.random.split(ts.key, 3)
+        return ts.replace(key=key), jax.random.split(k_reset, n_envs), jax.random.split(k_steps, length)
+
+    def act(ts: TrainState, obs, key):
+        k_act, k_rand = jax.random.split(key)
+        policy = agent.act(ts.agent, obs, k_act, True)
+        random = jax.random.uniform(k_rand, policy.shape, minval=low, maxval=high)
+        return jnp.where(ts.env_steps < config.warmup_steps, random, policy)
+
+    def learn(ts: TrainState, transitions: Transition, key):
+        rep = mech.add_step(ts.replay, transitions)
+        env_steps = ts.env_steps + n_envs
+
+        def updates(carry):
+            def one(c, k):
+                agent_state, r = c
+                r, batch, weights, sample_info = mech.sample(r, k, config.batch_size)
+                agent_state, info = agent.update(agent_state, batch, weights)
+                r = mech.after_update(r, sample_info, info)
+                return (agent_state, r), {k2: info[k2] for k2 in ("critic_loss", "actor_loss", "temperature")}
+
+            (agent_state, r), infos = jax.lax.scan(one, carry, jax.random.split(key, config.updates_per_step))
+            return (agent_state, r), jax.tree.map(jnp.mean, infos), jnp.ones(())
+
+        def skip(carry):
+            z = jnp.zeros(())
+            return carry, {"critic_loss": z, "actor_loss": z, "temperature": z}, z
+
+        do = (env_steps >= config.warmup_steps) & (config.updates_per_step > 0)
+        (agent_state, rep), info, updated = jax.lax.cond(do, updates, skip, (ts.agent, rep))
+        info["updated"] = updated
+        return ts.replace(agent=agent_state, replay=rep, env_steps=env_steps), info
+
+    def end_episode(ts: TrainState, final_metrics, infos):
+        n_up = jnp.sum(infos["updated"])
+        mean_up = lambda x: jnp.sum(x * infos["updated"]) / jnp.maximum(n_up, 1.0)  # noqa: E731
+        actor_loss = mean_up(infos["actor_loss"])
+        episode = EpisodeEnd(
+            success=final_metrics["success"] > 0.5,
+            episode_return=final_metrics["episode_reward"],
+            actor_loss=jnp.broadcast_to(actor_loss, (n_envs,)),
+        )
+        ts = ts.replace(replay=mech.end_episode(ts.replay, episode), episode=ts.episode + 1)
+        out = {
+            "reward": jnp.mean(final_metrics["episode_reward"]),
+            "accuracy": jnp.mean(final_metrics["accuracy"]),
+            "safe_rate": jnp.mean(final_metrics["safe_rate"]),
+            "success": jnp.mean(final_metrics["success"]),
+            "critic_loss": mean_up(infos["critic_loss"]),
+            "actor_loss": actor_loss,
+            "temperature": infos["temperature"][-1],
+            "updates": n_up * config.updates_per_step,
+        }
+        out.update({k: jnp.asarray(v, jnp.float32) for k, v in mech.stats(ts.replay).items()})
+        return ts, out
+
+    return Learner(init, episode_keys, act, learn, end_episode)
+
+
+def make_env(config: TrainConfig):
+    return envs.from_config(config.env)
+
+
+def make_chunk(config: TrainConfig, env=None):
+    """(init(key) -> TrainState, run(TrainState, n_episodes static) -> (TrainState, metrics (n,)))."""
+    if config.env.backend != "mjx":
+        raise ValueError("make_chunk runs the MJX backend; the cpu backend trains through netm_jax.runner")
+    env = make_env(config) if env is None else env
+    learner = make_learner(config, env.observation_size)
+
+    def episode(ts: TrainState, _):
+        ts, reset_keys, step_keys = learner.episode_keys(ts)
+        env_state = jax.vmap(env.reset)(reset_keys)
+
+        def step(carry, key):
+            ts, es = carry
+            k_act, k_learn = jax.random.split(key)
+            action = learner.act(ts, es.obs, k_act)
+            nxt = jax.vmap(env.step)(es, action)
+            tr = Transition(es.obs, action, nxt.reward, nxt.obs, jnp.zeros_like(nxt.reward))
+            ts, info = learner.learn(ts, tr, k_learn)
+            return (ts, nxt), info
+
+        (ts, env_state), infos = jax.lax.scan(step, (ts, env_state), step_keys)
+        return learner.end_episode(ts, env_state.metrics, infos)
+
+    def run(ts: TrainState, n_episodes: int):
+        return jax.lax.scan(episode, ts, None, length=n_episodes)
+
+    return learner.init, run
+
+
+def make_train(config: TrainConfig):
+    """A pure ``train(key) -> (final TrainState, per-episode metrics)`` over ``config.episodes``."""
+    init, run = make_chunk(config)
+
+    def train(key):
+        return run(init(key), config.episodes)
+
+    return train

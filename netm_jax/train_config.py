@@ -1,0 +1,59 @@
+"""The whole training configuration: environment, agent, replay, and the loop's own settings."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from netm_jax import validation
+from netm_jax.agents.config import AgentConfig
+from netm_jax.envs.config import EnvConfig
+from netm_jax.replay import ReplayConfig
+from netm_jax.replay.ring_buffer import nbytes
+
+# Bytes of device memory a run may plan for its replay buffers before we refuse up front.
+DEFAULT_MEMORY_LIMIT = 16 * 2**30
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    env: EnvConfig = EnvConfig()
+    agent: AgentConfig = AgentConfig()
+    replay: ReplayConfig = ReplayConfig()
+    episodes: int = 1000  # per seed (Table 2 reports after 1000)
+    seeds: int = 3
+    seed: int = 0  # seed i of a run uses PRNGKey(seed + i)
+    num_envs: int = 1  # parallel environments per agent (the paper: 1)
+    updates_per_step: int = 1  # gradient updates per environment step (the paper: 1)
+    batch_size: int = 64
+    warmup_steps: int = 1000  # random actions and no updates before this many env steps
+    chunk_episodes: int = 10  # episodes per jitted chunk; the host loop runs between chunks
+    memory_limit_bytes: int = DEFAULT_MEMORY_LIMIT
+
+    def __post_init__(self):
+        validation.number("episodes", self.episodes, 1, None, integer=True)
+        validation.number("seeds", self.seeds, 1, 4096, integer=True)
+        validation.number("seed", self.seed, 0, 2**31 - 1, integer=True)
+        validation.number("num_envs", self.num_envs, 1, 1 << 20, integer=True)
+        validation.number("updates_per_step", self.updates_per_step, 0, 1024, integer=True)
+        validation.number("batch_size", self.batch_size, 1, self.replay.capacity, integer=True)
+        validation.number("warmup_steps", self.warmup_steps, 0, None, integer=True)
+        validation.number("chunk_episodes", self.chunk_episodes, 1, None, integer=True)
+        if self.env.backend == "cpu" and self.num_envs != 1:
+            raise validation.ConfigError(f"num_envs={self.num_envs}: the cpu backend runs one environment per agent (use backend 'mjx')")
+        need = self.replay_bytes()
+        if need > self.memory_limit_bytes:
+            raise validation.ConfigError(
+                f"replay.capacity={self.replay.capacity} needs {need / 2**30:.1f} GiB for {self.seeds} seeds, "
+                f"over memory_limit_bytes={self.memory_limit_bytes} ({self.memory_limit_bytes / 2**30:.1f} GiB); "
+                "lower the capacity or the seeds, or raise the limit"
+            )
+
+    def replay_bytes(self) -> int:
+        import numpy as np
+
+        obs = np.zeros(self.env.observation_size, np.float32)
+        example = (obs, np.zeros(3, np.float32), np.float32(0), obs, np.float32(0))
+        return self.seeds * nbytes(self.replay.capacity, example)
+
+    def replace(self, **changes) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
