@@ -1,0 +1,85 @@
+"""The command line as a user meets it: a small CPU run, eval, plot, and its one-line errors."""
+
+import json
+
+import pytest
+
+from netm_jax.cli import main
+
+SMALL = ["--backend", "cpu", "--dynamics", "kinematic", "--episodes", "2", "--seeds", "2", "--warmup-steps", "50",
+         "--set", "agent.hidden=[16]", "--capacity", "1000", "--quiet"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "small"
+    assert main(["train", "--out", str(out), *SMALL]) == 0
+    return out
+
+
+def test_train_writes_the_run_folder(run_dir):
+    for name in ("config.json", "metrics.jsonl", "agent.msgpack", "summary.json"):
+        assert (run_dir / name).is_file(), name
+    assert any((run_dir / "tensorboard").iterdir())
+    cfg = json.loads((run_dir / "config.json").read_text())
+    assert cfg["env"]["backend"] == "cpu" and cfg["agent"]["hidden"] == [16] and cfg["seeds"] == 2
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and {"reward", "accuracy", "safe_rate", "success", "critic_loss", "actor_loss", "temperature"} <= set(rows[0])
+
+
+def test_eval_and_plot(run_dir, capsys):
+    assert main(["eval", str(run_dir), "--episodes", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(result["accuracy"]["per_seed"]) == 2 and 0.0 <= result["safe_rate"]["mean"] <= 1.0
+    assert main(["plot", str(run_dir), "--smooth", "1"]) == 0
+    assert (run_dir / "curves.png").stat().st_size > 10_000
+
+
+def test_existing_run_is_refused_and_kept(run_dir, capsys):
+    before = (run_dir / "metrics.jsonl").read_bytes()
+    assert main(["train", "--out", str(run_dir), *SMALL]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "already holds a run; pass --overwrite" in err
+    assert (run_dir / "metrics.jsonl").read_bytes() == before
+
+
+def test_config_file_and_flags(tmp_path, capsys):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("agent:\n  algo: ddpg\n  hidden: [16]\nepisodes: 1\nreplay:\n  capacity: 500\n")
+    out = tmp_path / "r"
+    assert main(["train", "--config", str(cfg), "--out", str(out), "--backend", "cpu", "--dynamics", "kinematic", "--seeds", "1", "--quiet"]) == 0
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["agent"]["algo"] == "ddpg" and saved["episodes"] == 1 and saved["replay"]["capacity"] == 500
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"agent": {"gama": 0.5}}')
+    assert main(["train", "--config", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "unknown config key 'agent.gama'; did you mean 'agent.gamma'?" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["train", "--out", "X", "--algo", "td3"], "invalid choice: 'td3'"),
+        (["train", "--out", "X", "--episodes", "0"], "--episodes: must be a positive integer, got 0"),
+        (["train", "--out", "X", "--batch-size", "100", "--capacity", "50"], r"batch_size=100 is out of range: allowed in [1, 50]"),
+        (["train", "--out", "X", "--resume"], "--resume needs checkpoints"),
+        (["train", "--out", "X", "--set", "env.eps=1"], "unknown config key 'env.eps'"),
+        (["eval", "X"], "is not a finished run folder: config.json is missing"),
+        (["plot", "X"], "has no metrics.jsonl"),
+    ],
+)
+def _exit_code(argv) -> int:
+    """main()'s status, whether it returns it or argparse exits with it."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def test_cli_errors_are_one_line_with_exit_2(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert _exit_code(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and err.count("\n") == 0, err
+    assert not (tmp_path / "X").exists()

@@ -1,0 +1,83 @@
+"""The training loop: vmap over seeds equals separate runs; the CPU loop equals the MJX loop."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from netm_jax import envs, runner
+from netm_jax.agents.config import AgentConfig
+from netm_jax.replay import ReplayConfig
+from netm_jax.train import make_train
+from netm_jax.train_config import TrainConfig
+from netm_jax.validation import ConfigError
+
+
+def tiny(backend="mjx", **kw):
+    env = envs.make_config("static", "osr", backend, dynamics="kinematic", episode_length=6, success_window=2)
+    base = dict(
+        env=env,
+        agent=AgentConfig(algo="sac", hidden=(16,)),
+        replay=ReplayConfig(capacity=200),
+        episodes=3,
+        seeds=2,
+        batch_size=8,
+        warmup_steps=8,
+        chunk_episodes=2,
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def mjx_runs():
+    cfg = tiny()
+    train = make_train(cfg)
+    keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
+    both = jax.jit(jax.vmap(train))(keys)
+    single = jax.jit(train)
+    separate = [single(keys[0]), single(keys[1])]
+    return cfg, both, separate
+
+
+def test_vmap_over_seeds_equals_separate_runs(mjx_runs):
+    _, (state, metrics), separate = mjx_runs
+    for i, (s_i, m_i) in enumerate(separate):
+        for k in ("reward", "accuracy", "critic_loss", "actor_loss", "temperature"):
+            assert np.allclose(metrics[k][i], m_i[k], rtol=1e-4, atol=1e-5), k
+        for a, b in zip(jax.tree.leaves(state.agent.actor_params), jax.tree.leaves(s_i.agent.actor_params)):
+            assert np.allclose(a[i], b, rtol=1e-4, atol=1e-6)
+    assert metrics["updates"][0, -1] > 0  # past the warm-up, updates ran
+    assert not np.allclose(metrics["reward"][0], metrics["reward"][1])  # seeds differ
+
+
+def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path):
+    cfg, (_, metrics), _ = mjx_runs
+    runner.train(tiny("cpu"), str(tmp_path / "cpu"), progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "cpu" / "metrics.jsonl").read_text().splitlines()]
+    for r in rows:
+        expect = metrics["reward"][r["seed"], r["episode"] - 1]
+        assert np.isclose(r["reward"], expect, rtol=2e-3), (r, expect)
+
+
+def test_updates_per_step_and_num_envs(tmp_path):
+    cfg = tiny(num_envs=3, updates_per_step=2, episodes=2, seeds=1, chunk_episodes=2)
+    summary = runner.train(cfg, str(tmp_path / "run"), progress=False)
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    # Episode 1: 18 env steps (3 envs x 6); updates start at step 8 -> steps 9..18 of 3 each: 4 env steps x 2.
+    assert rows[0]["replay_size"] == 18 and rows[1]["replay_size"] == 36
+    assert rows[0]["updates"] == 2 * 4 and rows[1]["updates"] == 2 * 6
+    assert summary["episodes"] == 2
+
+
+def test_bad_training_configs():
+    with pytest.raises(ConfigError, match=r"batch_size=300 is out of range: allowed in \[1, 200\]"):
+        tiny(batch_size=300)
+    with pytest.raises(ConfigError, match="episodes=0"):
+        tiny(episodes=0)
+    with pytest.raises(ConfigError, match="cpu backend runs one environment per agent"):
+        tiny("cpu", num_envs=4)
+    with pytest.raises(ConfigError, match=r"needs .* GiB"):
+        tiny(replay=ReplayConfig(capacity=10**9), seeds=48)
