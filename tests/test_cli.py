@@ -57,6 +57,14 @@ def test_config_file_and_flags(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+def _exit_code(argv) -> int:
+    """main()'s status, whether it returns it or argparse exits with it."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -69,14 +77,6 @@ def test_config_file_and_flags(tmp_path, capsys):
         (["plot", "X"], "has no metrics.jsonl"),
     ],
 )
-def _exit_code(argv) -> int:
-    """main()'s status, whether it returns it or argparse exits with it."""
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return exc.code
-
-
 def test_cli_errors_are_one_line_with_exit_2(argv, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert _exit_code(argv) == 2
