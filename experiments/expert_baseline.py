@@ -14,8 +14,9 @@ import os
 import pathlib
 import time
 
-if "--xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
 
 import jax
 import numpy as np

@@ -18,9 +18,10 @@ import sys
 
 
 def _cpu_flags():
-    # MJX on CPU needs this before jax is imported (DESIGN.md, "A trap on CPU").
-    if "--xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+    # MJX on CPU needs this before jax starts (DESIGN.md, "A trap on CPU").
+    from netm_jax.xla_flags import apply_cpu_flags
+
+    apply_cpu_flags()
 
 
 def _positive_int(text: str) -> int:

@@ -8,7 +8,9 @@ compiled environments are built once per session and shared by the tests that ne
 import os
 import pathlib
 
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
+
+apply_cpu_flags()
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import jax  # noqa: E402

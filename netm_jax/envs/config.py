@@ -41,11 +41,11 @@ class EnvConfig:
     target_high: Vec3 = (0.65, 0.3, 0.55)
     target_amplitude: Tuple[float, float] = (0.03, 0.12)  # per-axis sinusoid amplitude (m)
     target_frequency: Tuple[float, float] = (0.05, 0.2)  # per-axis frequency (Hz)
-    # Cubes move at constant speed and bounce off the walls of this region.
-    obstacle_low: Vec3 = (0.2, -0.5, 0.05)
-    obstacle_high: Vec3 = (0.8, 0.5, 0.7)
-    obstacle_speed: Tuple[float, float] = (0.05, 0.15)  # m/s
-    obstacle_clearance: float = 0.15  # initial cubes keep this far from the target and the hand (m)
+    # Cubes move at constant speed and bounce off the walls of this region (their centres stay in it).
+    obstacle_low: Vec3 = (0.35, -0.5, 0.05)
+    obstacle_high: Vec3 = (0.8, 0.5, 0.6)
+    obstacle_speed: Tuple[float, float] = (0.02, 0.08)  # m/s
+    obstacle_clearance: float = 0.25  # initial cubes keep this far from the target and the arm's ready pose (m)
     # Damped-least-squares IK.
     ik_iterations: int = 4
     ik_damping: float = 0.03
