@@ -74,27 +74,33 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
         return jnp.where(ts.env_steps < config.warmup_steps, random, policy)
 
     def learn(ts: TrainState, transitions: Transition, key):
-        rep = mech.add_step(ts.replay, transitions)
         env_steps = ts.env_steps + n_envs
+        # No lax.cond around the updates: under vmap it becomes a select over its whole operand,
+        # the replay buffer included (a full copy of up to 1e6 transitions every step). The
+        # updates always run and their results are kept only past the warm-up; the waste is the
+        # warm-up's share of training (1 % at the paper's protocol).
+        do = env_steps >= config.warmup_steps
+        z = jnp.zeros(())
+        if config.updates_per_step == 0:
+            info = {"critic_loss": z, "actor_loss": z, "temperature": z, "updated": z}
+            return ts.replace(replay=mech.add_step(ts.replay, transitions), env_steps=env_steps), info
 
-        def updates(carry):
-            def one(c, k):
-                agent_state, r = c
-                r, batch, weights, sample_info = mech.sample(r, k, config.batch_size)
-                agent_state, info = agent.update(agent_state, batch, weights)
-                r = mech.after_update(r, sample_info, info)
-                return (agent_state, r), {k2: info[k2] for k2 in ("critic_loss", "actor_loss", "temperature")}
+        def one(carry, k):
+            agent_state, r = carry
+            r, batch, weights, sample_info = mech.sample(r, k, config.batch_size)
+            new_agent, info = agent.update(agent_state, batch, weights)
+            agent_state = jax.tree.map(lambda n, o: jnp.where(do, n, o), new_agent, agent_state)
+            r = mech.after_update(r, sample_info, info, do)
+            return (agent_state, r), {k2: info[k2] for k2 in ("critic_loss", "actor_loss", "temperature")}
 
-            (agent_state, r), infos = jax.lax.scan(one, carry, jax.random.split(key, config.updates_per_step))
-            return (agent_state, r), jax.tree.map(jnp.mean, infos), jnp.ones(())
-
-        def skip(carry):
-            z = jnp.zeros(())
-            return carry, {"critic_loss": z, "actor_loss": z, "temperature": z}, z
-
-        do = (env_steps >= config.warmup_steps) & (config.updates_per_step > 0)
-        (agent_state, rep), info, updated = jax.lax.cond(do, updates, skip, (ts.agent, rep))
-        info["updated"] = updated
+        # Known cost (CPU, jaxlib 0.10): with one seed and one update per step, XLA copies the
+        # buffer each call (about 55 ms instead of 5 ms at capacity 1e6); two or more seeds, or
+        # two or more updates per step, run in place. Sampling before adding was worse (copies
+        # in every case). See the note on issue 7.
+        rep = mech.add_step(ts.replay, transitions)
+        (agent_state, rep), infos = jax.lax.scan(one, (ts.agent, rep), jax.random.split(key, config.updates_per_step))
+        info = jax.tree.map(lambda x: jnp.where(do, jnp.mean(x), 0.0), infos)
+        info["updated"] = do.astype(jnp.float32)
         return ts.replace(agent=agent_state, replay=rep, env_steps=env_steps), info
 
     def end_episode(ts: TrainState, final_metrics, infos):

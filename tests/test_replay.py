@@ -55,7 +55,7 @@ def test_uniform_mechanism_interface():
     state = mech.end_episode(state, None)
     state, batch, weights, info = mech.sample(state, jax.random.PRNGKey(0), 4)
     assert batch.shape == (4, 2) and np.array_equal(weights, np.ones(4))
-    assert int(mech.stats(mech.after_update(state, info, {}))["replay_size"]) == 3
+    assert int(mech.stats(mech.after_update(state, info, {}, True))["replay_size"]) == 3
 
 
 def test_nbytes_is_known_before_allocating():

@@ -7,7 +7,8 @@ without a branch in the loop:
     add_step(state, transitions)                  -> state       # one env step, leading axis = num_envs
     end_episode(state, episode)                   -> state       # EpisodeEnd: success flags, returns, ...
     sample(state, key, batch_size)                -> (state, batch, weights, sample_info)
-    after_update(state, sample_info, update_info) -> state       # e.g. PER writes new priorities
+    after_update(state, sample_info, update_info, valid) -> state  # e.g. PER writes new priorities;
+                                                  # valid False: the update was discarded (warm-up)
     stats(state)                                  -> dict of scalars logged per episode
 """
 
@@ -34,5 +35,5 @@ class ReplayMechanism(NamedTuple):
     add_step: Callable[[Any, Any], Any]
     end_episode: Callable[[Any, EpisodeEnd], Any]
     sample: Callable[[Any, jax.Array, int], tuple]
-    after_update: Callable[[Any, Any, dict], Any]
+    after_update: Callable[[Any, Any, dict, jax.Array], Any]
     stats: Callable[[Any], dict]

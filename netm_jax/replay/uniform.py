@@ -22,6 +22,6 @@ def make(capacity: int) -> ReplayMechanism:
         add_step=ring_buffer.add,
         end_episode=lambda buf, episode: buf,
         sample=sample,
-        after_update=lambda buf, sample_info, update_info: buf,
+        after_update=lambda buf, sample_info, update_info, valid: buf,
         stats=lambda buf: {"replay_size": buf.size},
     )
