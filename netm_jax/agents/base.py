@@ -22,7 +22,10 @@ class ActionScale:
     half: jax.Array
 
     @classmethod
-    def from_box(cls, low, high):
+    def from_box(cls, low, high, size: int | None = None):
+        """The box [low, high]; with ``low``/``high`` None, the unit box [-1, 1]^size."""
+        low = -jnp.ones(size) if low is None else low
+        high = jnp.ones(size) if high is None else high
         low, high = jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32)
         return cls(centre=(low + high) / 2, half=(high - low) / 2)
 

@@ -50,8 +50,6 @@ def init(key, obs_size: int, action_size: int, config: AgentConfig, action_low=N
     actor_params = actor.init(k_a, obs)
     critic_params = critic.init(k_c, obs, act)
     opt_a, opt_c = _optimisers(config)
-    low = -jnp.ones(action_size) if action_low is None else action_low
-    high = jnp.ones(action_size) if action_high is None else action_high
     return DDPGState(
         actor_params=actor_params,
         critic_params=critic_params,
@@ -59,7 +57,7 @@ def init(key, obs_size: int, action_size: int, config: AgentConfig, action_low=N
         target_critic_params=critic_params,
         actor_opt=opt_a.init(actor_params),
         critic_opt=opt_c.init(critic_params),
-        scale=ActionScale.from_box(low, high),
+        scale=ActionScale.from_box(action_low, action_high, action_size),
         steps=jnp.zeros((), jnp.int32),
         config=config,
     )

@@ -57,8 +57,6 @@ def init(key, obs_size: int, action_size: int, config: AgentConfig, action_low=N
     critic_params = jax.vmap(lambda k: critic.init(k, obs, act_))(jax.random.split(k_c, 2))
     log_alpha = jnp.log(jnp.asarray(config.init_alpha, jnp.float32))
     opt_a, opt_c, opt_t = _optimisers(config)
-    low = -jnp.ones(action_size) if action_low is None else action_low
-    high = jnp.ones(action_size) if action_high is None else action_high
     return SACState(
         actor_params=actor_params,
         critic_params=critic_params,
@@ -67,7 +65,7 @@ def init(key, obs_size: int, action_size: int, config: AgentConfig, action_low=N
         actor_opt=opt_a.init(actor_params),
         critic_opt=opt_c.init(critic_params),
         alpha_opt=opt_t.init(log_alpha),
-        scale=ActionScale.from_box(low, high),
+        scale=ActionScale.from_box(action_low, action_high, action_size),
         steps=jnp.zeros((), jnp.int32),
         key=k_u,
         config=config,

@@ -1,0 +1,130 @@
+"""Training throughput: environment steps per second of our jitted SAC loop, beside brax's SAC.
+
+    python benchmarks/train_throughput.py --out $OUT/train_throughput.json            # GPU
+    python benchmarks/train_throughput.py --agents 1 2 --regime-envs 16 --episodes 1 --no-brax   # CPU smoke
+
+Ours: ``make_chunk`` of SAC with uniform replay, timed over ``--episodes`` episodes after a first
+(compiling) call, for 1, 8 and 48 vmapped agents in the paper's protocol (one env per agent, one
+update per step) and for the ``num_envs`` regime (one agent, ``--regime-envs`` envs, one update
+per step). Brax: ``brax.training.agents.sac.train`` on the same environment with matched
+settings (256x256 networks, batch 64, one update per step, same num_envs, same replay size),
+its steps/s read from its own ``training/sps`` after the compiling epoch. Same process, same
+device. Prints a Markdown table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import platform
+import time
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from netm_jax import envs  # noqa: E402
+from netm_jax.agents.config import AgentConfig  # noqa: E402
+from netm_jax.replay import ReplayConfig  # noqa: E402
+from netm_jax.runner import seed_keys  # noqa: E402
+from netm_jax.train import make_chunk  # noqa: E402
+from netm_jax.train_config import TrainConfig  # noqa: E402
+
+CAPACITY = 100_000
+
+
+def ours(agents: int, num_envs: int, dynamics: str, episodes: int):
+    cfg = TrainConfig(
+        env=envs.make_config("static", "osr", "mjx", dynamics=dynamics),
+        agent=AgentConfig(algo="sac"),
+        replay=ReplayConfig(capacity=CAPACITY),
+        seeds=agents,
+        num_envs=num_envs,
+        episodes=episodes,
+        warmup_steps=0,
+    )
+    init, run = make_chunk(cfg)
+    ts = jax.jit(jax.vmap(init))(seed_keys(cfg))
+    chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
+    t0 = time.perf_counter()
+    ts, m = chunk(ts, episodes)
+    jax.block_until_ready(m)
+    compile_and_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ts, m = chunk(ts, episodes)
+    jax.block_until_ready(m)
+    dt = time.perf_counter() - t0
+    steps = agents * num_envs * 100 * episodes
+    return {"env_steps_per_s": steps / dt, "run_s": dt, "compile_and_first_s": compile_and_first, "ms_per_sequential_step": 1000 * dt / (100 * episodes)}
+
+
+def brax_sac(num_envs: int, dynamics: str, episodes: int):
+    from brax.training.agents.sac import networks as sac_networks
+    from brax.training.agents.sac import train as sac
+
+    env = envs.make("static", "osr", "mjx", dynamics=dynamics)
+    sps = []
+    steps = 3 * num_envs * 100 * episodes
+    t0 = time.perf_counter()
+    sac.train(
+        environment=env,
+        num_timesteps=steps,
+        episode_length=100,
+        num_envs=num_envs,
+        num_eval_envs=1,
+        learning_rate=1.5e-4,
+        discounting=0.99,
+        batch_size=64,
+        num_evals=4,
+        tau=0.001,
+        min_replay_size=64,
+        max_replay_size=CAPACITY,
+        grad_updates_per_step=1,
+        network_factory=functools.partial(sac_networks.make_sac_networks, hidden_layer_sizes=(256, 256)),
+        progress_fn=lambda step, metrics: sps.append(float(metrics.get("training/sps", np.nan))),
+    )
+    wall = time.perf_counter() - t0
+    measured = [s for s in sps if np.isfinite(s)][1:]  # the first training epoch includes compilation
+    return {"env_steps_per_s": float(np.median(measured)) if measured else float("nan"), "wall_s_incl_compile": wall, "sps_by_epoch": sps}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--agents", type=int, nargs="+", default=[1, 8, 48])
+    p.add_argument("--regime-envs", type=int, default=256)
+    p.add_argument("--episodes", type=int, default=2, help="episodes per timed call")
+    p.add_argument("--dynamics", default="kinematic")
+    p.add_argument("--no-brax", action="store_true")
+    p.add_argument("--out", default="benchmarks/results/train_throughput.json")
+    args = p.parse_args(argv)
+    device = jax.devices()[0]
+    meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
+            "python": platform.python_version(), "dynamics": args.dynamics, "replay_capacity": CAPACITY}  # fmt: skip
+    rows = []
+    for a in args.agents:
+        rows.append({"impl": "netm-jax", "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes)})
+        print(rows[-1], flush=True)
+    rows.append({"impl": "netm-jax", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes)})
+    print(rows[-1], flush=True)
+    if not args.no_brax:
+        for n in (1, args.regime_envs):
+            rows.append({"impl": "brax sac", "regime": "paper protocol" if n == 1 else "num_envs", "agents": 1, "num_envs": n, **brax_sac(n, args.dynamics, args.episodes)})
+            print(rows[-1], flush=True)
+    print(f"\nSAC training throughput on {meta['device']}, {args.dynamics} dynamics, jax {meta['jax']}\n")
+    print("| implementation | regime | agents | envs per agent | env steps/s | ms per sequential step |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        ms = f"{r['ms_per_sequential_step']:.2f}" if "ms_per_sequential_step" in r else "-"
+        print(f"| {r['impl']} | {r['regime']} | {r['agents']} | {r['num_envs']} | {r['env_steps_per_s']:,.0f} | {ms} |")
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump({"meta": meta, "rows": rows}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
