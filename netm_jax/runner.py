@@ -161,6 +161,9 @@ def train(
                 return True
         return False
 
+    if config.replay.name == "netm":
+        # Until the GAIL pipeline fills M_e, its pool is empty and masked out of the sampler.
+        print("netm: the expert pool M_e is empty (nothing has filled it); sampling from the success and failure pools only, as NTM", file=sys.stderr)
     run = _run_mjx if config.env.backend == "mjx" else _run_cpu
     try:
         ts = run(config, on_chunk)

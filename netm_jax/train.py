@@ -51,7 +51,8 @@ class Learner(NamedTuple):
 def make_learner(config: TrainConfig, obs_size: int) -> Learner:
     cfg_env, n_envs = config.env, config.num_envs
     agent = agents.get(config.agent.algo)
-    mech = replay.make(config.replay)
+    total_samples = config.episodes * cfg_env.episode_length * config.updates_per_step
+    mech = replay.make(config.replay, n_envs, cfg_env.episode_length, total_samples)
     low, high = jnp.asarray(cfg_env.action_low), jnp.asarray(cfg_env.action_high)
     length = cfg_env.episode_length
 

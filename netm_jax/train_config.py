@@ -53,7 +53,7 @@ class TrainConfig:
 
         obs = np.zeros(self.env.observation_size, np.float32)
         example = (obs, np.zeros(3, np.float32), np.float32(0), obs, np.float32(0))
-        return self.seeds * nbytes(self.replay.capacity, example)
+        return self.seeds * nbytes(self.replay.n_transitions(self.num_envs, self.env.episode_length), example)
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)

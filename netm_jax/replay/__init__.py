@@ -1,15 +1,21 @@
-"""Replay mechanisms, selectable by name. Each is a :class:`ReplayMechanism` of pure functions."""
+"""Replay mechanisms, selectable by name. Each is a :class:`ReplayMechanism` of pure functions.
+
+- ``uniform``: one ring buffer (the paper's "original DRL").
+- ``per``: proportional prioritised replay over a sum-tree.
+- ``ntm``: episode cache routed to success / failure pools, sampled by a learned pool weight.
+- ``netm``: NTM plus the expert pool M_e (filled by the GAIL pipeline; until then it is empty
+  and NETM samples as NTM, which the runner says in its log).
+"""
 
 from __future__ import annotations
 
 import dataclasses
 
 from netm_jax import validation
-from netm_jax.replay import uniform
+from netm_jax.replay import ntm, per, uniform
 from netm_jax.replay.base import EpisodeEnd, ReplayMechanism
 
-# PER, NTM and NETM arrive with their own issue; the names are reserved so configs can say them.
-REPLAYS = ("uniform",)
+REPLAYS = ("uniform", "per", "ntm", "netm")
 
 __all__ = ["ReplayConfig", "make", "REPLAYS", "EpisodeEnd", "ReplayMechanism"]
 
@@ -17,12 +23,39 @@ __all__ = ["ReplayConfig", "make", "REPLAYS", "EpisodeEnd", "ReplayMechanism"]
 @dataclasses.dataclass(frozen=True)
 class ReplayConfig:
     name: str = "uniform"
-    capacity: int = 1_000_000  # Table 1
+    capacity: int = 1_000_000  # Table 1: the buffer (uniform, PER) or each of the success/failure pools
+    expert_capacity: int = 10_000  # Table 1: M_e
+    alpha_per: float = 0.6  # PER priority exponent; the paper sweeps it
+    beta: float = 0.4  # PER importance exponent at the start, annealed linearly to 1
+    per_eps: float = 1e-6  # PER: priority = |TD error| + per_eps
+    weight_lr: float = 1e-3  # NTM/NETM pool-weight network (ours)
+    weight_hidden: int = 16
+    baseline_decay: float = 0.9  # running baseline of the episode return (REINFORCE)
 
     def __post_init__(self):
         validation.choice("replay", self.name, REPLAYS)
         validation.number("replay.capacity", self.capacity, 1, None, integer=True)
+        validation.number("replay.expert_capacity", self.expert_capacity, 1, None, integer=True)
+        validation.number("replay.alpha_per", self.alpha_per, 0.0, 1.0)
+        validation.number("replay.beta", self.beta, 0.0, 1.0)
+        validation.number("replay.per_eps", self.per_eps, 0.0, None, lo_open=True)
+        validation.number("replay.weight_lr", self.weight_lr, 0.0, None, lo_open=True)
+        validation.number("replay.weight_hidden", self.weight_hidden, 1, 4096, integer=True)
+        validation.number("replay.baseline_decay", self.baseline_decay, 0.0, 1.0, hi_open=True)
+
+    def n_transitions(self, num_envs: int = 1, episode_length: int = 100) -> int:
+        """Transitions of memory the mechanism allocates (for the up-front memory check)."""
+        if self.name in ("uniform", "per"):
+            return self.capacity
+        cache = num_envs * episode_length
+        return 2 * self.capacity + cache + (self.expert_capacity if self.name == "netm" else 0)
 
 
-def make(cfg: ReplayConfig) -> ReplayMechanism:
-    return uniform.make(cfg.capacity)
+def make(cfg: ReplayConfig, num_envs: int = 1, episode_length: int = 100, total_samples: int = 1) -> ReplayMechanism:
+    if cfg.name == "uniform":
+        return uniform.make(cfg.capacity)
+    if cfg.name == "per":
+        return per.make(cfg.capacity, cfg.alpha_per, cfg.beta, cfg.per_eps, total_samples)
+    mech, _ = ntm.make(cfg.capacity, num_envs, episode_length, cfg.name == "netm", cfg.expert_capacity,
+                       cfg.weight_lr, cfg.weight_hidden, cfg.baseline_decay)  # fmt: skip
+    return mech

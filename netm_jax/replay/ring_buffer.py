@@ -56,3 +56,19 @@ def gather(buf: RingBuffer, idx):
 def nbytes(capacity: int, example: Any) -> int:
     """Bytes the buffer's data will take, computed before allocating it."""
     return int(sum(capacity * jnp.asarray(x).size * jnp.asarray(x).dtype.itemsize for x in jax.tree.leaves(example)))
+
+
+def add_masked(buf: RingBuffer, items: Any, mask) -> RingBuffer:
+    """Add only the items where ``mask`` is True, in order, with fixed shapes.
+
+    Item k goes to (insert + rank_k) % capacity, rank_k = its position among the kept items;
+    dropped items are scattered out of bounds (``mode="drop"``). Used to route whole episodes to
+    the success or failure pool and to append filtered expert episodes.
+    """
+    cap = buf.capacity
+    mask = jnp.asarray(mask, bool)
+    rank = jnp.cumsum(mask) - 1
+    count = jnp.sum(mask).astype(jnp.int32)
+    idx = jnp.where(mask, (buf.insert + rank) % cap, cap)
+    data = jax.tree.map(lambda d, x: d.at[idx].set(x, mode="drop"), buf.data, items)
+    return RingBuffer(data=data, insert=(buf.insert + count) % cap, size=jnp.minimum(buf.size + count, cap))
