@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
@@ -143,7 +144,7 @@ def main(argv=None):
             s_ms, u_ms = component_times(name, algo, args.fill, args.steps)
             tot = total_time(name, algo, args.episodes)
             rows.append({"replay": name, "algo": algo, "sampling_ms": s_ms, "update_ms": u_ms, "total_ms": tot})
-            print(rows[-1], flush=True)
+            print(rows[-1], file=sys.stderr, flush=True)
     label = {"netm": "NETM", "uniform": "", "per": "PER"}
     print(f"\nPer-step time on {meta['device']} ({meta['platform']}); the paper's Table 3 (A100, its own setup) beside\n")
     print("| method | total (ms) | sampling (ms) | update (ms) | paper total | paper sampling | paper update |")

@@ -19,6 +19,7 @@ import functools
 import json
 import os
 import platform
+import sys
 import time
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
@@ -108,13 +109,13 @@ def main(argv=None):
     rows = []
     for a in args.agents:
         rows.append({"impl": "netm-jax", "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes)})
-        print(rows[-1], flush=True)
+        print(rows[-1], file=sys.stderr, flush=True)
     rows.append({"impl": "netm-jax", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes)})
     print(rows[-1], flush=True)
     if not args.no_brax:
         for n in (1, args.regime_envs):
             rows.append({"impl": "brax sac", "regime": "paper protocol" if n == 1 else "num_envs", "agents": 1, "num_envs": n, **brax_sac(n, args.dynamics, args.episodes)})
-            print(rows[-1], flush=True)
+            print(rows[-1], file=sys.stderr, flush=True)
     print(f"\nSAC training throughput on {meta['device']}, {args.dynamics} dynamics, jax {meta['jax']}\n")
     print("| implementation | regime | agents | envs per agent | env steps/s | ms per sequential step |")
     print("|---|---|---|---|---|---|")
