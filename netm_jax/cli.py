@@ -91,6 +91,7 @@ def _train_config(args):
         "batch_size": args.batch_size,
         "warmup_steps": args.warmup_steps,
         "chunk_episodes": args.chunk_episodes,
+        "checkpoint_every": args.checkpoint_every,
         "agent": {"algo": args.algo},
         "replay": {"name": args.replay, "capacity": args.capacity},
         "env": {
@@ -114,10 +115,13 @@ def _train_config(args):
 def cmd_train(args) -> int:
     from netm_jax import runner
 
-    if args.resume:
-        raise _usage("--resume needs checkpoints, which are not implemented yet (issue 8); nothing was changed")
-    config = _train_config(args)
-    summary = runner.train(config, args.out, overwrite=args.overwrite, progress=not args.quiet, stop_accuracy=args.stop_accuracy)
+    if args.resume and args.overwrite:
+        raise _usage("--resume and --overwrite exclude each other")
+    config = None if args.resume else _train_config(args)
+    summary = runner.train(
+        config, args.out, overwrite=args.overwrite, progress=not args.quiet, stop_accuracy=args.stop_accuracy, resume=args.resume,
+        stop_after=args.stop_after,
+    )
     f = summary["final_100"]
     print(
         f"{args.out}: {summary['episodes']} episodes x {summary['seeds']} seeds in {summary['wall_s']:.1f} s on {summary['device']}; "
@@ -193,8 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk-episodes", type=_positive_int, help="episodes per jitted chunk between progress lines")
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="any config field, e.g. env.ik_iterations=3")
     p.add_argument("--stop-accuracy", type=float, help="stop when the last-100-episode mean accuracy reaches this")
+    p.add_argument("--stop-after", type=_positive_int, help="checkpoint and stop after this many episodes (continue with --resume)")
     p.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out (needs checkpoints; not yet)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint (its saved config)")
+    p.add_argument("--checkpoint-every", type=_positive_int, help="episodes between checkpoints (default 100)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_train)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import pathlib
 import shutil
+import signal
 import sys
 import time
 from typing import Callable, Optional
@@ -23,14 +24,14 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from netm_jax import config_io, envs
+from netm_jax import checkpoint, config_io, envs
 from netm_jax.agents.base import Transition
-from netm_jax.logger import RunLogger
+from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.train import EPISODE_METRICS, make_chunk, make_learner
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
-RUN_MARKERS = ("config.json", "metrics.jsonl")
+RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints")
 
 
 def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
@@ -40,9 +41,10 @@ def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
     if run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS):
         if not overwrite:
             raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
-        for m in RUN_MARKERS + ("agent.msgpack", "summary.json"):
+        for m in ("config.json", "metrics.jsonl", "agent.msgpack", "summary.json"):
             (run_dir / m).unlink(missing_ok=True)
-        shutil.rmtree(run_dir / "tensorboard", ignore_errors=True)
+        for d in ("tensorboard", "checkpoints"):
+            shutil.rmtree(run_dir / d, ignore_errors=True)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         probe = run_dir / ".write-test"
@@ -58,29 +60,38 @@ def seed_keys(config: TrainConfig):
 
 
 class Progress:
+    """One line per chunk. Steps/s is over the latest chunk, so the first line (which includes
+    compilation) is the only slow one."""
+
     def __init__(self, total: int, stream=sys.stderr, enabled: bool = True):
         self.total, self.stream, self.enabled = total, stream, enabled
-        self.t0 = time.perf_counter()
+        self.last_t, self.last_steps = time.perf_counter(), 0
 
     def update(self, done: int, env_steps: int, metrics: dict):
+        now = time.perf_counter()
+        rate = (env_steps - self.last_steps) / max(now - self.last_t, 1e-9)
+        self.last_t, self.last_steps = now, env_steps
         if not self.enabled:
             return
-        dt = time.perf_counter() - self.t0
         last = {k: float(np.mean(np.asarray(v)[:, -1])) for k, v in metrics.items()}
         width = 24
         filled = int(width * done / self.total)
         self.stream.write(
-            f"[{'#' * filled}{'.' * (width - filled)}] episode {done}/{self.total} | {env_steps / max(dt, 1e-9):,.0f} steps/s | "
+            f"[{'#' * filled}{'.' * (width - filled)}] episode {done}/{self.total} | {rate:,.0f} steps/s | "
             f"acc {100 * last['accuracy']:.1f}% | safe {100 * last['safe_rate']:.1f}% | reward {last['reward']:.0f}\n"
         )
         self.stream.flush()
 
 
-def _run_mjx(config: TrainConfig, on_chunk: Callable):
-    init, run = make_chunk(config)
-    ts = jax.jit(jax.vmap(init))(seed_keys(config))
+def initial_state(config: TrainConfig):
+    """The seeds' fresh training state (also the template a checkpoint restores into)."""
+    env = envs.from_config(config.env)
+    return jax.jit(jax.vmap(make_learner(config, env.observation_size).init))(seed_keys(config))
+
+
+def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int):
+    _, run = make_chunk(config)
     chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
-    done = 0
     while done < config.episodes:
         n = min(config.chunk_episodes, config.episodes - done)
         ts, metrics = chunk(ts, n)
@@ -90,13 +101,12 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable):
     return ts
 
 
-def _run_cpu(config: TrainConfig, on_chunk: Callable):
+def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int):
     env = envs.from_config(config.env)
     learner = make_learner(config, env.observation_size)
     # The training state is donated: without it every call would copy the whole replay buffer.
     v = lambda f: jax.jit(jax.vmap(f), donate_argnums=0)  # noqa: E731
     episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
-    init = jax.jit(jax.vmap(learner.init))
 
     @jax.jit
     @jax.vmap
@@ -104,9 +114,8 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable):
         k_act, k_learn = jax.random.split(key)  # the same split as the MJX loop's step
         return learner.act(ts, obs, k_act), k_learn
 
-    ts = init(seed_keys(config))
     seeds, length = config.seeds, config.env.episode_length
-    done, pending = 0, []
+    pending = []
     while done < config.episodes:
         ts, reset_keys, step_keys = episode_keys(ts)
         states = [env.reset(reset_keys[s, 0]) for s in range(seeds)]
@@ -139,45 +148,80 @@ def train(
     overwrite: bool = False,
     progress: bool = True,
     stop_accuracy: Optional[float] = None,
+    resume: bool = False,
+    stop_after: Optional[int] = None,
 ) -> dict:
-    """Train ``config.seeds`` agents side by side and write the run folder. Returns the summary."""
-    run_dir = prepare_run_dir(out, overwrite)
-    (run_dir / "config.json").write_text(json.dumps(config_io.to_dict(config), indent=2))
+    """Train ``config.seeds`` agents side by side and write the run folder. Returns the summary.
+
+    With ``resume`` the run in ``out`` continues from its latest complete checkpoint, under the
+    config saved there (``config`` is then ignored). Ctrl-C, or reaching ``stop_after``
+    episodes (for runs split across sessions), stops at the next chunk boundary with a
+    checkpoint; ``--resume`` then continues it.
+    """
+    if resume:
+        run_dir = pathlib.Path(out)
+        if not (run_dir / "config.json").is_file():
+            raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
+        config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
+        mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+        done, ts = checkpoint.restore_latest(mngr, initial_state(config))
+        checkpoint.truncate_metrics(run_dir, done)
+        print(f"resuming {out} from episode {done}", file=sys.stderr)
+    else:
+        run_dir = prepare_run_dir(out, overwrite)
+        (run_dir / "config.json").write_text(json.dumps(config_io.to_dict(config), indent=2))
+        mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+        done, ts = 0, initial_state(config)
     log = RunLogger(run_dir, config.seeds)
     bar = Progress(config.episodes, enabled=progress)
-    history: list[dict] = []
+    bar.last_steps = done * config.env.episode_length * config.num_envs * config.seeds
     steps_per_episode = config.env.episode_length * config.num_envs
+    state = {"last_ckpt": done, "interrupted": False, "ts": ts}
     t0 = time.perf_counter()
 
     def on_chunk(done, n, ts, metrics):
         metrics = {k: np.asarray(v) for k, v in metrics.items()}
         log.write(done - n, metrics)
-        history.append(metrics)
+        state["ts"] = ts
         bar.update(done, done * steps_per_episode * config.seeds, metrics)
+        stop = state["interrupted"] or (stop_after is not None and done >= stop_after)
         if stop_accuracy is not None:
-            recent = np.concatenate([h["accuracy"] for h in history], axis=1)[:, -100:]
+            recent = read_metrics(run_dir)["accuracy"][:, :done][:, -100:]
             if recent.mean() >= stop_accuracy:
                 print(f"stopping early: mean accuracy over the last {recent.shape[1]} episodes reached {recent.mean():.3f}", file=sys.stderr)
-                return True
-        return False
+                stop = True
+        if stop or done - state["last_ckpt"] >= config.checkpoint_every or done == config.episodes:
+            checkpoint.save(mngr, done, ts)
+            state["last_ckpt"] = done
+        return stop
+
+    def interrupt(signum, frame):
+        if state["interrupted"]:
+            raise KeyboardInterrupt
+        state["interrupted"] = True
+        print("interrupted: finishing this chunk, then writing a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
 
     if config.replay.name == "netm":
         # Until the GAIL pipeline fills M_e, its pool is empty and masked out of the sampler.
         print("netm: the expert pool M_e is empty (nothing has filled it); sampling from the success and failure pools only, as NTM", file=sys.stderr)
+    previous = signal.signal(signal.SIGINT, interrupt)
     run = _run_mjx if config.env.backend == "mjx" else _run_cpu
     try:
-        ts = run(config, on_chunk)
+        if done < config.episodes:
+            run(config, on_chunk, ts, done)
     finally:
+        signal.signal(signal.SIGINT, previous)
         log.close()
     wall = time.perf_counter() - t0
-    (run_dir / "agent.msgpack").write_bytes(serialization.to_bytes(jax.device_get(ts.agent)))
-    all_m = {k: np.concatenate([h[k] for h in history], axis=1) for k in history[0]}
+    (run_dir / "agent.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state["ts"].agent)))
+    all_m = read_metrics(run_dir)
     tail = slice(-min(100, all_m["accuracy"].shape[1]), None)
     summary = {
         "episodes": int(all_m["accuracy"].shape[1]),
         "seeds": config.seeds,
         "wall_s": wall,
         "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
+        "interrupted": state["interrupted"],
         "final_100": {
             k: {"mean": float(all_m[k][:, tail].mean()), "std_over_seeds": float(all_m[k][:, tail].mean(axis=1).std())}
             for k in ("reward", "accuracy", "safe_rate", "success")

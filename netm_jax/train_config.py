@@ -27,6 +27,8 @@ class TrainConfig:
     batch_size: int = 64
     warmup_steps: int = 1000  # random actions and no updates before this many env steps
     chunk_episodes: int = 10  # episodes per jitted chunk; the host loop runs between chunks
+    checkpoint_every: int = 100  # episodes between checkpoints (taken at the next chunk boundary)
+    keep_checkpoints: int = 3
     memory_limit_bytes: int = DEFAULT_MEMORY_LIMIT
 
     def __post_init__(self):
@@ -38,6 +40,8 @@ class TrainConfig:
         validation.number("batch_size", self.batch_size, 1, self.replay.capacity, integer=True)
         validation.number("warmup_steps", self.warmup_steps, 0, None, integer=True)
         validation.number("chunk_episodes", self.chunk_episodes, 1, None, integer=True)
+        validation.number("checkpoint_every", self.checkpoint_every, 1, None, integer=True)
+        validation.number("keep_checkpoints", self.keep_checkpoints, 1, 1000, integer=True)
         if self.env.backend == "cpu" and self.num_envs != 1:
             raise validation.ConfigError(f"num_envs={self.num_envs}: the cpu backend runs one environment per agent (use backend 'mjx')")
         need = self.replay_bytes()

@@ -1,0 +1,59 @@
+"""Checkpoints of the whole training state with orbax-checkpoint.
+
+The training state (agents, optimisers, targets, every replay structure, RNG keys, counters) is
+one pytree, so a checkpoint is that pytree under ``RUN_DIR/checkpoints/<episode>``. Orbax writes
+into a temporary folder and renames it when complete, so a process killed mid-write leaves the
+previous checkpoint as the latest complete one. The metric history is the run's
+``metrics.jsonl``; on resume the rows after the checkpoint's episode are dropped, so metrics and
+state always agree.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import jax
+import orbax.checkpoint as ocp
+
+from netm_jax.validation import ConfigError
+
+
+def manager(run_dir: pathlib.Path, keep: int) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False, create=True)
+    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options)
+
+
+def save(mngr: ocp.CheckpointManager, episode: int, state) -> None:
+    mngr.save(episode, args=ocp.args.StandardSave(state), force=True)
+    mngr.wait_until_finished()
+
+
+def restore_latest(mngr: ocp.CheckpointManager, template):
+    """(episode, state) of the latest complete checkpoint; ``template`` gives shapes and dtypes."""
+    step = mngr.latest_step()
+    if step is None:
+        raise ConfigError(f"no complete checkpoint under {mngr.directory}; nothing to resume")
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    try:
+        state = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception as err:  # noqa: BLE001 - any mismatch becomes one clear line
+        raise ConfigError(f"checkpoint {mngr.directory}/{step} does not match this run's config (shapes or structure differ): {str(err).splitlines()[0][:300]}") from None
+    return step, state
+
+
+def truncate_metrics(run_dir: pathlib.Path, episode: int) -> None:
+    """Keep only metrics.jsonl rows up to ``episode`` (those the checkpoint's state produced)."""
+    path = run_dir / "metrics.jsonl"
+    if not path.exists():
+        return
+    rows = [line for line in path.read_text().splitlines() if line.strip()]
+    keep = []
+    for line in rows:
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            break  # a line cut short by a kill: everything after it is newer than any checkpoint
+        if row["episode"] <= episode:
+            keep.append(line)
+    path.write_text("".join(k + "\n" for k in keep))

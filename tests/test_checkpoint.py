@@ -1,0 +1,52 @@
+"""Checkpoint and resume: 2N episodes straight equal N + resume + N, bitwise on CPU."""
+
+import json
+import pathlib
+
+import pytest
+
+from netm_jax import envs, runner
+from netm_jax.agents.config import AgentConfig
+from netm_jax.replay import ReplayConfig
+from netm_jax.train_config import TrainConfig
+from netm_jax.validation import ConfigError
+
+
+def _cfg(episodes, replay="per"):
+    env = envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2)
+    return TrainConfig(env=env, agent=AgentConfig(hidden=(16,)), replay=ReplayConfig(name=replay, capacity=100),
+                       episodes=episodes, seeds=2, batch_size=8, warmup_steps=6, chunk_episodes=1, checkpoint_every=2)  # fmt: skip
+
+
+def _rows(d):
+    return [json.loads(line) for line in (pathlib.Path(d) / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize("replay", ["per", "ntm"])
+def test_straight_equals_stop_and_resume(tmp_path, replay):
+    runner.train(_cfg(4, replay), str(tmp_path / "straight"), progress=False)
+    # The same run stopped after 2 episodes (checkpointed), then resumed.
+    cut = tmp_path / "cut"
+    runner.train(_cfg(4, replay), str(cut), progress=False, stop_after=2)
+    assert len(_rows(cut)) == 4  # 2 episodes x 2 seeds
+    with open(cut / "metrics.jsonl", "a") as f:
+        f.write('{"episode": 3, "seed": 0, "rew')  # a line cut short by a kill is dropped on resume
+    runner.train(None, str(cut), progress=False, resume=True)
+    assert _rows(cut) == _rows(tmp_path / "straight")
+    assert (cut / "agent.msgpack").read_bytes() == (tmp_path / "straight" / "agent.msgpack").read_bytes()
+
+
+def test_resume_refuses_a_mismatched_checkpoint(tmp_path):
+    runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+    saved = json.loads((tmp_path / "r" / "config.json").read_text())
+    saved["replay"]["capacity"] = 50  # other shapes than the checkpoint holds
+    (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(ConfigError, match="does not match this run's config"):
+        runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
+
+
+def test_resume_without_checkpoints(tmp_path):
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "config.json").write_text(json.dumps({"episodes": 3}))
+    with pytest.raises(ConfigError, match="no complete checkpoint"):
+        runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
