@@ -114,10 +114,17 @@ def main(argv=None):
         "steps_per_scan": args.steps,
     }
     rows = []
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+
+    def save():  # after every row, so a run cut short by a time limit keeps what it measured
+        with open(args.out, "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+
     if args.cpu_steps:
         for dyn in ("physics", "kinematic"):
             r = bench_cpu_backend(dyn, args.cpu_steps)
             rows.append({"backend": "cpu", "dynamics": dyn, "batch": 1, **r})
+            save()
             print(f"cpu backend {dyn}: {r['env_steps_per_s']:.1f} env steps/s", file=sys.stderr)
     for batch in args.batches:
         ceiling = bench_ceiling(batch, args.steps, args.repeats)
@@ -126,6 +133,7 @@ def main(argv=None):
             r = bench_env(dyn, batch, args.steps, args.repeats)
             r["ratio_to_ceiling"] = r["env_steps_per_s"] / ceiling["env_steps_per_s"]
             rows.append({"backend": "mjx", "dynamics": dyn, "batch": batch, **r})
+            save()
             print(f"batch {batch} {dyn}: {r['env_steps_per_s']:.0f}/s ratio {r['ratio_to_ceiling']:.2f}", file=sys.stderr)
 
     print(f"\nEnvironment throughput on {meta['device']} ({meta['platform']}), jax {meta['jax']}\n")
@@ -135,9 +143,7 @@ def main(argv=None):
         ratio = f"{r['ratio_to_ceiling']:.2f}" if "ratio_to_ceiling" in r else "-"
         comp = f"{r['compile_s']:.1f}" if "compile_s" in r else "-"
         print(f"| {r['backend']} | {r['dynamics']} | {r['batch']} | {r['env_steps_per_s']:,.0f} | {ratio} | {comp} |")
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    save()
 
 
 if __name__ == "__main__":
