@@ -52,3 +52,21 @@ def test_vmap_and_scan_rollout_equals_cpu_stepping(cpu_env_factory):
             rewards.append(float(s.reward))
         assert np.allclose(traj["reward"][i], rewards, rtol=1e-3, atol=1e-3)
         assert np.isclose(final["accuracy"][i], s.metrics["accuracy"])
+
+
+def test_brax_training_wrappers_drive_the_env():
+    """brax's own wrappers (episode limit, vmap, auto-reset) run the env; auto-reset restores the
+    whole task state (cubes, counters), not only the physics."""
+    from brax.envs import training
+
+    env = envs.make("static", "osr", "mjx", dynamics="kinematic", episode_length=3, success_window=1)
+    wrapped = training.wrap(env, episode_length=3)
+    state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    step = jax.jit(wrapped.step)
+    first_obstacles = np.asarray(state.pipeline_state.task.motion.obstacle_pos)
+    for i in range(3):
+        state = step(state, jnp.full((2, 3), 0.05))
+    assert np.asarray(state.done).tolist() == [1.0, 1.0]
+    # After the third step the auto-reset put both envs back to their first state.
+    assert np.array_equal(np.asarray(state.pipeline_state.task.step), [0, 0])
+    assert np.allclose(np.asarray(state.pipeline_state.task.motion.obstacle_pos), first_obstacles)

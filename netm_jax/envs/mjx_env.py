@@ -60,6 +60,8 @@ class PandaMjxEnv(Env):
         return State(PandaState(d, t), obs, zero, zero, task.zero_metrics(), info)
 
     def step(self, state: State, action: jax.Array) -> State:
+        # ``info`` keeps keys other code put there (brax's wrappers keep their episode counters
+        # and first states in it); ours are overwritten each step.
         cfg, c = self.cfg, self.consts
         d, t = state.pipeline_state.data, state.pipeline_state.task
         action, invalid = task.clean_action(cfg, action)
@@ -78,7 +80,7 @@ class PandaMjxEnv(Env):
         d = mjx.kinematics(self.mx, d)
         ee, _, cx, cm = self._frames(d)
         t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
-        return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+        return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics=metrics, info={**state.info, **info})
 
     # -- backend pieces ----------------------------------------------------------------------
     def kinematics(self, d: mjx.Data, q):
