@@ -36,7 +36,7 @@ import jax.numpy as jnp  # noqa: E402
 from netm_jax import agents, envs, replay  # noqa: E402
 from netm_jax.agents.base import Transition  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
-from netm_jax.replay import ReplayConfig, pools, ring_buffer  # noqa: E402
+from netm_jax.replay import ReplayConfig, ring_buffer  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
 from netm_jax.train import make_chunk  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402

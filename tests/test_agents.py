@@ -9,7 +9,7 @@ from netm_jax import agents
 from netm_jax.agents import ddpg, sac
 from netm_jax.agents.base import Transition, soft_update
 from netm_jax.agents.config import AgentConfig
-from netm_jax.agents.networks import Critic, DeterministicActor, GaussianActor
+from netm_jax.agents.networks import GaussianActor
 from netm_jax.validation import ConfigError
 
 OBS, ACT, B = 4, 3, 5
