@@ -117,10 +117,14 @@ def cmd_train(args) -> int:
     if args.resume and args.overwrite:
         raise _usage("--resume and --overwrite exclude each other")
     config = None if args.resume else _train_config(args)
-    summary = runner.train(
-        config, args.out, overwrite=args.overwrite, progress=not args.quiet, stop_accuracy=args.stop_accuracy, resume=args.resume,
-        stop_after=args.stop_after,
-    )
+    try:
+        summary = runner.train(
+            config, args.out, overwrite=args.overwrite, progress=not args.quiet, stop_accuracy=args.stop_accuracy,
+            resume=args.resume, stop_after=args.stop_after,
+        )  # fmt: skip
+    except runner.NonFiniteError as err:
+        print(f"netm-jax train: stopped: {err} ({args.out}/diagnostic.json)", file=sys.stderr)
+        return 1
     f = summary["final_100"]
     print(
         f"{args.out}: {summary['episodes']} episodes x {summary['seeds']} seeds in {summary['wall_s']:.1f} s on {summary['device']}; "

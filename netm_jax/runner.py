@@ -27,11 +27,22 @@ from flax import serialization
 from netm_jax import checkpoint, config_io, envs
 from netm_jax.agents.base import Transition
 from netm_jax.logger import RunLogger, read_metrics
-from netm_jax.train import EPISODE_METRICS, make_chunk, make_learner
+from netm_jax.train import EPISODE_METRICS, NONFINITE, make_chunk, make_learner
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
 RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints")
+
+
+class NonFiniteError(RuntimeError):
+    """Training met a NaN/inf; ``diagnostic`` says which seed, episode and quantity."""
+
+    def __init__(self, diagnostic: dict):
+        self.diagnostic = diagnostic
+        super().__init__(
+            f"non-finite {diagnostic['quantity']} in seed {diagnostic['seed']} at episode {diagnostic['episode']}; "
+            f"last good checkpoint: episode {diagnostic['last_checkpoint_episode']}"
+        )
 
 
 def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
@@ -86,7 +97,8 @@ class Progress:
 def initial_state(config: TrainConfig):
     """The seeds' fresh training state (also the template a checkpoint restores into)."""
     env = envs.from_config(config.env)
-    return jax.jit(jax.vmap(make_learner(config, env.observation_size).init))(seed_keys(config))
+    init = make_learner(config, env.observation_size).init
+    return jax.jit(jax.vmap(init))(seed_keys(config), jnp.arange(config.seeds))
 
 
 def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int):
@@ -123,7 +135,9 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int):
         for t in range(length):
             obs = jnp.stack([s.obs for s in states])[:, None]
             action, k_learn = act(ts, obs, step_keys[:, t])
-            action_np = np.asarray(action, np.float64)
+            # A non-finite action (the agent has gone NaN) steps as zero here, as the MJX env does;
+            # the numerical guard reports it at the chunk boundary and stops the run.
+            action_np = np.nan_to_num(np.asarray(action, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
             states = [env.step(s, action_np[i, 0]) for i, s in enumerate(states)]
             nxt = jnp.stack([s.obs for s in states])[:, None]
             reward = jnp.stack([s.reward for s in states])[:, None]
@@ -176,12 +190,26 @@ def train(
     bar = Progress(config.episodes, enabled=progress)
     bar.last_steps = done * config.env.episode_length * config.num_envs * config.seeds
     steps_per_episode = config.env.episode_length * config.num_envs
-    state = {"last_ckpt": done, "interrupted": False, "ts": ts}
+    state = {"last_ckpt": done, "interrupted": False, "ts": ts, "nonfinite": None}
     t0 = time.perf_counter()
 
     def on_chunk(done, n, ts, metrics):
         metrics = {k: np.asarray(v) for k, v in metrics.items()}
         log.write(done - n, metrics)
+        bad = np.stack([metrics[k] for k in NONFINITE]) > 0  # (quantity, seed, episode)
+        if bad.any():
+            # Keep the last good checkpoint and the state before this chunk; say where it broke.
+            first = min(zip(*np.nonzero(bad)), key=lambda t: (t[2], t[1], t[0]))  # earliest episode first
+            q, seed, ep = int(first[0]), int(first[1]), int(first[2])
+            diag = {"seed": seed, "episode": done - n + ep + 1, "quantity": NONFINITE[q].removeprefix("nonfinite_"),
+                    "all": {k: [[int(si), done - n + int(e) + 1] for si, e in np.argwhere(metrics[k] > 0)]
+                            for k in NONFINITE if (metrics[k] > 0).any()},
+                    "last_checkpoint_episode": state["last_ckpt"]}  # fmt: skip
+            (run_dir / "diagnostic.json").write_text(json.dumps(diag, indent=2))
+            state["nonfinite"] = diag
+            print(f"non-finite {diag['quantity']} in seed {seed} at episode {diag['episode']}; stopped, "
+                  f"last good checkpoint: episode {state['last_ckpt']} (see diagnostic.json)", file=sys.stderr)  # fmt: skip
+            return True
         state["ts"] = ts
         bar.update(done, done * steps_per_episode * config.seeds, metrics)
         stop = state["interrupted"] or (stop_after is not None and done >= stop_after)
@@ -213,6 +241,8 @@ def train(
         signal.signal(signal.SIGINT, previous)
         log.close()
     wall = time.perf_counter() - t0
+    if state["nonfinite"] is not None:
+        raise NonFiniteError(state["nonfinite"])
     (run_dir / "agent.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state["ts"].agent)))
     all_m = read_metrics(run_dir)
     tail = slice(-min(100, all_m["accuracy"].shape[1]), None)

@@ -29,6 +29,8 @@ from netm_jax.replay.base import EpisodeEnd
 from netm_jax.train_config import TrainConfig
 
 EPISODE_METRICS = ("reward", "accuracy", "safe_rate", "success", "critic_loss", "actor_loss", "temperature", "updates")
+# Numerical guard flags (1.0 where the episode saw a non-finite value), checked by the host loop.
+NONFINITE = ("nonfinite_reward", "nonfinite_obs", "nonfinite_loss", "nonfinite_params")
 
 
 @struct.dataclass
@@ -38,6 +40,7 @@ class TrainState:
     key: jax.Array
     env_steps: jax.Array  # int32, per agent, all of its envs counted
     episode: jax.Array  # int32 episodes finished
+    seed_index: jax.Array  # int32 position among the run's seeds (for diagnostics)
 
 
 class Learner(NamedTuple):
@@ -56,13 +59,14 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
     low, high = jnp.asarray(cfg_env.action_low), jnp.asarray(cfg_env.action_high)
     length = cfg_env.episode_length
 
-    def init(key) -> TrainState:
+    def init(key, seed_index=0) -> TrainState:
         k_agent, k_loop = jax.random.split(key)
         agent_state = agent.init(k_agent, obs_size, cfg_env.action_size, config.agent, low, high)
         obs = jnp.zeros(obs_size)
         example = Transition(obs, jnp.zeros(3), jnp.zeros(()), obs, jnp.zeros(()))
         zero = jnp.zeros((), jnp.int32)
-        return TrainState(agent=agent_state, replay=mech.init(example), key=k_loop, env_steps=zero, episode=zero)
+        return TrainState(agent=agent_state, replay=mech.init(example), key=k_loop, env_steps=zero, episode=zero,
+                          seed_index=jnp.asarray(seed_index, jnp.int32))  # fmt: skip
 
     def episode_keys(ts: TrainState):
         key, k_reset, k_steps = jax.random.split(ts.key, 3)
@@ -76,6 +80,14 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
 
     def learn(ts: TrainState, transitions: Transition, key):
         env_steps = ts.env_steps + n_envs
+        if config.debug_nan_seed >= 0:
+            poison = (ts.seed_index == config.debug_nan_seed) & (ts.episode + 1 >= config.debug_nan_episode)
+            transitions = transitions.replace(reward=jnp.where(poison, jnp.nan, transitions.reward))
+        # The guard's flags: one reduction per step, no host sync (the host reads them per chunk).
+        guard = {
+            "nonfinite_reward": ~jnp.all(jnp.isfinite(transitions.reward)),
+            "nonfinite_obs": ~(jnp.all(jnp.isfinite(transitions.obs)) & jnp.all(jnp.isfinite(transitions.next_obs))),
+        }
         # No lax.cond around the updates: under vmap it becomes a select over its whole operand,
         # the replay buffer included (a full copy of up to 1e6 transitions every step). The
         # updates always run and their results are kept only past the warm-up; the waste is the
@@ -83,7 +95,7 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
         do = env_steps >= config.warmup_steps
         z = jnp.zeros(())
         if config.updates_per_step == 0:
-            info = {"critic_loss": z, "actor_loss": z, "temperature": z, "updated": z}
+            info = {"critic_loss": z, "actor_loss": z, "temperature": z, "updated": z, **guard}
             return ts.replace(replay=mech.add_step(ts.replay, transitions), env_steps=env_steps), info
 
         def one(carry, k):
@@ -102,12 +114,14 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
         (agent_state, rep), infos = jax.lax.scan(one, (ts.agent, rep), jax.random.split(key, config.updates_per_step))
         info = jax.tree.map(lambda x: jnp.where(do, jnp.mean(x), 0.0), infos)
         info["updated"] = do.astype(jnp.float32)
+        info.update(guard)
         return ts.replace(agent=agent_state, replay=rep, env_steps=env_steps), info
 
     def end_episode(ts: TrainState, final_metrics, infos):
         n_up = jnp.sum(infos["updated"])
         mean_up = lambda x: jnp.sum(x * infos["updated"]) / jnp.maximum(n_up, 1.0)  # noqa: E731
         actor_loss = mean_up(infos["actor_loss"])
+        critic_loss = mean_up(infos["critic_loss"])
         episode = EpisodeEnd(
             success=final_metrics["success"] > 0.5,
             episode_return=final_metrics["episode_reward"],
@@ -119,15 +133,24 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
             "accuracy": jnp.mean(final_metrics["accuracy"]),
             "safe_rate": jnp.mean(final_metrics["safe_rate"]),
             "success": jnp.mean(final_metrics["success"]),
-            "critic_loss": mean_up(infos["critic_loss"]),
+            "critic_loss": critic_loss,
             "actor_loss": actor_loss,
             "temperature": infos["temperature"][-1],
             "updates": n_up * config.updates_per_step,
+            "nonfinite_reward": jnp.any(infos["nonfinite_reward"]).astype(jnp.float32),
+            "nonfinite_obs": jnp.any(infos["nonfinite_obs"]).astype(jnp.float32),
+            "nonfinite_loss": (~(jnp.isfinite(critic_loss) & jnp.isfinite(actor_loss))).astype(jnp.float32),
+            "nonfinite_params": (~_all_finite(ts.agent)).astype(jnp.float32),
         }
         out.update({k: jnp.asarray(v, jnp.float32) for k, v in mech.stats(ts.replay).items()})
         return ts, out
 
     return Learner(init, episode_keys, act, learn, end_episode)
+
+
+def _all_finite(tree):
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    return jnp.all(jnp.stack(leaves))
 
 
 def make_env(config: TrainConfig):

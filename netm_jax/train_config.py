@@ -30,6 +30,10 @@ class TrainConfig:
     checkpoint_every: int = 100  # episodes between checkpoints (taken at the next chunk boundary)
     keep_checkpoints: int = 3
     memory_limit_bytes: int = DEFAULT_MEMORY_LIMIT
+    # Testing the numerical guard: from episode ``debug_nan_episode`` (1-based) on, seed
+    # ``debug_nan_seed``'s rewards are NaN. -1 (the default) disables it.
+    debug_nan_seed: int = -1
+    debug_nan_episode: int = -1
 
     def __post_init__(self):
         validation.number("episodes", self.episodes, 1, None, integer=True)

@@ -50,3 +50,16 @@ def test_resume_without_checkpoints(tmp_path):
     (tmp_path / "r" / "config.json").write_text(json.dumps({"episodes": 3}))
     with pytest.raises(ConfigError, match="no complete checkpoint"):
         runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
+
+
+def test_nan_in_one_seed_is_caught_and_reported(tmp_path):
+    cfg = _cfg(4).replace(debug_nan_seed=1, debug_nan_episode=3)
+    with pytest.raises(runner.NonFiniteError, match="non-finite reward in seed 1 at episode 3; last good checkpoint: episode 2"):
+        runner.train(cfg, str(tmp_path / "r"), progress=False)
+    diag = json.loads((tmp_path / "r" / "diagnostic.json").read_text())
+    assert (diag["seed"], diag["episode"], diag["quantity"]) == (1, 3, "reward")
+    rows = _rows(tmp_path / "r")
+    seed0 = [r for r in rows if r["seed"] == 0]
+    assert len(seed0) == 3 and all(r["nonfinite_reward"] == 0 and r["nonfinite_loss"] == 0 for r in seed0)
+    assert all(r == r for row in seed0 for r in row.values())  # no NaN anywhere in the healthy seed
+    assert sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
