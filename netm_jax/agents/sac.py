@@ -88,6 +88,12 @@ def _q(critic, params, obs, a):
     return jax.vmap(lambda p: critic.apply(p, obs, a))(params)
 
 
+def temperature_loss(state: SACState, log_alpha, logp):
+    """-mean(log alpha (log pi + H_target)), H_target = -|A| (normalised space); logp held fixed."""
+    target_entropy = -float(state.scale.half.shape[-1])
+    return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+
+
 def act(state: SACState, obs, key, explore: bool | jax.Array = True):
     actor, _ = _nets(state.config, state.scale.half.shape[-1])
     sampled, _ = sample_action(actor, state.actor_params, obs, key)
@@ -110,8 +116,7 @@ def losses(state: SACState, actor_params, critic_params, log_alpha, batch: Trans
     a_pi, logp = sample_action(actor, actor_params, batch.obs, k_pi)
     q_pi = jnp.min(_q(critic, jax.lax.stop_gradient(critic_params), batch.obs, a_pi), axis=0)
     actor_loss = jnp.mean(jax.lax.stop_gradient(alpha) * logp - q_pi)
-    target_entropy = -float(state.scale.half.shape[-1])
-    alpha_loss = -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+    alpha_loss = temperature_loss(state, log_alpha, logp)
     td = y - 0.5 * (q[0] + q[1])
     return critic_loss, actor_loss, alpha_loss, td, logp
 
@@ -138,12 +143,7 @@ def update(state: SACState, batch: Transition, weights=None):
     a_up, actor_opt = opt_a.update(a_grads, state.actor_opt, state.actor_params)
     actor_params = optax.apply_updates(state.actor_params, a_up)
 
-    target_entropy = -float(state.scale.half.shape[-1])
-
-    def alpha_objective(la):
-        return -jnp.mean(la * jax.lax.stop_gradient(logp + target_entropy))
-
-    alpha_loss, t_grad = jax.value_and_grad(alpha_objective)(state.log_alpha)
+    alpha_loss, t_grad = jax.value_and_grad(lambda la: temperature_loss(state, la, logp))(state.log_alpha)
     t_up, alpha_opt = opt_t.update(t_grad, state.alpha_opt, state.log_alpha)
     log_alpha = optax.apply_updates(state.log_alpha, t_up)
 
