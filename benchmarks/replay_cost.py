@@ -133,18 +133,23 @@ def main(argv=None):
     p.add_argument("--fill", type=int, default=100_000)
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--episodes", type=int, default=2, help="episodes timed for the total per step")
+    p.add_argument("--algos", nargs="+", default=["ddpg", "sac"], choices=["ddpg", "sac"])
+    p.add_argument("--replays", nargs="+", default=["netm", "uniform", "per"], choices=["netm", "uniform", "per"])
     p.add_argument("--out", default="benchmarks/results/replay_cost.json")
     args = p.parse_args(argv)
     device = jax.devices()[0]
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform,
             "jax": jax.__version__, "python": platform.python_version(), "fill": args.fill}  # fmt: skip
     rows = []
-    for algo in ("ddpg", "sac"):
-        for name in ("netm", "uniform", "per"):
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    for algo in args.algos:
+        for name in args.replays:
             s_ms, u_ms = component_times(name, algo, args.fill, args.steps)
             tot = total_time(name, algo, args.episodes)
             rows.append({"replay": name, "algo": algo, "sampling_ms": s_ms, "update_ms": u_ms, "total_ms": tot})
             print(rows[-1], file=sys.stderr, flush=True)
+            with open(args.out, "w") as f:  # after every row: a run cut short keeps what it measured
+                json.dump({"meta": meta, "rows": rows}, f, indent=2)
     label = {"netm": "NETM", "uniform": "", "per": "PER"}
     print(f"\nPer-step time on {meta['device']} ({meta['platform']}); the paper's Table 3 (A100, its own setup) beside\n")
     print("| method | total (ms) | sampling (ms) | update (ms) | paper total | paper sampling | paper update |")
@@ -153,9 +158,6 @@ def main(argv=None):
         name = f"{label[r['replay']]}-{r['algo'].upper()}".lstrip("-")
         pt, ps, pu = PAPER[(r["replay"], r["algo"])]
         print(f"| {name} | {r['total_ms']:.3f} | {r['sampling_ms']:.4f} | {r['update_ms']:.3f} | {pt} | {ps} | {pu} |")
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump({"meta": meta, "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

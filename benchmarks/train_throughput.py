@@ -64,7 +64,24 @@ def ours(agents: int, num_envs: int, dynamics: str, episodes: int):
     return {"env_steps_per_s": steps / dt, "run_s": dt, "compile_and_first_s": compile_and_first, "ms_per_sequential_step": 1000 * dt / (100 * episodes)}
 
 
+def _brax_on_new_jax():
+    """brax 0.14.2's SAC calls ``jax.device_put_replicated``, which jax 0.11 removed: give it the
+    documented replacement (stack one copy per device, put them on those devices)."""
+    try:
+        jax.device_put_replicated  # noqa: B018
+    except AttributeError:
+        import jax.numpy as jnp
+
+        def device_put_replicated(x, devices):
+            mesh = jax.sharding.Mesh(np.array(devices), ("devices",))
+            sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("devices"))
+            return jax.tree.map(lambda a: jax.device_put(jnp.stack([a] * len(devices)), sharding), x)
+
+        jax.device_put_replicated = device_put_replicated
+
+
 def brax_sac(num_envs: int, dynamics: str, episodes: int):
+    _brax_on_new_jax()
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac
 
@@ -96,35 +113,40 @@ def brax_sac(num_envs: int, dynamics: str, episodes: int):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--agents", type=int, nargs="+", default=[1, 8, 48])
+    p.add_argument("--agents", type=int, nargs="*", default=[1, 8, 48], help="agent counts in the paper protocol (none: skip)")
     p.add_argument("--regime-envs", type=int, default=256)
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call")
     p.add_argument("--dynamics", default="kinematic")
     p.add_argument("--no-brax", action="store_true")
+    p.add_argument("--no-regime", action="store_true", help="skip the num_envs regime")
     p.add_argument("--out", default="benchmarks/results/train_throughput.json")
     args = p.parse_args(argv)
     device = jax.devices()[0]
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
             "python": platform.python_version(), "dynamics": args.dynamics, "replay_capacity": CAPACITY}  # fmt: skip
     rows = []
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+
+    def record(row):  # written after every row: a run cut short by a time limit keeps what it measured
+        rows.append(row)
+        print(row, file=sys.stderr, flush=True)
+        with open(args.out, "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+
     for a in args.agents:
-        rows.append({"impl": "netm-jax", "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes)})
-        print(rows[-1], file=sys.stderr, flush=True)
-    rows.append({"impl": "netm-jax", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes)})
-    print(rows[-1], flush=True)
+        record({"impl": "netm-jax", "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes)})
     if not args.no_brax:
-        for n in (1, args.regime_envs):
-            rows.append({"impl": "brax sac", "regime": "paper protocol" if n == 1 else "num_envs", "agents": 1, "num_envs": n, **brax_sac(n, args.dynamics, args.episodes)})
-            print(rows[-1], file=sys.stderr, flush=True)
+        record({"impl": "brax sac", "regime": "paper protocol", "agents": 1, "num_envs": 1, **brax_sac(1, args.dynamics, args.episodes)})
+    if not args.no_regime:
+        record({"impl": "netm-jax", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes)})
+    if not args.no_brax and not args.no_regime:
+        record({"impl": "brax sac", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **brax_sac(args.regime_envs, args.dynamics, args.episodes)})
     print(f"\nSAC training throughput on {meta['device']}, {args.dynamics} dynamics, jax {meta['jax']}\n")
     print("| implementation | regime | agents | envs per agent | env steps/s | ms per sequential step |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         ms = f"{r['ms_per_sequential_step']:.2f}" if "ms_per_sequential_step" in r else "-"
         print(f"| {r['impl']} | {r['regime']} | {r['agents']} | {r['num_envs']} | {r['env_steps_per_s']:,.0f} | {ms} |")
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
-        json.dump({"meta": meta, "rows": rows}, f, indent=2)
 
 
 if __name__ == "__main__":

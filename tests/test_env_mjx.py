@@ -55,12 +55,13 @@ def test_vmap_and_scan_rollout_equals_cpu_stepping(cpu_env_factory):
 
 
 def test_brax_training_wrappers_drive_the_env():
-    """brax's own wrappers (episode limit, vmap, auto-reset) run the env; auto-reset restores the
-    whole task state (cubes, counters), not only the physics."""
+    """brax's own wrappers (episode limit, vmap, auto-reset, and the eval wrapper brax's SAC puts
+    outside them, which adds its own metric) run the env; auto-reset restores the whole task state
+    (cubes, counters), not only the physics."""
     from brax.envs import training
 
     env = envs.make("static", "osr", "mjx", dynamics="kinematic", episode_length=3, success_window=1)
-    wrapped = training.wrap(env, episode_length=3)
+    wrapped = training.EvalWrapper(training.wrap(env, episode_length=3))
     state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
     step = jax.jit(wrapped.step)
     first_obstacles = np.asarray(state.pipeline_state.task.motion.obstacle_pos)

@@ -102,7 +102,7 @@ class PandaCpuEnv:
         t, obs, reward, done, metrics, info = self._finish(ps.task, m_new, q, ee, cx, cm, invalid)
         d = self.data
         new = CpuPandaState(d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), t)
-        return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics=metrics, info={**state.info, **info})
+        return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
 
     def kinematics(self, q):
         """End-effector position, orientation and Jacobians at joints ``q`` (MuJoCo C)."""

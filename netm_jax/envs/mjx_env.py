@@ -80,7 +80,7 @@ class PandaMjxEnv(Env):
         d = mjx.kinematics(self.mx, d)
         ee, _, cx, cm = self._frames(d)
         t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
-        return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics=metrics, info={**state.info, **info})
+        return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
 
     # -- backend pieces ----------------------------------------------------------------------
     def kinematics(self, d: mjx.Data, q):
