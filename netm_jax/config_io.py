@@ -15,12 +15,13 @@ from typing import Any
 
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import EnvConfig
+from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.rewards import RewardConfig
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
-_NESTED = {"env": EnvConfig, "agent": AgentConfig, "replay": ReplayConfig, "reward": RewardConfig}
+_NESTED = {"env": EnvConfig, "agent": AgentConfig, "replay": ReplayConfig, "reward": RewardConfig, "gail": GailConfig}
 
 
 def to_dict(cfg) -> dict:

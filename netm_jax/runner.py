@@ -27,7 +27,7 @@ from flax import serialization
 from netm_jax import checkpoint, config_io, envs
 from netm_jax.agents.base import Transition
 from netm_jax.logger import RunLogger, read_metrics
-from netm_jax.train import EPISODE_METRICS, NONFINITE, make_chunk, make_learner
+from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, make_chunk, make_learner, make_pipeline
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -94,18 +94,85 @@ class Progress:
         self.stream.flush()
 
 
-def initial_state(config: TrainConfig):
+def initial_state(config: TrainConfig, pipeline="auto"):
     """The seeds' fresh training state (also the template a checkpoint restores into)."""
     env = envs.from_config(config.env)
-    init = make_learner(config, env.observation_size).init
+    pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
+    init = make_learner(config, env.observation_size, pipeline).init
     return jax.jit(jax.vmap(init))(seed_keys(config), jnp.arange(config.seeds))
 
 
-def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int):
-    _, run = make_chunk(config)
+def chunk_length(config: TrainConfig, every: int) -> int:
+    """Episodes per chunk: ``chunk_episodes``, rounded up to a multiple of the GAIL schedule."""
+    return config.chunk_episodes if not every else -(-config.chunk_episodes // every) * every
+
+
+class PrefillError(RuntimeError):
+    """GAIL's pre-fill of M_e fell short of its target within its round budget."""
+
+
+def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[pathlib.Path] = None, progress: bool = True,
+                        rounds_per_call: int = 5):  # fmt: skip
+    """Run GAIL rounds (jitted, vmapped over seeds) until every seed's M_e holds ``gail.prefill``
+    transitions, or ``gail.prefill_max_rounds`` rounds have run. Writes ``gail_prefill.json``.
+
+    Short of the target: :class:`PrefillError`, or with ``gail.fallback == "ntm"`` a warning and
+    training goes on with what M_e holds (an empty pool is masked out: NTM)."""
+    g = config.gail
+    target = min(g.prefill, config.replay.expert_capacity)
+    sizes = np.asarray(ts.replay.pools[0].size)
+    if target == 0 or sizes.min() >= target:
+        return ts, None
+
+    def rounds(ts, n):
+        def one(ts, _):
+            ts = learner.gail_round(ts)
+            return ts, ts.gail.stats["generator_success"]
+
+        return jax.lax.scan(one, ts, None, length=n)
+
+    call = jax.jit(jax.vmap(rounds, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
+    t0, done, success = time.perf_counter(), 0, []
+    while done < g.prefill_max_rounds and sizes.min() < target:
+        n = min(rounds_per_call, g.prefill_max_rounds - done)
+        ts, s = call(ts, n)
+        done += n
+        success.append(np.asarray(s))
+        sizes = np.asarray(ts.replay.pools[0].size)
+        if progress:
+            print(f"gail pre-fill: round {done} | M_e {int(sizes.min()):,}/{target:,} (least-filled seed) | "
+                  f"generator success {100 * float(np.mean(success[-1])):.0f}%", file=sys.stderr)  # fmt: skip
+    success = np.concatenate(success, axis=1)  # (seeds, rounds)
+    report = {
+        "target": target,
+        "reached": bool(sizes.min() >= target),
+        "rounds": done,
+        "wall_s_incl_compile": time.perf_counter() - t0,
+        "expert_pool_size": sizes.tolist(),
+        "generator_success_by_round": success.mean(axis=0).tolist(),
+        "generator_success_mean": float(success.mean()),
+        "generator_envs": g.num_envs,
+        "generator_episodes_per_round": g.generator_episodes,
+        "disc_acc_expert": np.asarray(ts.gail.stats["disc_acc_expert"]).tolist(),
+        "disc_acc_generator": np.asarray(ts.gail.stats["disc_acc_generator"]).tolist(),
+    }
+    if run_dir is not None:
+        (run_dir / "gail_prefill.json").write_text(json.dumps(report, indent=2))
+    if not report["reached"]:
+        msg = (f"GAIL pre-fill: after {done} rounds (gail.prefill_max_rounds) M_e holds {sizes.tolist()} of {target} "
+               f"transitions; the generator succeeded in {100 * report['generator_success_mean']:.1f}% of its episodes")  # fmt: skip
+        if g.fallback != "ntm":
+            raise PrefillError(msg + " (raise gail.prefill_max_rounds, or set gail.fallback=ntm to train on what there is)")
+        print(f"warning: {msg}; gail.fallback='ntm': training on with what M_e holds", file=sys.stderr)
+    return ts, report
+
+
+def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None):
+    _, run = make_chunk(config, pipeline=pipeline)
+    every = config.gail.every if pipeline is not None else 0
     chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
     while done < config.episodes:
-        n = min(config.chunk_episodes, config.episodes - done)
+        n = min(chunk_length(config, every), config.episodes - done)
         ts, metrics = chunk(ts, n)
         done += n
         if on_chunk(done, n, ts, metrics):
@@ -113,12 +180,15 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int):
     return ts
 
 
-def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int):
+def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None):
     env = envs.from_config(config.env)
-    learner = make_learner(config, env.observation_size)
+    learner = make_learner(config, env.observation_size, pipeline)
     # The training state is donated: without it every call would copy the whole replay buffer.
     v = lambda f: jax.jit(jax.vmap(f), donate_argnums=0)  # noqa: E731
     episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
+    every = gail_every(config, learner)
+    gail_round = v(learner.gail_round) if every else None
+    chunk = chunk_length(config, every)
 
     @jax.jit
     @jax.vmap
@@ -148,7 +218,9 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int):
         ts, m = end_episode(ts, final, infos)
         pending.append(m)
         done += 1
-        if len(pending) == config.chunk_episodes or done == config.episodes:
+        if every and done % every == 0:  # the same schedule as the MJX loop's blocks
+            ts = gail_round(ts)
+        if len(pending) == chunk or done == config.episodes:
             metrics = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *pending)
             n, pending = len(pending), []
             if on_chunk(done, n, ts, metrics):
@@ -177,15 +249,17 @@ def train(
         if not (run_dir / "config.json").is_file():
             raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
         config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
+        pipeline = make_pipeline(config)
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        done, ts = checkpoint.restore_latest(mngr, initial_state(config))
+        done, ts = checkpoint.restore_latest(mngr, initial_state(config, pipeline))
         checkpoint.truncate_metrics(run_dir, done)
         print(f"resuming {out} from episode {done}", file=sys.stderr)
     else:
         run_dir = prepare_run_dir(out, overwrite)
         (run_dir / "config.json").write_text(json.dumps(config_io.to_dict(config), indent=2))
+        pipeline = make_pipeline(config)
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        done, ts = 0, initial_state(config)
+        done, ts = 0, initial_state(config, pipeline)
     log = RunLogger(run_dir, config.seeds)
     bar = Progress(config.episodes, enabled=progress)
     bar.last_steps = done * config.env.episode_length * config.num_envs * config.seeds
@@ -229,14 +303,16 @@ def train(
         state["interrupted"] = True
         print("interrupted: finishing this chunk, then writing a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
 
-    if config.replay.name == "netm":
-        # Until the GAIL pipeline fills M_e, its pool is empty and masked out of the sampler.
-        print("netm: the expert pool M_e is empty (nothing has filled it); sampling from the success and failure pools only, as NTM", file=sys.stderr)
     previous = signal.signal(signal.SIGINT, interrupt)
     run = _run_mjx if config.env.backend == "mjx" else _run_cpu
     try:
+        if pipeline is not None and done == 0:
+            env = envs.from_config(config.env)
+            learner = make_learner(config, env.observation_size, pipeline)
+            ts, _ = prefill_expert_pool(config, learner, ts, run_dir, progress)
+            state["ts"] = ts
         if done < config.episodes:
-            run(config, on_chunk, ts, done)
+            run(config, on_chunk, ts, done, pipeline)
     finally:
         signal.signal(signal.SIGINT, previous)
         log.close()

@@ -17,13 +17,15 @@ keys, so both backends train the same way.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import functools
+import sys
+from typing import Any, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from netm_jax import agents, envs, replay
+from netm_jax import agents, envs, gail_pipeline, replay
 from netm_jax.agents.base import Transition
 from netm_jax.replay.base import EpisodeEnd
 from netm_jax.train_config import TrainConfig
@@ -41,6 +43,7 @@ class TrainState:
     env_steps: jax.Array  # int32, per agent, all of its envs counted
     episode: jax.Array  # int32 episodes finished
     seed_index: jax.Array  # int32 position among the run's seeds (for diagnostics)
+    gail: Any = None  # NETM: the expert pipeline's state (gail_pipeline.GailState); None otherwise
 
 
 class Learner(NamedTuple):
@@ -49,9 +52,37 @@ class Learner(NamedTuple):
     act: Any  # (TrainState, obs (num_envs, O), key) -> actions (num_envs, 3)
     learn: Any  # (TrainState, Transition (num_envs, ...), key) -> (TrainState, step info)
     end_episode: Any  # (TrainState, final env metrics, per-step infos) -> (TrainState, episode metrics)
+    gail_round: Any = None  # NETM: TrainState -> TrainState, one GAIL round filling M_e; None otherwise
 
 
-def make_learner(config: TrainConfig, obs_size: int) -> Learner:
+@functools.lru_cache(maxsize=8)
+def _demos(env_cfg, path: str, episodes: int, seed: int):
+    from netm_jax import demos
+
+    return demos.load(path, env_cfg) if path else demos.generate(env_cfg, episodes, seed)
+
+
+def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
+    """NETM's GAIL pipeline (generator in the MJX env, whatever the learner's backend), or None
+    for the other mechanisms, or when the demonstrations fail and ``gail.fallback`` is "ntm"."""
+    if config.replay.name != "netm":
+        return None
+    from netm_jax.validation import ConfigError
+
+    g = config.gail
+    env_cfg = config.env.replace(backend="mjx")
+    try:
+        demos = _demos(env_cfg, g.demos, g.demo_episodes, config.seed)
+    except ConfigError as err:
+        if g.fallback != "ntm":
+            raise
+        print(f"netm: {err}; gail.fallback='ntm': training without GAIL, M_e stays empty (NTM)", file=sys.stderr)
+        return None
+    return gail_pipeline.make(g, config.agent, envs.from_config(env_cfg), demos, config.batch_size)
+
+
+def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pipeline.Pipeline] = None) -> Learner:
+    """``pipeline``: NETM's expert pipeline (from :func:`make_pipeline`), or None."""
     cfg_env, n_envs = config.env, config.num_envs
     agent = agents.get(config.agent.algo)
     total_samples = config.episodes * cfg_env.episode_length * config.updates_per_step
@@ -65,8 +96,10 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
         obs = jnp.zeros(obs_size)
         example = Transition(obs, jnp.zeros(3), jnp.zeros(()), obs, jnp.zeros(()))
         zero = jnp.zeros((), jnp.int32)
+        # The pipeline's key is derived from the seed's, apart from the learner's own stream.
+        g = None if pipeline is None else pipeline.init(jax.random.fold_in(key, 0x6A11))
         return TrainState(agent=agent_state, replay=mech.init(example), key=k_loop, env_steps=zero, episode=zero,
-                          seed_index=jnp.asarray(seed_index, jnp.int32))  # fmt: skip
+                          seed_index=jnp.asarray(seed_index, jnp.int32), gail=g)  # fmt: skip
 
     def episode_keys(ts: TrainState):
         key, k_reset, k_steps = jax.random.split(ts.key, 3)
@@ -127,6 +160,8 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
             episode_return=final_metrics["episode_reward"],
             actor_loss=jnp.broadcast_to(actor_loss, (n_envs,)),
         )
+        if pipeline is not None:  # before the episode cache is routed (and emptied)
+            ts = ts.replace(gail=pipeline.add_learner_successes(ts.gail, ts.replay.cache.data, episode.success))
         ts = ts.replace(replay=mech.end_episode(ts.replay, episode), episode=ts.episode + 1)
         out = {
             "reward": jnp.mean(final_metrics["episode_reward"]),
@@ -143,9 +178,15 @@ def make_learner(config: TrainConfig, obs_size: int) -> Learner:
             "nonfinite_params": (~_all_finite(ts.agent)).astype(jnp.float32),
         }
         out.update({k: jnp.asarray(v, jnp.float32) for k, v in mech.stats(ts.replay).items()})
+        if pipeline is not None:
+            out.update({k: jnp.asarray(v, jnp.float32) for k, v in pipeline.stats(ts.gail).items()})
         return ts, out
 
-    return Learner(init, episode_keys, act, learn, end_episode)
+    def gail_round(ts: TrainState) -> TrainState:
+        g, expert_pool = pipeline.round(ts.gail, ts.replay.pools[0])
+        return ts.replace(gail=g, replay=ts.replay.replace(pools=(expert_pool, *ts.replay.pools[1:])))
+
+    return Learner(init, episode_keys, act, learn, end_episode, None if pipeline is None else gail_round)
 
 
 def _all_finite(tree):
@@ -157,12 +198,23 @@ def make_env(config: TrainConfig):
     return envs.from_config(config.env)
 
 
-def make_chunk(config: TrainConfig, env=None):
-    """(init(key) -> TrainState, run(TrainState, n_episodes static) -> (TrainState, metrics (n,)))."""
+def gail_every(config: TrainConfig, learner: Learner) -> int:
+    """Learner episodes between GAIL rounds during training (0: none)."""
+    return config.gail.every if learner.gail_round is not None else 0
+
+
+def make_chunk(config: TrainConfig, env=None, pipeline="auto"):
+    """(init(key) -> TrainState, run(TrainState, n_episodes static) -> (TrainState, metrics (n,))).
+
+    With NETM's pipeline a GAIL round follows every ``gail.every``-th episode of the chunk, so
+    chunks whose length is a multiple of it keep the schedule exact across chunks (the runner's
+    are)."""
     if config.env.backend != "mjx":
         raise ValueError("make_chunk runs the MJX backend; the cpu backend trains through netm_jax.runner")
     env = make_env(config) if env is None else env
-    learner = make_learner(config, env.observation_size)
+    pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
+    learner = make_learner(config, env.observation_size, pipeline)
+    every = gail_every(config, learner)
 
     def episode(ts: TrainState, _):
         ts, reset_keys, step_keys = learner.episode_keys(ts)
@@ -181,7 +233,22 @@ def make_chunk(config: TrainConfig, env=None):
         return learner.end_episode(ts, env_state.metrics, infos)
 
     def run(ts: TrainState, n_episodes: int):
-        return jax.lax.scan(episode, ts, None, length=n_episodes)
+        if not every:
+            return jax.lax.scan(episode, ts, None, length=n_episodes)
+        # Blocks of `every` episodes, each followed by a GAIL round (no lax.cond: under vmap it
+        # would become a select over the whole state), then the remainder without one.
+        blocks, rest = divmod(n_episodes, every)
+
+        def block(ts, _):
+            ts, m = jax.lax.scan(episode, ts, None, length=every)
+            return learner.gail_round(ts), m
+
+        ts, m = jax.lax.scan(block, ts, None, length=blocks)
+        m = jax.tree.map(lambda x: x.reshape((blocks * every,) + x.shape[2:]), m)
+        if rest:
+            ts, m_rest = jax.lax.scan(episode, ts, None, length=rest)
+            m = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), m, m_rest)
+        return ts, m
 
     return learner.init, run
 

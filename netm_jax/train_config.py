@@ -7,6 +7,7 @@ import dataclasses
 from netm_jax import validation
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import EnvConfig
+from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.replay.ring_buffer import nbytes
 
@@ -19,6 +20,7 @@ class TrainConfig:
     env: EnvConfig = EnvConfig()
     agent: AgentConfig = AgentConfig()
     replay: ReplayConfig = ReplayConfig()
+    gail: GailConfig = GailConfig()  # NETM's expert pipeline (used only with replay "netm")
     episodes: int = 1000  # per seed (Table 2 reports after 1000)
     seeds: int = 3
     seed: int = 0  # seed i of a run uses PRNGKey(seed + i)
@@ -48,6 +50,10 @@ class TrainConfig:
         validation.number("keep_checkpoints", self.keep_checkpoints, 1, 1000, integer=True)
         if self.env.backend == "cpu" and self.num_envs != 1:
             raise validation.ConfigError(f"num_envs={self.num_envs}: the cpu backend runs one environment per agent (use backend 'mjx')")
+        if self.replay.name == "netm" and self.gail.prefill > self.replay.expert_capacity:
+            raise validation.ConfigError(
+                f"gail.prefill={self.gail.prefill} is over replay.expert_capacity={self.replay.expert_capacity}: M_e cannot hold it"
+            )
         need = self.replay_bytes()
         if need > self.memory_limit_bytes:
             raise validation.ConfigError(
@@ -61,7 +67,10 @@ class TrainConfig:
 
         obs = np.zeros(self.env.observation_size, np.float32)
         example = (obs, np.zeros(3, np.float32), np.float32(0), obs, np.float32(0))
-        return self.seeds * nbytes(self.replay.n_transitions(self.num_envs, self.env.episode_length), example)
+        n = self.replay.n_transitions(self.num_envs, self.env.episode_length)
+        if self.replay.name == "netm":
+            n += self.gail.n_transitions(self.env.episode_length)
+        return self.seeds * nbytes(n, example)
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)

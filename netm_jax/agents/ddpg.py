@@ -115,3 +115,21 @@ def update(state: DDPGState, batch: Transition, weights=None):
     )
     info = {"critic_loss": critic_loss, "actor_loss": actor_loss, "td_error": td, "temperature": jnp.zeros(())}
     return state, info
+
+
+def bc_loss(state: DDPGState, actor_params, obs, action):
+    """Behaviour cloning: mean squared error between the actor's action and the demonstrated one
+    (both in the normalised box)."""
+    actor, _ = _nets(state.config, state.scale.half.shape[-1])
+    return jnp.mean((actor.apply(actor_params, obs) - state.scale.to_unit(action)) ** 2)
+
+
+def behaviour_clone(state: DDPGState, obs, action, lr: float | None = None):
+    """One Adam step of the actor on :func:`bc_loss` (the GAIL generator's warm start); the
+    target actor follows, so the first critic targets use the cloned policy."""
+    # Adam's moments do not depend on the step size: BC may use its own on the actor's optimiser state.
+    opt_a = optax.adam(state.config.actor_lr if lr is None else lr)
+    loss, grads = jax.value_and_grad(lambda p: bc_loss(state, p, obs, action))(state.actor_params)
+    updates, actor_opt = opt_a.update(grads, state.actor_opt, state.actor_params)
+    actor_params = optax.apply_updates(state.actor_params, updates)
+    return state.replace(actor_params=actor_params, target_actor_params=actor_params, actor_opt=actor_opt), loss

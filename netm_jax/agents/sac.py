@@ -167,3 +167,36 @@ def update(state: SACState, batch: Transition, weights=None):
         "entropy": -jnp.mean(logp),
     }
     return state, info
+
+
+# Demonstrated actions at the box's edge would sit at atanh(+-1) = inf; clip them just inside.
+BC_ACTION_LIMIT = 0.995
+# The spread's likelihood shares the actor's trunk with the mean: weighted down so that it does
+# not shape the features the mean needs (measured: at weight 1 the cloned policy's success fell
+# from 85 % to 35 %, with 121 demonstration episodes).
+BC_STD_WEIGHT = 0.01
+
+
+def bc_loss(state: SACState, actor_params, obs, action):
+    """Behaviour cloning: squared error of the greedy action tanh(mu(s)) to the demonstrated one,
+    plus the negative log-likelihood of the demonstrated action in log sigma(s) alone (mu held
+    fixed there). The likelihood on its own fits the mean poorly: it weighs each step by 1/sigma^2,
+    and the demonstrations' many small hovering corrections then outweigh the few large reaching
+    moves that decide success. The spread's term is weighted down (BC_STD_WEIGHT)."""
+    actor, _ = _nets(state.config, state.scale.half.shape[-1])
+    a = state.scale.to_unit(action)
+    mean, log_std = actor.apply(actor_params, obs)
+    mse = jnp.mean(jnp.sum((jnp.tanh(mean) - a) ** 2, axis=-1))
+    u = jnp.arctanh(jnp.clip(a, -BC_ACTION_LIMIT, BC_ACTION_LIMIT))
+    z = (u - jax.lax.stop_gradient(mean)) / jnp.exp(log_std)
+    nll_std = jnp.mean(jnp.sum(0.5 * z**2 + log_std, axis=-1))
+    return mse + BC_STD_WEIGHT * nll_std
+
+
+def behaviour_clone(state: SACState, obs, action, lr: float | None = None):
+    """One Adam step of the actor on :func:`bc_loss` (the GAIL generator's warm start)."""
+    # Adam's moments do not depend on the step size: BC may use its own on the actor's optimiser state.
+    opt_a = optax.adam(state.config.actor_lr if lr is None else lr)
+    loss, grads = jax.value_and_grad(lambda p: bc_loss(state, p, obs, action))(state.actor_params)
+    updates, actor_opt = opt_a.update(grads, state.actor_opt, state.actor_params)
+    return state.replace(actor_params=optax.apply_updates(state.actor_params, updates), actor_opt=actor_opt), loss

@@ -1,0 +1,135 @@
+"""Demonstrations: the scripted expert's successful episodes, as an ``.npz`` file with the config
+that made them.
+
+    demos = demos.generate(env_cfg, episodes=20, key=jax.random.PRNGKey(0))   # rolled in MJX
+    demos.save("demos/dynamic.npz", d)
+    d = demos.load("demos/dynamic.npz", env_cfg)                            # checked against env_cfg
+
+The expert (:mod:`netm_jax.expert`) rolls ``episodes`` whole episodes in the MJX env, vmapped;
+only those that meet the one success definition (:func:`netm_jax.metrics.is_success`) are kept.
+Arrays: ``obs`` (n, T, O), ``action`` (n, T, A) in the environment's units, ``reward`` (n, T),
+``next_obs`` (n, T, O); plus ``env_config`` (JSON of the :class:`EnvConfig`), ``episodes_tried``
+and ``seed``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import zipfile
+
+import jax
+import numpy as np
+
+from netm_jax.envs.config import EnvConfig
+from netm_jax.validation import ConfigError
+
+FIELDS = ("obs", "action", "reward", "next_obs")
+
+
+@dataclasses.dataclass(frozen=True)
+class Demos:
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    env_config: dict
+    episodes_tried: int
+    seed: int
+
+    @property
+    def episodes(self) -> int:
+        return self.obs.shape[0]
+
+    @property
+    def transitions(self) -> int:
+        return self.obs.shape[0] * self.obs.shape[1]
+
+
+def generate(env_cfg: EnvConfig, episodes: int = 20, seed: int = 0, env=None) -> Demos:
+    """Roll the scripted expert for ``episodes`` episodes in the MJX env; keep the successful ones.
+
+    Raises :class:`ConfigError` when none succeeds (nothing to imitate)."""
+    from netm_jax import envs, expert
+
+    if episodes < 1:
+        raise ConfigError(f"demo episodes={episodes} must be at least 1")
+    env = envs.from_config(env_cfg.replace(backend="mjx")) if env is None else env
+    policy = expert.make_policy(env.cfg)
+
+    def episode(key):
+        def body(state, _):
+            action = policy(state.obs)
+            nxt = env.step(state, action)
+            return nxt, (state.obs, action, nxt.reward, nxt.obs)
+
+        final, (obs, action, reward, next_obs) = jax.lax.scan(body, env.reset(key), None, length=env.cfg.episode_length)
+        return final.metrics["success"], obs, action, reward, next_obs
+
+    success, *arrays = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes))
+    keep = np.asarray(success) > 0.5
+    if not keep.any():
+        raise ConfigError(
+            f"the scripted expert succeeded in none of {episodes} {env_cfg.scenario} episodes: no demonstrations "
+            "to imitate (raise the demo episodes, or check the scenario's settings)"
+        )
+    obs, action, reward, next_obs = (np.asarray(a)[keep].astype(np.float32) for a in arrays)
+    return Demos(obs, action, reward, next_obs, _env_dict(env_cfg), episodes, seed)
+
+
+def _env_dict(env_cfg: EnvConfig) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(env_cfg)))
+
+
+def save(path: str, demos: Demos) -> pathlib.Path:
+    p = pathlib.Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp.npz")  # written whole, then moved: never a half-written file
+    np.savez_compressed(
+        tmp, **{f: getattr(demos, f) for f in FIELDS}, env_config=json.dumps(demos.env_config),
+        episodes_tried=demos.episodes_tried, seed=demos.seed,
+    )  # fmt: skip
+    tmp.replace(p)
+    return p
+
+
+# Fields of the environment that change what a demonstration means; the rest (backend, dynamics
+# details) may differ between the demos and the run that uses them.
+_MUST_MATCH = ("scenario", "obstacle_obs", "episode_length")
+
+
+def load(path: str, env_cfg: EnvConfig) -> Demos:
+    """Read a demos file and check it fits ``env_cfg``; every problem is one clear ConfigError."""
+    p = pathlib.Path(path)
+    if not p.is_file():
+        raise ConfigError(f"gail.demos {path!r}: no such file (make one with `netm-jax demos --out {path}`)")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            missing = [k for k in (*FIELDS, "env_config") if k not in z.files]
+            if missing:
+                raise ConfigError(f"gail.demos {path!r} is not a demos file: missing {', '.join(missing)}")
+            arrays = {k: np.asarray(z[k], np.float32) for k in FIELDS}
+            stored = json.loads(str(z["env_config"]))
+            tried = int(z["episodes_tried"]) if "episodes_tried" in z.files else -1
+            seed = int(z["seed"]) if "seed" in z.files else -1
+    except (OSError, ValueError, zipfile.BadZipFile) as err:
+        raise ConfigError(f"gail.demos {path!r} does not read as an .npz file: {err}") from None
+    for k in _MUST_MATCH:
+        if stored.get(k) != getattr(env_cfg, k):
+            raise ConfigError(f"gail.demos {path!r} was made with {k}={stored.get(k)!r}, this run has {k}={getattr(env_cfg, k)!r}")
+    n, t = arrays["obs"].shape[:2] if arrays["obs"].ndim == 3 else (0, 0)
+    want = {
+        "obs": (n, env_cfg.episode_length, env_cfg.observation_size),
+        "action": (n, env_cfg.episode_length, env_cfg.action_size),
+        "reward": (n, env_cfg.episode_length),
+        "next_obs": (n, env_cfg.episode_length, env_cfg.observation_size),
+    }
+    for k, shape in want.items():
+        if arrays[k].shape != shape:
+            raise ConfigError(f"gail.demos {path!r}: {k} has shape {arrays[k].shape}, this run needs {shape} (episodes, steps, ...)")
+    if n == 0:
+        raise ConfigError(f"gail.demos {path!r} holds no episodes (zero successful demonstrations)")
+    if not all(np.isfinite(a).all() for a in arrays.values()):
+        raise ConfigError(f"gail.demos {path!r} holds non-finite values")
+    return Demos(**arrays, env_config=stored, episodes_tried=tried, seed=seed)

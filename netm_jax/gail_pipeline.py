@@ -1,0 +1,270 @@
+"""The expert pipeline of NETM: a GAIL generator and discriminator, the experience filter, and the
+self-increasing expert pool M_e (the paper's section 3.1.1 and its Figure 2).
+
+    pipe = gail_pipeline.make(config.gail, train_config, env, demos)
+    gs = pipe.init(key)                                   # BC warm start of the generator on the demos
+    gs, expert_pool = pipe.round(gs, expert_pool)         # one GAIL round (below)
+    gs = pipe.add_learner_successes(gs, cache, success)   # the learner's successes become positives
+
+One round, all of it pure JAX (jit/vmap/scan):
+
+1. the generator (a DDPG or SAC agent, the learner's algorithm) plays ``generator_episodes``
+   episodes in ``num_envs`` MJX environments at once. Every step its transitions enter its own
+   replay buffer and it takes ``generator_updates_per_step`` updates on batches whose reward is
+   the discriminator's, r = -log(1 - D(s, a)), computed at sampling time from the current D
+   (off-policy GAIL, as in Discriminator-Actor-Critic);
+2. the experience filter: every generated episode is judged by the environment's one success
+   definition; the successful ones, with the environment's own rewards, are appended to M_e
+   (FIFO: once full the oldest transitions go first);
+3. the discriminator is scored on held-out data (demonstrations it never trains on, and the
+   generator's fresh episode before it trains on it), then takes ``disc_steps`` Adam steps:
+   positives from the demonstrations plus the learner's successful transitions, negatives from
+   the generator's buffer. Generator and discriminator alternate, each fixed while the other
+   trains.
+
+M_e is fed only by the filter on the generator's episodes (the paper's Figure 2). The learner's
+successful episodes reach M_e through GAIL: they join the discriminator's positives and so pull
+the generator towards them; ``positives_learner_share`` logs how much of the positives they are.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple, Tuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from netm_jax import agents, gail, validation
+from netm_jax.agents.base import Transition
+from netm_jax.agents.config import AgentConfig
+from netm_jax.replay import ring_buffer
+
+FALLBACKS = ("error", "ntm")
+# The agent-state fields the actor delay holds fixed (those an agent has).
+ACTOR_FIELDS = ("actor_params", "actor_opt", "target_actor_params", "log_alpha", "alpha_opt")
+
+
+@dataclasses.dataclass(frozen=True)
+class GailConfig:
+    demos: str = ""  # .npz from `netm-jax demos`; "" = roll the scripted expert at start-up
+    demo_episodes: int = 20  # expert episodes rolled when no demos file is given (successes kept)
+    held_out: float = 0.2  # share of the demo episodes kept out of the discriminator's training (>= 1 episode)
+    num_envs: int = 16  # the generator's parallel environments
+    generator_episodes: int = 1  # G: generator episodes per round
+    generator_updates_per_step: int = 1
+    # The generator's actor (and SAC's temperature) stays at its behaviour-cloned values for this
+    # many updates while its critic learns D's reward: a random critic's gradient would otherwise
+    # undo the warm start within the first episode (measured: success 68 % -> 0 %).
+    generator_actor_delay: int = 2000
+    disc_steps: int = 10  # D: discriminator steps per round
+    batch_size: int = 256  # positives and negatives per discriminator step (each)
+    every: int = 10  # K: learner episodes between rounds during training (0 = only the pre-fill)
+    prefill: int = 10_000  # transitions in M_e before the learner starts (the paper: 10,000)
+    prefill_max_rounds: int = 300  # the pre-fill's budget; then `fallback` decides
+    fallback: str = "error"  # pre-fill short of its target: "error" stops, "ntm" warns and trains on what there is
+    bc_steps: int = 2000  # behaviour-cloning steps of the generator's actor on the demos before GAIL (0 = none)
+    bc_batch_size: int = 256
+    bc_lr: float = 1e-3
+    disc_hidden: Tuple[int, ...] = (256, 256)
+    disc_lr: float = 3e-4
+    grad_penalty: float = 0.0  # optional WGAN-GP-style penalty on D (0 = off, as in the paper)
+    generator_capacity: int = 100_000
+    positive_capacity: int = 50_000
+
+    def __post_init__(self):
+        validation.number("gail.demo_episodes", self.demo_episodes, 1, 100_000, integer=True)
+        validation.number("gail.held_out", self.held_out, 0.0, 1.0, hi_open=True)
+        validation.number("gail.num_envs", self.num_envs, 1, 1 << 16, integer=True)
+        validation.number("gail.generator_episodes", self.generator_episodes, 1, 1000, integer=True)
+        validation.number("gail.generator_updates_per_step", self.generator_updates_per_step, 0, 64, integer=True)
+        validation.number("gail.generator_actor_delay", self.generator_actor_delay, 0, None, integer=True)
+        validation.number("gail.disc_steps", self.disc_steps, 0, 100_000, integer=True)
+        validation.number("gail.batch_size", self.batch_size, 1, 1 << 16, integer=True)
+        validation.number("gail.every", self.every, 0, None, integer=True)
+        validation.number("gail.prefill", self.prefill, 0, None, integer=True)
+        validation.number("gail.prefill_max_rounds", self.prefill_max_rounds, 1, None, integer=True)
+        validation.choice("gail.fallback", self.fallback, FALLBACKS)
+        validation.number("gail.bc_steps", self.bc_steps, 0, None, integer=True)
+        validation.number("gail.bc_batch_size", self.bc_batch_size, 1, 1 << 16, integer=True)
+        validation.number("gail.bc_lr", self.bc_lr, 0.0, None, lo_open=True)
+        validation.number("gail.generator_capacity", self.generator_capacity, 1, None, integer=True)
+        validation.number("gail.positive_capacity", self.positive_capacity, 1, None, integer=True)
+        self.disc_config()  # validates the discriminator's fields
+
+    def disc_config(self) -> gail.DiscConfig:
+        return gail.DiscConfig(tuple(self.disc_hidden), self.disc_lr, self.grad_penalty)
+
+    def n_transitions(self, episode_length: int = 100) -> int:
+        """Transitions of memory the pipeline allocates (for the up-front memory check)."""
+        return self.generator_capacity + self.positive_capacity + self.num_envs * episode_length
+
+
+STATS = ("generator_success", "disc_acc_expert", "disc_acc_generator", "disc_loss", "expert_pool_admitted")
+
+
+@struct.dataclass
+class Positive:
+    obs: jax.Array
+    action: jax.Array
+    from_learner: jax.Array  # 1.0 for the learner's successful transitions, 0.0 for demonstrations
+
+
+@struct.dataclass
+class GailState:
+    disc: gail.DiscState
+    generator: Any  # the generator's agent state (DDPG or SAC)
+    gen_buffer: ring_buffer.RingBuffer  # the generator's transitions (environment reward kept; D's used)
+    positives: ring_buffer.RingBuffer  # of Positive
+    key: jax.Array
+    rounds: jax.Array  # int32
+    admitted_total: jax.Array  # int32 transitions the filter has put into M_e
+    stats: dict  # the latest round's figures (STATS), plus bc_loss from the warm start
+
+
+class Pipeline(NamedTuple):
+    init: Any  # key -> GailState
+    round: Any  # (GailState, expert pool RingBuffer) -> (GailState, expert pool)
+    add_learner_successes: Any  # (GailState, episode cache data (E, T, ...), success (E,)) -> GailState
+    stats: Any  # GailState -> dict of scalars
+
+
+def split_demos(demos, held_out: float):
+    """(training, held-out) demo episodes; at least one held out when there are two or more."""
+    n = demos.episodes
+    n_out = 0 if n < 2 else max(1, int(round(held_out * n))) if held_out > 0 else 0
+    n_out = min(n_out, n - 1)
+    return n - n_out, n_out
+
+
+def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 64) -> Pipeline:
+    """``env``: the MJX env the generator plays in (its config decides the task); ``demos``: a
+    :class:`netm_jax.demos.Demos`; ``batch_size``: the generator's update batch (the learner's)."""
+    agent = agents.get(agent_cfg.algo)
+    env_cfg = env.cfg
+    length, obs_size, act_size = env_cfg.episode_length, env_cfg.observation_size, env_cfg.action_size
+    low, high = jnp.asarray(env_cfg.action_low), jnp.asarray(env_cfg.action_high)
+    n_train, n_out = split_demos(demos, cfg.held_out)
+    flat = lambda x: jnp.asarray(x).reshape((-1,) + x.shape[2:])  # noqa: E731  (episodes, T, ...) -> (episodes * T, ...)
+    train_obs, train_act = flat(demos.obs[:n_train]), flat(demos.action[:n_train])
+    # Without a held-out episode the expert accuracy is measured on training demos (said in the docs).
+    out_obs = flat(demos.obs[n_train:]) if n_out else train_obs
+    out_act = flat(demos.action[n_train:]) if n_out else train_act
+    disc_cfg = cfg.disc_config()
+
+    def init(key) -> GailState:
+        k_disc, k_gen, k_bc, k_loop = jax.random.split(key, 4)
+        generator = agent.init(k_gen, obs_size, act_size, agent_cfg, low, high)
+
+        def bc(g, k):
+            idx = jax.random.randint(k, (cfg.bc_batch_size,), 0, train_obs.shape[0])
+            return agent.behaviour_clone(g, train_obs[idx], train_act[idx], cfg.bc_lr)
+
+        generator, bc_losses = jax.lax.scan(bc, generator, jax.random.split(k_bc, cfg.bc_steps))
+        obs = jnp.zeros(obs_size)
+        example = Transition(obs, jnp.zeros(act_size), jnp.zeros(()), obs, jnp.zeros(()))
+        positives = ring_buffer.init(cfg.positive_capacity, Positive(obs, jnp.zeros(act_size), jnp.zeros(())))
+        positives = ring_buffer.add(positives, Positive(train_obs, train_act, jnp.zeros(train_obs.shape[0])))
+        z = jnp.zeros(())
+        stats = {k: z for k in STATS}
+        stats["bc_loss"] = bc_losses[-1] if cfg.bc_steps else z
+        return GailState(
+            disc=gail.init(k_disc, obs_size, act_size, disc_cfg),
+            generator=generator,
+            gen_buffer=ring_buffer.init(cfg.generator_capacity, example),
+            positives=positives,
+            key=k_loop,
+            rounds=jnp.zeros((), jnp.int32),
+            admitted_total=jnp.zeros((), jnp.int32),
+            stats=stats,
+        )
+
+    def generator_episode(gs: GailState, key):
+        """One episode of the generator in ``num_envs`` envs, learning on D's reward as it goes."""
+        k_reset, k_steps = jax.random.split(key)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.num_envs))
+
+        def step(carry, k):
+            gs, es = carry
+            k_act, k_up = jax.random.split(k)
+            action = agent.act(gs.generator, es.obs, k_act, True)
+            nxt = jax.vmap(env.step)(es, action)
+            tr = Transition(es.obs, action, nxt.reward, nxt.obs, jnp.zeros_like(nxt.reward))
+            buf = ring_buffer.add(gs.gen_buffer, tr)
+
+            def update(g, ku):
+                batch, _ = ring_buffer.sample(buf, ku, batch_size)
+                batch = batch.replace(reward=gail.reward(gs.disc, batch.obs, batch.action))
+                new = agent.update(g, batch)[0]
+                hold = new.steps <= cfg.generator_actor_delay
+                held = {f: jax.tree.map(lambda o, n: jnp.where(hold, o, n), getattr(g, f), getattr(new, f))
+                        for f in ACTOR_FIELDS if hasattr(g, f)}  # fmt: skip
+                return new.replace(**held), None
+
+            generator, _ = jax.lax.scan(update, gs.generator, jax.random.split(k_up, cfg.generator_updates_per_step))
+            return (gs.replace(generator=generator, gen_buffer=buf), nxt), tr
+
+        (gs, final), trs = jax.lax.scan(step, (gs, env_state), jax.random.split(k_steps, length))
+        # (T, E, ...) -> (E, T, ...): each environment's episode in order.
+        trs = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), trs)
+        return gs, trs, final.metrics["success"] > 0.5
+
+    def round_(gs: GailState, expert_pool: ring_buffer.RingBuffer):
+        key, k_eps, k_disc = jax.random.split(gs.key, 3)
+        succ, admitted = [], 0
+        for i, k in enumerate(jax.random.split(k_eps, cfg.generator_episodes)):  # static, small
+            gs, trs, success = generator_episode(gs, k)
+            expert_pool, n = admit(expert_pool, trs, success)
+            admitted = admitted + n
+            succ.append(jnp.mean(success.astype(jnp.float32)))
+        fresh = (trs.obs.reshape(-1, obs_size), trs.action.reshape(-1, act_size))  # the last episode, unseen by D
+        acc_expert, acc_gen = gail.accuracy(gs.disc, (out_obs, out_act), fresh)
+
+        def disc_step(d, k):
+            kp, kn, kg = jax.random.split(k, 3)
+            pos, _ = ring_buffer.sample(gs.positives, kp, cfg.batch_size)
+            neg, _ = ring_buffer.sample(gs.gen_buffer, kn, cfg.batch_size)
+            d, info = gail.update(d, (pos.obs, pos.action), (neg.obs, neg.action), kg)
+            return d, info["disc_loss"]
+
+        disc, losses = jax.lax.scan(disc_step, gs.disc, jax.random.split(k_disc, cfg.disc_steps))
+        stats = dict(gs.stats)
+        stats.update(
+            generator_success=jnp.mean(jnp.stack(succ)),
+            disc_acc_expert=acc_expert,
+            disc_acc_generator=acc_gen,
+            disc_loss=losses[-1] if cfg.disc_steps else gs.stats["disc_loss"],
+            expert_pool_admitted=jnp.asarray(admitted, jnp.float32),
+        )
+        gs = gs.replace(disc=disc, key=key, rounds=gs.rounds + 1, admitted_total=gs.admitted_total + admitted, stats=stats)
+        return gs, expert_pool
+
+    def add_learner_successes(gs: GailState, cache_data: Transition, success):
+        """The learner's successful episodes (episode cache, (E, T, ...)) join D's positives."""
+        n_envs = success.shape[0]
+        obs = cache_data.obs.reshape(-1, obs_size)
+        act = cache_data.action.reshape(-1, act_size)
+        mask = jnp.repeat(jnp.asarray(success, bool), length)
+        items = Positive(obs, act, jnp.ones(n_envs * length))
+        return gs.replace(positives=ring_buffer.add_masked(gs.positives, items, mask))
+
+    def stats(gs: GailState):
+        pos = gs.positives
+        held = jnp.arange(pos.capacity) < pos.size
+        share = jnp.sum(jnp.where(held, pos.data.from_learner, 0.0)) / jnp.maximum(pos.size, 1)
+        out = {f"gail_{k}": v for k, v in gs.stats.items()}
+        out.update(gail_rounds=gs.rounds, gail_positives=pos.size, gail_positives_learner_share=share,
+                   gail_expert_pool_admitted_total=gs.admitted_total)  # fmt: skip
+        return out
+
+    return Pipeline(init, round_, add_learner_successes, stats)
+
+
+def admit(expert_pool: ring_buffer.RingBuffer, trs: Transition, success):
+    """The experience filter: append the successful episodes of ``trs`` ((E, T, ...)) to M_e, in
+    order, oldest evicted first once full. Returns (pool, transitions admitted)."""
+    n_envs, length = success.shape[0], trs.reward.shape[1]
+    flat = jax.tree.map(lambda x: x.reshape((n_envs * length,) + x.shape[2:]), trs)
+    mask = jnp.repeat(jnp.asarray(success, bool), length)
+    return ring_buffer.add_masked(expert_pool, flat, mask), jnp.sum(mask).astype(jnp.int32)
