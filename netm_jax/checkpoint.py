@@ -11,12 +11,35 @@ state always agree.
 from __future__ import annotations
 
 import json
+import os
 import pathlib
+import shutil
 
 import jax
 import orbax.checkpoint as ocp
 
 from netm_jax.validation import ConfigError
+
+
+def write_atomic(path: pathlib.Path, text: str) -> None:
+    """Write a file whole or not at all: a process killed mid-write leaves the old file intact."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def check_free_space(run_dir: pathlib.Path, state_bytes: int, keep: int) -> None:
+    """Refuse to start when the folder cannot hold ``keep`` checkpoints plus the one being written."""
+    need = (keep + 1) * state_bytes
+    free = shutil.disk_usage(run_dir).free
+    if free < need:
+        raise ConfigError(
+            f"--out {str(run_dir)!r} has {free / 2**30:.2f} GiB free; {keep} checkpoints of this run "
+            f"(keep_checkpoints={keep}) plus the one being written need about {need / 2**30:.2f} GiB"
+        )
 
 
 def manager(run_dir: pathlib.Path, keep: int) -> ocp.CheckpointManager:
@@ -30,10 +53,11 @@ def save(mngr: ocp.CheckpointManager, episode: int, state) -> None:
 
 
 def restore_latest(mngr: ocp.CheckpointManager, template):
-    """(episode, state) of the latest complete checkpoint; ``template`` gives shapes and dtypes."""
+    """(episode, state) of the latest complete checkpoint, or (0, None) when there is none (the
+    run was stopped before its first one); ``template`` gives shapes and dtypes."""
     step = mngr.latest_step()
     if step is None:
-        raise ConfigError(f"no complete checkpoint under {mngr.directory}; nothing to resume")
+        return 0, None
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
     try:
         state = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
@@ -56,4 +80,4 @@ def truncate_metrics(run_dir: pathlib.Path, episode: int) -> None:
             break  # a line cut short by a kill: everything after it is newer than any checkpoint
         if row["episode"] <= episode:
             keep.append(line)
-    path.write_text("".join(k + "\n" for k in keep))
+    write_atomic(path, "".join(k + "\n" for k in keep))

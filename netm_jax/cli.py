@@ -5,6 +5,7 @@
     netm-jax eval runs/sac-static --episodes 100       # greedy policy, mean and std over seeds
     netm-jax plot runs/sac-static [runs/other ...]     # learning curves to PNG
     netm-jax expert --scenario dynamic --episodes 5    # the scripted expert's metrics
+    netm-jax demos --scenario dynamic --episodes 200 --out demos/dynamic.npz   # NETM's demonstrations
 
 Errors in flags or values print one line and exit with status 2, like argparse's own.
 """
@@ -77,6 +78,20 @@ def cmd_expert(args) -> int:
     return 0
 
 
+def cmd_demos(args) -> int:
+    from netm_jax import demos, envs
+
+    overrides = {"dynamics": args.dynamics, "obstacle_obs": args.obstacle_obs}
+    if args.episode_length is not None:
+        overrides["episode_length"] = args.episode_length
+    cfg = envs.make_config(args.scenario, args.reward, "mjx", **overrides)
+    d = demos.generate(cfg, args.episodes, args.seed)
+    path = demos.save(args.out, d)
+    print(f"{path}: {d.episodes} successful of {d.episodes_tried} scripted-expert episodes "
+          f"({d.transitions:,} transitions), {args.scenario} scenario, {args.dynamics} dynamics")  # fmt: skip
+    return 0
+
+
 def _train_config(args):
     from netm_jax import config_io
 
@@ -93,6 +108,7 @@ def _train_config(args):
         "checkpoint_every": args.checkpoint_every,
         "agent": {"algo": args.algo},
         "replay": {"name": args.replay, "capacity": args.capacity},
+        "gail": {"demos": args.demos},
         "env": {
             "scenario": args.scenario,
             "backend": args.backend,
@@ -124,6 +140,9 @@ def cmd_train(args) -> int:
         )  # fmt: skip
     except runner.NonFiniteError as err:
         print(f"netm-jax train: stopped: {err} ({args.out}/diagnostic.json)", file=sys.stderr)
+        return 1
+    except runner.PrefillError as err:
+        print(f"netm-jax train: stopped: {err}", file=sys.stderr)
         return 1
     f = summary["final_100"]
     print(
@@ -197,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=_positive_int)
     p.add_argument("--warmup-steps", type=int)
     p.add_argument("--capacity", type=_positive_int, help="replay capacity (transitions per agent)")
+    p.add_argument("--demos", help="netm: demonstrations file from `netm-jax demos` (default: roll the scripted expert at start)")
     p.add_argument("--chunk-episodes", type=_positive_int, help="episodes per jitted chunk between progress lines")
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="any config field, e.g. env.ik_iterations=3")
     p.add_argument("--stop-accuracy", type=float, help="stop when the last-100-episode mean accuracy reaches this")
@@ -226,6 +246,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="also print the summary as JSON")
     p.set_defaults(func=cmd_expert)
+
+    p = sub.add_parser("demos", help="roll the scripted expert in MJX and save its successful episodes (NETM's demonstrations)")
+    _env_flags(p)
+    p.set_defaults(dynamics="physics")
+    p.add_argument("--episodes", type=_positive_int, default=200, help="episodes rolled (only the successful ones are kept)")
+    p.add_argument("--episode-length", type=_positive_int, help="steps per episode (default: the environment's, 100)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help=".npz file to write")
+    p.set_defaults(func=cmd_demos)
     return parser
 
 

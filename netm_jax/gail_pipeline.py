@@ -49,7 +49,10 @@ ACTOR_FIELDS = ("actor_params", "actor_opt", "target_actor_params", "log_alpha",
 @dataclasses.dataclass(frozen=True)
 class GailConfig:
     demos: str = ""  # .npz from `netm-jax demos`; "" = roll the scripted expert at start-up
-    demo_episodes: int = 20  # expert episodes rolled when no demos file is given (successes kept)
+    # Expert episodes rolled when no demos file is given (the successful ones are kept). Measured:
+    # 20 episodes (8 successes, static) clone into a policy that never succeeds; 200 (121) into
+    # one that succeeds in 85 % of episodes (docs/netm.md).
+    demo_episodes: int = 200
     held_out: float = 0.2  # share of the demo episodes kept out of the discriminator's training (>= 1 episode)
     num_envs: int = 16  # the generator's parallel environments
     generator_episodes: int = 1  # G: generator episodes per round

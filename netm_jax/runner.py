@@ -66,6 +66,10 @@ def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
     return run_dir
 
 
+def _nbytes(tree) -> int:
+    return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(tree) if hasattr(x, "dtype")))
+
+
 def seed_keys(config: TrainConfig):
     return jnp.stack([jax.random.PRNGKey(config.seed + i) for i in range(config.seeds)])
 
@@ -251,15 +255,21 @@ def train(
         config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
         pipeline = make_pipeline(config)
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        done, ts = checkpoint.restore_latest(mngr, initial_state(config, pipeline))
+        fresh = initial_state(config, pipeline)
+        done, ts = checkpoint.restore_latest(mngr, fresh)
+        if ts is None:  # stopped before its first checkpoint: the same config and seed start again
+            ts = fresh
+            print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
+        else:
+            print(f"resuming {out} from episode {done}", file=sys.stderr)
         checkpoint.truncate_metrics(run_dir, done)
-        print(f"resuming {out} from episode {done}", file=sys.stderr)
     else:
         run_dir = prepare_run_dir(out, overwrite)
-        (run_dir / "config.json").write_text(json.dumps(config_io.to_dict(config), indent=2))
+        checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
         pipeline = make_pipeline(config)
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
         done, ts = 0, initial_state(config, pipeline)
+    checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
     log = RunLogger(run_dir, config.seeds)
     bar = Progress(config.episodes, enabled=progress)
     bar.last_steps = done * config.env.episode_length * config.num_envs * config.seeds

@@ -45,11 +45,32 @@ def test_resume_refuses_a_mismatched_checkpoint(tmp_path):
         runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
 
 
-def test_resume_without_checkpoints(tmp_path):
+def test_resume_before_the_first_checkpoint_starts_the_run_again(tmp_path):
+    runner.train(_cfg(2), str(tmp_path / "straight"), progress=False)
+    # A run killed before its first checkpoint: its config and a partial metrics file remain.
+    r = tmp_path / "r"
+    r.mkdir()
+    (r / "config.json").write_text((tmp_path / "straight" / "config.json").read_text())
+    (r / "metrics.jsonl").write_text('{"episode": 1, "seed": 0, "reward": -1.0}\n')
+    runner.train(None, str(r), progress=False, resume=True)
+    assert _rows(r) == _rows(tmp_path / "straight")
+
+
+def test_resume_without_a_run(tmp_path):
     (tmp_path / "r").mkdir()
-    (tmp_path / "r" / "config.json").write_text(json.dumps({"episodes": 3}))
-    with pytest.raises(ConfigError, match="no complete checkpoint"):
+    with pytest.raises(ConfigError, match="holds no run"):
         runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
+
+
+def test_a_full_output_folder_is_refused_before_training(tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 1000, 1000))
+    with pytest.raises(ConfigError, match=r"has 0.00 GiB free; 3 checkpoints of this run .* need about"):
+        runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+    assert not (tmp_path / "r" / "metrics.jsonl").exists()
 
 
 def test_nan_in_one_seed_is_caught_and_reported(tmp_path):
