@@ -61,6 +61,12 @@ class GailConfig:
     # many updates while its critic learns D's reward: a random critic's gradient would otherwise
     # undo the warm start within the first episode (measured: success 68 % -> 0 %).
     generator_actor_delay: int = 2000
+    # The generator's actor step size once released. Measured (dynamic scenario, 8 envs, CPU): at
+    # the learner's 1.5e-4, and at 1e-5, the generator's success fell from 20-40 % to 0 % within
+    # three rounds of the release and stayed there (on the GPU too: 20 % -> 0 % for 280 rounds at
+    # 1.5e-4); at 1e-6 it held 12-25 % over nine rounds. GAIL then refines the cloned policy slowly
+    # rather than relearning it.
+    generator_actor_lr: float = 1e-6
     disc_steps: int = 10  # D: discriminator steps per round
     batch_size: int = 256  # positives and negatives per discriminator step (each)
     every: int = 10  # K: learner episodes between rounds during training (0 = only the pre-fill)
@@ -83,6 +89,7 @@ class GailConfig:
         validation.number("gail.generator_episodes", self.generator_episodes, 1, 1000, integer=True)
         validation.number("gail.generator_updates_per_step", self.generator_updates_per_step, 0, 64, integer=True)
         validation.number("gail.generator_actor_delay", self.generator_actor_delay, 0, None, integer=True)
+        validation.number("gail.generator_actor_lr", self.generator_actor_lr, 0.0, None, lo_open=True)
         validation.number("gail.disc_steps", self.disc_steps, 0, 100_000, integer=True)
         validation.number("gail.batch_size", self.batch_size, 1, 1 << 16, integer=True)
         validation.number("gail.every", self.every, 0, None, integer=True)
@@ -145,6 +152,7 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
     """``env``: the MJX env the generator plays in (its config decides the task); ``demos``: a
     :class:`netm_jax.demos.Demos`; ``batch_size``: the generator's update batch (the learner's)."""
     agent = agents.get(agent_cfg.algo)
+    agent_cfg = dataclasses.replace(agent_cfg, actor_lr=cfg.generator_actor_lr)  # the generator's own copy
     env_cfg = env.cfg
     length, obs_size, act_size = env_cfg.episode_length, env_cfg.observation_size, env_cfg.action_size
     low, high = jnp.asarray(env_cfg.action_low), jnp.asarray(env_cfg.action_high)
