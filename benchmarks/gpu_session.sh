@@ -17,6 +17,7 @@ for part in "$@"; do
     train)  timeout 330 python3 benchmarks/train_throughput.py ${TRAIN_ARGS:-} --out "$OUT/train_throughput.json" > "$OUT/train_throughput.md" 2> "$OUT/train_throughput.log" ;;
     replay) timeout 240 python3 benchmarks/replay_cost.py ${REPLAY_ARGS:-} --out "$OUT/replay_cost.json" > "$OUT/replay_cost.md" 2> "$OUT/replay_cost.log" ;;
     netm)   timeout 570 python3 -m experiments.netm_vs_sac ${NETM_ARGS:-} --out "$OUT/netm_vs_sac" > "$OUT/netm.log" 2>&1 ;;
+    determinism) timeout 150 python3 -m experiments.determinism --episodes 20 --out "$OUT/determinism.json" > "$OUT/determinism.log" 2>&1 ;;
     expert) timeout 120 python3 -m experiments.expert_baseline --episodes 100 --out "$OUT/expert" > "$OUT/expert.log" 2>&1 ;;
     *) echo "unknown part $part" ;;
   esac
