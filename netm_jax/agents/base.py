@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import optax
 from flax import struct
 
 
@@ -43,3 +44,12 @@ def soft_update(target, online, tau: float):
 
 def weighted_mse(pred, target, weights):
     return jnp.mean(weights * (pred - target) ** 2)
+
+
+def actor_adam_step(state, loss_fn, lr: float):
+    """One Adam step of ``state.actor_params`` on ``loss_fn(params)``, on the actor's optimiser
+    state: (actor params, actor optimiser state, loss). Adam's moments do not depend on the step
+    size, so a step size other than the agent's (behaviour cloning's) may share them."""
+    loss, grads = jax.value_and_grad(loss_fn)(state.actor_params)
+    updates, actor_opt = optax.adam(lr).update(grads, state.actor_opt, state.actor_params)
+    return optax.apply_updates(state.actor_params, updates), actor_opt, loss

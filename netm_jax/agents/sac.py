@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from netm_jax.agents.base import ActionScale, Transition, soft_update, weighted_mse
+from netm_jax.agents.base import ActionScale, Transition, actor_adam_step, soft_update, weighted_mse
 from netm_jax.agents.config import AgentConfig
 from netm_jax.agents.networks import Critic, GaussianActor
 
@@ -195,8 +195,6 @@ def bc_loss(state: SACState, actor_params, obs, action):
 
 def behaviour_clone(state: SACState, obs, action, lr: float | None = None):
     """One Adam step of the actor on :func:`bc_loss` (the GAIL generator's warm start)."""
-    # Adam's moments do not depend on the step size: BC may use its own on the actor's optimiser state.
-    opt_a = optax.adam(state.config.actor_lr if lr is None else lr)
-    loss, grads = jax.value_and_grad(lambda p: bc_loss(state, p, obs, action))(state.actor_params)
-    updates, actor_opt = opt_a.update(grads, state.actor_opt, state.actor_params)
-    return state.replace(actor_params=optax.apply_updates(state.actor_params, updates), actor_opt=actor_opt), loss
+    lr = state.config.actor_lr if lr is None else lr
+    actor_params, actor_opt, loss = actor_adam_step(state, lambda p: bc_loss(state, p, obs, action), lr)
+    return state.replace(actor_params=actor_params, actor_opt=actor_opt), loss
