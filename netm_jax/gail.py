@@ -90,31 +90,44 @@ def reward(state: DiscState, obs, action):
 
 def loss(state: DiscState, params, positives: Tuple[Any, Any], negatives: Tuple[Any, Any], key=None):
     """(total loss, BCE part). ``positives``/``negatives``: (obs, action) batches."""
+    total, (bce, _, _) = _loss_and_logits(state, params, positives, negatives, key)
+    return total, bce
+
+
+def _loss_and_logits(state: DiscState, params, positives, negatives, key):
+    """(total loss, (BCE part, positives' logits, negatives' logits))."""
     lp = logit(state, params, *positives)
     ln = logit(state, params, *negatives)
     # -log sigmoid(l) = softplus(-l), -log(1 - sigmoid(l)) = softplus(l): stable for any logit.
     bce = jnp.mean(jax.nn.softplus(-lp)) + jnp.mean(jax.nn.softplus(ln))
     if state.config.grad_penalty == 0.0:
-        return bce, bce
+        return bce, (bce, lp, ln)
     eps = jax.random.uniform(key, (lp.shape[0], 1))
     mix = jax.tree.map(lambda p, n: eps * p + (1 - eps) * n, positives, negatives)
     grads = jax.vmap(jax.grad(lambda o, a: logit(state, params, o, a), argnums=(0, 1)))(*mix)
     norm = jnp.sqrt(sum(jnp.sum(g**2, axis=-1) for g in grads) + 1e-12)
-    return bce + state.config.grad_penalty * jnp.mean((norm - 1.0) ** 2), bce
+    return bce + state.config.grad_penalty * jnp.mean((norm - 1.0) ** 2), (bce, lp, ln)
 
 
 def update(state: DiscState, positives, negatives, key=None):
-    """One Adam step on :func:`loss`. Returns (state, info with loss and training accuracy)."""
+    """One Adam step on :func:`loss`. Returns (state, info with loss and training accuracy, the
+    latter from the logits the loss computed, before the step)."""
     key = jax.random.PRNGKey(0) if key is None else key
-    (total, bce), grads = jax.value_and_grad(lambda p: loss(state, p, positives, negatives, key), has_aux=True)(state.params)
+
+    def objective(params):
+        return _loss_and_logits(state, params, positives, negatives, key)
+
+    (total, (bce, lp, ln)), grads = jax.value_and_grad(objective, has_aux=True)(state.params)
     updates, opt_state = optax.adam(state.config.lr).update(grads, state.opt_state, state.params)
     new = state.replace(params=optax.apply_updates(state.params, updates), opt_state=opt_state, steps=state.steps + 1)
-    acc_pos, acc_neg = accuracy(state, positives, negatives)
+    acc_pos, acc_neg = _accuracy_of_logits(lp, ln)
     return new, {"disc_loss": total, "disc_bce": bce, "disc_acc_positive": acc_pos, "disc_acc_negative": acc_neg}
 
 
 def accuracy(state: DiscState, positives, negatives):
     """(share of positives with D > 1/2, share of negatives with D < 1/2)."""
-    lp = logit(state, state.params, *positives)
-    ln = logit(state, state.params, *negatives)
+    return _accuracy_of_logits(logit(state, state.params, *positives), logit(state, state.params, *negatives))
+
+
+def _accuracy_of_logits(lp, ln):
     return jnp.mean((lp > 0).astype(jnp.float32)), jnp.mean((ln < 0).astype(jnp.float32))
