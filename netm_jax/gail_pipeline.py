@@ -224,7 +224,7 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
     def round_(gs: GailState, expert_pool: ring_buffer.RingBuffer):
         key, k_eps, k_disc = jax.random.split(gs.key, 3)
         succ, admitted = [], 0
-        for i, k in enumerate(jax.random.split(k_eps, cfg.generator_episodes)):  # static, small
+        for k in jax.random.split(k_eps, cfg.generator_episodes):  # static, small
             gs, trs, success = generator_episode(gs, k)
             expert_pool, n = admit(expert_pool, trs, success)
             admitted = admitted + n
@@ -253,12 +253,8 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
 
     def add_learner_successes(gs: GailState, cache_data: Transition, success):
         """The learner's successful episodes (episode cache, (E, T, ...)) join D's positives."""
-        n_envs = success.shape[0]
-        obs = cache_data.obs.reshape(-1, obs_size)
-        act = cache_data.action.reshape(-1, act_size)
-        mask = jnp.repeat(jnp.asarray(success, bool), length)
-        items = Positive(obs, act, jnp.ones(n_envs * length))
-        return gs.replace(positives=ring_buffer.add_masked(gs.positives, items, mask))
+        items = Positive(cache_data.obs, cache_data.action, jnp.ones(cache_data.reward.shape))
+        return gs.replace(positives=add_episodes(gs.positives, items, success)[0])
 
     def stats(gs: GailState):
         pos = gs.positives
@@ -272,10 +268,15 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
     return Pipeline(init, round_, add_learner_successes, stats)
 
 
-def admit(expert_pool: ring_buffer.RingBuffer, trs: Transition, success):
-    """The experience filter: append the successful episodes of ``trs`` ((E, T, ...)) to M_e, in
-    order, oldest evicted first once full. Returns (pool, transitions admitted)."""
-    n_envs, length = success.shape[0], trs.reward.shape[1]
-    flat = jax.tree.map(lambda x: x.reshape((n_envs * length,) + x.shape[2:]), trs)
+def add_episodes(buf: ring_buffer.RingBuffer, episodes, success):
+    """Append the successful episodes of ``episodes`` (leaves (E, T, ...)) to ``buf``, in order,
+    oldest evicted first once full. Returns (buffer, items added)."""
+    n_envs, length = success.shape[0], jax.tree.leaves(episodes)[0].shape[1]
+    flat = jax.tree.map(lambda x: x.reshape((n_envs * length,) + x.shape[2:]), episodes)
     mask = jnp.repeat(jnp.asarray(success, bool), length)
-    return ring_buffer.add_masked(expert_pool, flat, mask), jnp.sum(mask).astype(jnp.int32)
+    return ring_buffer.add_masked(buf, flat, mask), jnp.sum(mask).astype(jnp.int32)
+
+
+def admit(expert_pool: ring_buffer.RingBuffer, trs: Transition, success):
+    """The experience filter: the successful generated episodes ``trs`` ((E, T, ...)) into M_e."""
+    return add_episodes(expert_pool, trs, success)
