@@ -100,9 +100,8 @@ class Progress:
 
 def initial_state(config: TrainConfig, pipeline="auto"):
     """The seeds' fresh training state (also the template a checkpoint restores into)."""
-    env = envs.from_config(config.env)
     pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
-    init = make_learner(config, env.observation_size, pipeline).init
+    init = make_learner(config, config.env.observation_size, pipeline).init
     return jax.jit(jax.vmap(init))(seed_keys(config), jnp.arange(config.seeds))
 
 
@@ -173,7 +172,7 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
 
 def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None):
     _, run = make_chunk(config, pipeline=pipeline)
-    every = config.gail.every if pipeline is not None else 0
+    every = gail_every(config, pipeline)
     chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
     while done < config.episodes:
         n = min(chunk_length(config, every), config.episodes - done)
@@ -190,7 +189,7 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     # The training state is donated: without it every call would copy the whole replay buffer.
     v = lambda f: jax.jit(jax.vmap(f), donate_argnums=0)  # noqa: E731
     episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
-    every = gail_every(config, learner)
+    every = gail_every(config, pipeline)
     gail_round = v(learner.gail_round) if every else None
     chunk = chunk_length(config, every)
 
@@ -317,8 +316,7 @@ def train(
     run = _run_mjx if config.env.backend == "mjx" else _run_cpu
     try:
         if pipeline is not None and done == 0:
-            env = envs.from_config(config.env)
-            learner = make_learner(config, env.observation_size, pipeline)
+            learner = make_learner(config, config.env.observation_size, pipeline)
             ts, _ = prefill_expert_pool(config, learner, ts, run_dir, progress)
             state["ts"] = ts
         if done < config.episodes:

@@ -17,7 +17,6 @@ keys, so both backends train the same way.
 
 from __future__ import annotations
 
-import functools
 import sys
 from typing import Any, NamedTuple, Optional
 
@@ -55,30 +54,24 @@ class Learner(NamedTuple):
     gail_round: Any = None  # NETM: TrainState -> TrainState, one GAIL round filling M_e; None otherwise
 
 
-@functools.lru_cache(maxsize=8)
-def _demos(env_cfg, path: str, episodes: int, seed: int):
-    from netm_jax import demos
-
-    return demos.load(path, env_cfg) if path else demos.generate(env_cfg, episodes, seed)
-
-
 def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
     """NETM's GAIL pipeline (generator in the MJX env, whatever the learner's backend), or None
     for the other mechanisms, or when the demonstrations fail and ``gail.fallback`` is "ntm"."""
     if config.replay.name != "netm":
         return None
+    from netm_jax import demos as demos_lib
     from netm_jax.validation import ConfigError
 
     g = config.gail
-    env_cfg = config.env.replace(backend="mjx")
+    env = envs.from_config(config.env.replace(backend="mjx"))  # the generator's, and the expert's
     try:
-        demos = _demos(env_cfg, g.demos, g.demo_episodes, config.seed)
+        demos = demos_lib.load(g.demos, env.cfg) if g.demos else demos_lib.generate(env.cfg, g.demo_episodes, config.seed, env)
     except ConfigError as err:
         if g.fallback != "ntm":
             raise
         print(f"netm: {err}; gail.fallback='ntm': training without GAIL, M_e stays empty (NTM)", file=sys.stderr)
         return None
-    return gail_pipeline.make(g, config.agent, envs.from_config(env_cfg), demos, config.batch_size)
+    return gail_pipeline.make(g, config.agent, env, demos, config.batch_size)
 
 
 def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pipeline.Pipeline] = None) -> Learner:
@@ -198,9 +191,9 @@ def make_env(config: TrainConfig):
     return envs.from_config(config.env)
 
 
-def gail_every(config: TrainConfig, learner: Learner) -> int:
+def gail_every(config: TrainConfig, pipeline: Optional[gail_pipeline.Pipeline]) -> int:
     """Learner episodes between GAIL rounds during training (0: none)."""
-    return config.gail.every if learner.gail_round is not None else 0
+    return config.gail.every if pipeline is not None else 0
 
 
 def make_chunk(config: TrainConfig, env=None, pipeline="auto"):
@@ -214,7 +207,7 @@ def make_chunk(config: TrainConfig, env=None, pipeline="auto"):
     env = make_env(config) if env is None else env
     pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
     learner = make_learner(config, env.observation_size, pipeline)
-    every = gail_every(config, learner)
+    every = gail_every(config, pipeline)
 
     def episode(ts: TrainState, _):
         ts, reset_keys, step_keys = learner.episode_keys(ts)
