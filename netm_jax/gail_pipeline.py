@@ -50,8 +50,8 @@ ACTOR_FIELDS = ("actor_params", "actor_opt", "target_actor_params", "log_alpha",
 class GailConfig:
     demos: str = ""  # .npz from `netm-jax demos`; "" = roll the scripted expert at start-up
     # Expert episodes rolled when no demos file is given (the successful ones are kept). Measured:
-    # 20 episodes (8 successes, static) clone into a policy that never succeeds; 200 (121) into
-    # one that succeeds in 85 % of episodes (docs/netm.md).
+    # 20 episodes (8 successes, static) clone into a policy that succeeds in 0-5 % of episodes; 200
+    # (121) into one that succeeds in 85 % (experiments/generator_warm_start.py, CPU).
     demo_episodes: int = 200
     held_out: float = 0.2  # share of the demo episodes kept out of the discriminator's training (>= 1 episode)
     num_envs: int = 16  # the generator's parallel environments
@@ -59,13 +59,14 @@ class GailConfig:
     generator_updates_per_step: int = 1
     # The generator's actor (and SAC's temperature) stays at its behaviour-cloned values for this
     # many updates while its critic learns D's reward: a random critic's gradient would otherwise
-    # undo the warm start within the first episode (measured: success 68 % -> 0 %).
+    # undo the warm start (experiments/generator_warm_start.py: released at the learner's
+    # step size, success falls from 25-38 % to 0 % in the first round after the release).
     generator_actor_delay: int = 2000
-    # The generator's actor step size once released. Measured (dynamic scenario, 8 envs, CPU): at
-    # the learner's 1.5e-4, and at 1e-5, the generator's success fell from 20-40 % to 0 % within
-    # three rounds of the release and stayed there (on the GPU too: 20 % -> 0 % for 280 rounds at
-    # 1.5e-4); at 1e-6 it held 12-25 % over nine rounds. GAIL then refines the cloned policy slowly
-    # rather than relearning it.
+    # The generator's actor step size once released (experiments/generator_warm_start.py, dynamic,
+    # 8 envs, CPU): at the learner's 1.5e-4, and at 1e-5, success fell from 25-38 % to 0 % in the
+    # first round after the release and stayed there (on the GPU too: 20 % -> 0 % for 280 rounds at
+    # 1.5e-4); at 1e-6 it held 12-25 % for five rounds, then fell to 0 % for the last four of twelve:
+    # a slower collapse, not a cure.
     generator_actor_lr: float = 1e-6
     disc_steps: int = 10  # D: discriminator steps per round
     batch_size: int = 256  # positives and negatives per discriminator step (each)

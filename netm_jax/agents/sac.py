@@ -172,8 +172,8 @@ def update(state: SACState, batch: Transition, weights=None):
 # Demonstrated actions at the box's edge would sit at atanh(+-1) = inf; clip them just inside.
 BC_ACTION_LIMIT = 0.995
 # The spread's likelihood shares the actor's trunk with the mean: weighted down so that it does
-# not shape the features the mean needs (measured: at weight 1 the cloned policy's success fell
-# from 85 % to 35 %, with 121 demonstration episodes).
+# not shape the features the mean needs (experiments/generator_warm_start.py, CPU: with 121
+# demonstration episodes the clone succeeds in 85 % of episodes at 0.01, 10-25 % at 1).
 BC_STD_WEIGHT = 0.01
 
 

@@ -1,0 +1,108 @@
+"""The measurements behind the GAIL generator's defaults (docs/netm.md), on whatever device jax finds.
+
+    python -m experiments.generator_warm_start --out experiments/results/generator_warm_start.json
+
+1. ``bc``: success of the behaviour-cloned actor (greedy and sampled, 20 episodes) against the
+   number of scripted-expert episodes rolled for the demonstrations (20, 200), for DDPG and SAC,
+   and for SAC with the spread's likelihood weighted 1 instead of ``sac.BC_STD_WEIGHT``.
+2. ``release``: the generator's success per GAIL round (8 environments, actor held for 300
+   updates, i.e. three rounds) against its actor learning rate once released.
+
+Static scenario for (1), dynamic for (2), kinematic dynamics, OSR. Prints and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from netm_jax import agents, demos, envs, gail_pipeline  # noqa: E402
+from netm_jax.agents import sac  # noqa: E402
+from netm_jax.agents.base import Transition  # noqa: E402
+from netm_jax.agents.config import AgentConfig  # noqa: E402
+from netm_jax.envs.rollout import rollout  # noqa: E402
+from netm_jax.replay import ring_buffer  # noqa: E402
+
+
+def cloned_success(env, d, algo: str) -> dict:
+    pipe = gail_pipeline.make(gail_pipeline.GailConfig(), AgentConfig(algo=algo), env, d)  # the defaults: 2000 BC steps
+    gs = jax.jit(pipe.init)(jax.random.PRNGKey(0))
+    agent = agents.get(algo)
+    out = {}
+    for explore in (False, True):
+        policy = lambda o: agent.act(gs.generator, o, jax.random.PRNGKey(1), explore)  # noqa: B023, E731
+        final, _ = jax.jit(lambda k: rollout(env, policy, k, 20))(jax.random.PRNGKey(3))  # noqa: B023
+        out["sampled" if explore else "greedy"] = float(final["success"].mean())
+    return out
+
+
+def bc_study() -> list:
+    env = envs.make("static", "osr", "mjx", dynamics="kinematic")
+    rows = []
+    for episodes in (20, 200):
+        d = demos.generate(env.cfg, episodes, 0, env)
+        for algo in ("ddpg", "sac"):
+            rows.append({"demo_episodes": episodes, "kept": d.episodes, "algo": algo, "std_weight": sac.BC_STD_WEIGHT if algo == "sac" else None,
+                         **cloned_success(env, d, algo)})  # fmt: skip
+            print(rows[-1], flush=True)
+        if episodes == 200:
+            default, sac.BC_STD_WEIGHT = sac.BC_STD_WEIGHT, 1.0
+            try:
+                rows.append({"demo_episodes": episodes, "kept": d.episodes, "algo": "sac", "std_weight": 1.0, **cloned_success(env, d, "sac")})
+            finally:
+                sac.BC_STD_WEIGHT = default
+            print(rows[-1], flush=True)
+    return rows
+
+
+def release_study(rounds: int = 12) -> list:
+    env = envs.make("dynamic", "osr", "mjx", dynamics="kinematic")
+    d = demos.generate(env.cfg, 200, 0, env)
+    obs = jnp.zeros(env.observation_size)
+    pool = ring_buffer.init(100_000, Transition(obs, jnp.zeros(3), jnp.zeros(()), obs, jnp.zeros(())))
+    rows = []
+    for lr in (1.5e-4, 1e-5, 1e-6):
+        cfg = gail_pipeline.GailConfig(num_envs=8, generator_actor_delay=300, generator_actor_lr=lr)
+        pipe = gail_pipeline.make(cfg, AgentConfig(algo="sac"), env, d)
+
+        def run(gs, pool):
+            def one(c, _):
+                gs, pool = pipe.round(*c)  # noqa: B023
+                return (gs, pool), gs.stats["generator_success"]
+
+            return jax.lax.scan(one, (gs, pool), None, length=rounds)
+
+        gs = jax.jit(pipe.init)(jax.random.PRNGKey(0))
+        _, success = jax.jit(run)(gs, pool)
+        rows.append({"generator_actor_lr": lr, "actor_held_rounds": 3, "success_by_round": np.asarray(success).round(3).tolist()})
+        print(rows[-1], flush=True)
+    return rows
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--studies", nargs="+", default=["bc", "release"], choices=["bc", "release"])
+    p.add_argument("--out", default="experiments/results/generator_warm_start.json")
+    args = p.parse_args(argv)
+    device = jax.devices()[0]
+    result = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
+    if "bc" in args.studies:
+        result["bc"] = bc_study()
+    if "release" in args.studies:
+        result["release"] = release_study()
+    path = pathlib.Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
