@@ -136,7 +136,7 @@ def cmd_train(args) -> int:
     try:
         summary = runner.train(
             config, args.out, overwrite=args.overwrite, progress=not args.quiet, stop_accuracy=args.stop_accuracy,
-            resume=args.resume, stop_after=args.stop_after,
+            resume=args.resume, stop_after=args.stop_after, devices=args.devices,
         )  # fmt: skip
     except runner.NonFiniteError as err:
         print(f"netm-jax train: stopped: {err} ({args.out}/diagnostic.json)", file=sys.stderr)
@@ -224,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint (its saved config)")
     p.add_argument("--checkpoint-every", type=_positive_int, help="episodes between checkpoints (default 100)")
+    p.add_argument("--devices", type=int, default=0,
+                   help="local devices the seeds are split over (default 0: all that divide --seeds evenly)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_train)
 

@@ -24,9 +24,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from netm_jax import checkpoint, config_io, envs
+from netm_jax import checkpoint, config_io, envs, sharding
 from netm_jax.agents.base import Transition
 from netm_jax.logger import RunLogger, read_metrics
+from netm_jax.sharding import vmap_seeds
 from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, make_chunk, make_learner, make_pipeline
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
@@ -98,11 +99,12 @@ class Progress:
         self.stream.flush()
 
 
-def initial_state(config: TrainConfig, pipeline="auto"):
-    """The seeds' fresh training state (also the template a checkpoint restores into)."""
+def initial_state(config: TrainConfig, pipeline="auto", mesh=None):
+    """The seeds' fresh training state (also the template a checkpoint restores into), split
+    over ``mesh``'s devices when one is given (:mod:`netm_jax.sharding`)."""
     pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
     init = make_learner(config, config.env.observation_size, pipeline).init
-    return jax.jit(jax.vmap(init))(seed_keys(config), jnp.arange(config.seeds))
+    return jax.jit(vmap_seeds(init, mesh))(seed_keys(config), jnp.arange(config.seeds))
 
 
 def chunk_length(config: TrainConfig, every: int) -> int:
@@ -115,7 +117,7 @@ class PrefillError(RuntimeError):
 
 
 def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[pathlib.Path] = None, progress: bool = True,
-                        rounds_per_call: int = 5):  # fmt: skip
+                        rounds_per_call: int = 5, mesh=None):  # fmt: skip
     """Run GAIL rounds (jitted, vmapped over seeds) until every seed's M_e holds ``gail.prefill``
     transitions, or ``gail.prefill_max_rounds`` rounds have run. Writes ``gail_prefill.json``.
 
@@ -134,7 +136,7 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
 
         return jax.lax.scan(one, ts, None, length=n)
 
-    call = jax.jit(jax.vmap(rounds, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
+    call = jax.jit(lambda ts, n: vmap_seeds(lambda t: rounds(t, n), mesh)(ts), static_argnums=1, donate_argnums=0)
     t0, done, success = time.perf_counter(), 0, []
     while done < g.prefill_max_rounds and sizes.min() < target:
         n = min(rounds_per_call, g.prefill_max_rounds - done)
@@ -170,10 +172,10 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
     return ts, report
 
 
-def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None):
+def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None):
     _, run = make_chunk(config, pipeline=pipeline)
     every = gail_every(config, pipeline)
-    chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
+    chunk = jax.jit(lambda ts, n: vmap_seeds(lambda t: run(t, n), mesh)(ts), static_argnums=1, donate_argnums=0)
     while done < config.episodes:
         n = min(chunk_length(config, every), config.episodes - done)
         ts, metrics = chunk(ts, n)
@@ -183,21 +185,21 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     return ts
 
 
-def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None):
+def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None):
     env = envs.from_config(config.env)
     learner = make_learner(config, env.observation_size, pipeline)
     # The training state is donated: without it every call would copy the whole replay buffer.
-    v = lambda f: jax.jit(jax.vmap(f), donate_argnums=0)  # noqa: E731
+    v = lambda f: jax.jit(vmap_seeds(f, mesh), donate_argnums=0)  # noqa: E731
     episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
     every = gail_every(config, pipeline)
     gail_round = v(learner.gail_round) if every else None
     chunk = chunk_length(config, every)
 
-    @jax.jit
-    @jax.vmap
-    def act(ts, obs, key):
+    def act_one(ts, obs, key):
         k_act, k_learn = jax.random.split(key)  # the same split as the MJX loop's step
         return learner.act(ts, obs, k_act), k_learn
+
+    act = jax.jit(vmap_seeds(act_one, mesh))
 
     seeds, length = config.seeds, config.env.episode_length
     pending = []
@@ -239,23 +241,27 @@ def train(
     stop_accuracy: Optional[float] = None,
     resume: bool = False,
     stop_after: Optional[int] = None,
+    devices: Optional[int] = None,
 ) -> dict:
     """Train ``config.seeds`` agents side by side and write the run folder. Returns the summary.
 
     With ``resume`` the run in ``out`` continues from its latest complete checkpoint, under the
     config saved there (``config`` is then ignored). Ctrl-C, or reaching ``stop_after``
     episodes (for runs split across sessions), stops at the next chunk boundary with a
-    checkpoint; ``--resume`` then continues it.
+    checkpoint; ``--resume`` then continues it. ``devices``: how many local devices the seeds
+    are split over (None or 0: all that divide the seeds evenly; results do not depend on it).
     """
     if resume:
         run_dir = pathlib.Path(out)
         if not (run_dir / "config.json").is_file():
             raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
         config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
+        mesh = sharding.seed_mesh(config.seeds, devices)
         pipeline = make_pipeline(config)
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        fresh = initial_state(config, pipeline)
+        fresh = initial_state(config, pipeline, mesh)
         done, ts = checkpoint.restore_latest(mngr, fresh)
+        ts = sharding.place(ts, mesh) if ts is not None else None
         if ts is None:  # stopped before its first checkpoint: the same config and seed start again
             ts = fresh
             print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
@@ -263,11 +269,12 @@ def train(
             print(f"resuming {out} from episode {done}", file=sys.stderr)
         checkpoint.truncate_metrics(run_dir, done)
     else:
+        mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing
         run_dir = prepare_run_dir(out, overwrite)
         checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
         pipeline = make_pipeline(config)
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        done, ts = 0, initial_state(config, pipeline)
+        done, ts = 0, initial_state(config, pipeline, mesh)
     checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
     log = RunLogger(run_dir, config.seeds)
     bar = Progress(config.episodes, enabled=progress)
@@ -317,10 +324,10 @@ def train(
     try:
         if pipeline is not None and done == 0:
             learner = make_learner(config, config.env.observation_size, pipeline)
-            ts, _ = prefill_expert_pool(config, learner, ts, run_dir, progress)
+            ts, _ = prefill_expert_pool(config, learner, ts, run_dir, progress, mesh=mesh)
             state["ts"] = ts
         if done < config.episodes:
-            run(config, on_chunk, ts, done, pipeline)
+            run(config, on_chunk, ts, done, pipeline, mesh)
     finally:
         signal.signal(signal.SIGINT, previous)
         log.close()
@@ -335,6 +342,7 @@ def train(
         "seeds": config.seeds,
         "wall_s": wall,
         "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
+        "devices": 1 if mesh is None else mesh.size,
         "interrupted": state["interrupted"],
         "final_100": {
             k: {"mean": float(all_m[k][:, tail].mean()), "std_over_seeds": float(all_m[k][:, tail].mean(axis=1).std())}

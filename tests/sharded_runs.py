@@ -1,0 +1,56 @@
+"""Run by tests/test_sharding.py in a fresh process with 4 forced CPU devices (the XLA flag has to be
+set before jax starts): the same tiny run on 1 and 4 devices (and 2 with the mjx backend), and, with
+the cpu backend, one stopped on 4 devices and resumed on 2. Prints one JSON line: for each run, its
+metrics and the path of its final agent.
+
+    python tests/sharded_runs.py OUT_DIR {cpu,mjx}
+"""
+
+import json
+import os
+import pathlib
+import sys
+
+os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
+os.environ["JAX_PLATFORMS"] = "cpu"
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+
+from netm_jax import envs, runner  # noqa: E402
+from netm_jax.agents.config import AgentConfig  # noqa: E402
+from netm_jax.logger import read_metrics  # noqa: E402
+from netm_jax.replay import ReplayConfig  # noqa: E402
+from netm_jax.train_config import TrainConfig  # noqa: E402
+
+
+def main(out: str, backend: str):
+    cache = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".jax_cache")
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    assert len(jax.devices()) == 4, jax.devices()
+    env = envs.make_config("static", "osr", backend, dynamics="kinematic", episode_length=6, success_window=2)
+    cfg = TrainConfig(env=env, agent=AgentConfig(algo="sac", hidden=(16,)), replay=ReplayConfig(capacity=200),
+                      episodes=4, seeds=4, batch_size=8, warmup_steps=8, chunk_episodes=2, checkpoint_every=2)  # fmt: skip
+    result = {}
+
+    def record(name, run_dir, summary):
+        m = read_metrics(run_dir)
+        result[name] = {"devices": summary["devices"], "agent": str(pathlib.Path(run_dir, "agent.msgpack")),
+                        "metrics": {k: v.tolist() for k, v in m.items()}}  # fmt: skip
+
+    for n in (1, 4):
+        d = f"{out}/{backend}-{n}"
+        record(f"devices={n}", d, runner.train(cfg, d, progress=False, devices=n))
+    if backend == "cpu":  # the cheap backend to compile: a checkpoint of 4 devices restored onto 2
+        d = f"{out}/{backend}-resumed"
+        runner.train(cfg, d, progress=False, devices=4, stop_after=2)
+        record("4 then resumed on 2", d, runner.train(None, d, progress=False, resume=True, devices=2))
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else "mjx")
