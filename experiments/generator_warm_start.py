@@ -6,7 +6,10 @@
    number of scripted-expert episodes rolled for the demonstrations (20, 200), for DDPG and SAC,
    and for SAC with the spread's likelihood weighted 1 instead of ``sac.BC_STD_WEIGHT``.
 2. ``release``: the generator's success per GAIL round (8 environments, actor held for 300
-   updates, i.e. three rounds) against its actor learning rate once released.
+   updates, i.e. three rounds) against its actor learning rate once released, no anchor.
+3. ``anchor``: the same with the behaviour-cloning anchor (``gail.generator_bc_lr``) on and off
+   and the generator's starting temperature (``gail.generator_init_alpha``) at 1 and 0.01,
+   16 environments (the default), 20 rounds.
 
 Static scenario for (1), dynamic for (2), kinematic dynamics, OSR. Prints and writes JSON.
 """
@@ -64,14 +67,16 @@ def bc_study() -> list:
     return rows
 
 
-def release_study(rounds: int = 12) -> list:
+def release_study(rounds: int = 12, num_envs: int = 8, variants=((1.5e-4, 0.0, 1.0), (1e-5, 0.0, 1.0), (1e-6, 0.0, 1.0))) -> list:
+    """Success per round for each (generator_actor_lr, generator_bc_lr, generator_init_alpha) in ``variants``."""
     env = envs.make("dynamic", "osr", "mjx", dynamics="kinematic")
     d = demos.generate(env.cfg, 200, 0, env)
     obs = jnp.zeros(env.observation_size)
     pool = ring_buffer.init(100_000, Transition(obs, jnp.zeros(3), jnp.zeros(()), obs, jnp.zeros(())))
     rows = []
-    for lr in (1.5e-4, 1e-5, 1e-6):
-        cfg = gail_pipeline.GailConfig(num_envs=8, generator_actor_delay=300, generator_actor_lr=lr)
+    for lr, bc_lr, alpha in variants:
+        cfg = gail_pipeline.GailConfig(num_envs=num_envs, generator_actor_delay=300, generator_actor_lr=lr, generator_bc_lr=bc_lr,
+                                       generator_init_alpha=alpha)  # fmt: skip
         pipe = gail_pipeline.make(cfg, AgentConfig(algo="sac"), env, d)
 
         def run(gs, pool):
@@ -83,14 +88,16 @@ def release_study(rounds: int = 12) -> list:
 
         gs = jax.jit(pipe.init)(jax.random.PRNGKey(0))
         _, success = jax.jit(run)(gs, pool)
-        rows.append({"generator_actor_lr": lr, "actor_held_rounds": 3, "success_by_round": np.asarray(success).round(3).tolist()})
+        success = np.asarray(success)
+        rows.append({"generator_actor_lr": lr, "generator_bc_lr": bc_lr, "generator_init_alpha": alpha, "num_envs": num_envs, "actor_held_rounds": 3,
+                     "success_by_round": success.round(3).tolist(), "success_after_release": float(success[3:].mean())})  # fmt: skip
         print(rows[-1], flush=True)
     return rows
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--studies", nargs="+", default=["bc", "release"], choices=["bc", "release"])
+    p.add_argument("--studies", nargs="+", default=["bc", "release"], choices=["bc", "release", "anchor"])
     p.add_argument("--out", default="experiments/results/generator_warm_start.json")
     args = p.parse_args(argv)
     device = jax.devices()[0]
@@ -99,9 +106,12 @@ def main(argv=None):
         result["bc"] = bc_study()
     if "release" in args.studies:
         result["release"] = release_study()
+    if "anchor" in args.studies:
+        result["anchor"] = release_study(20, 16, ((1.5e-4, 0.0, 1.0), (1.5e-4, 0.0, 0.01), (1.5e-4, 1e-4, 0.01), (1e-6, 1e-4, 0.01), (1.5e-4, 1e-3, 0.01)))
     path = pathlib.Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2))
+    earlier = json.loads(path.read_text()) if path.is_file() else {}  # the studies not rerun stay
+    path.write_text(json.dumps({**earlier, **result}, indent=2))
 
 
 if __name__ == "__main__":

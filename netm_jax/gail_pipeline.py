@@ -34,10 +34,11 @@ from typing import Any, NamedTuple, Tuple
 
 import jax
 import jax.numpy as jnp
+import optax
 from flax import struct
 
 from netm_jax import agents, gail, validation
-from netm_jax.agents.base import Transition
+from netm_jax.agents.base import Transition, adam_step
 from netm_jax.agents.config import AgentConfig
 from netm_jax.replay import ring_buffer
 
@@ -62,12 +63,24 @@ class GailConfig:
     # undo the warm start (experiments/generator_warm_start.py: released at the learner's
     # step size, success falls from 25-38 % to 0 % in the first round after the release).
     generator_actor_delay: int = 2000
-    # The generator's actor step size once released (experiments/generator_warm_start.py, dynamic,
-    # 8 envs, CPU): at the learner's 1.5e-4, and at 1e-5, success fell from 25-38 % to 0 % in the
-    # first round after the release and stayed there (on the GPU too: 20 % -> 0 % for 280 rounds at
-    # 1.5e-4); at 1e-6 it held 12-25 % for five rounds, then fell to 0 % for the last four of twelve:
-    # a slower collapse, not a cure.
-    generator_actor_lr: float = 1e-6
+    # The generator's actor step size once released: the learner's. What keeps it from collapsing
+    # is the anchor and the temperature below (experiments/generator_warm_start.py, "anchor", dynamic,
+    # 16 envs, CPU: without them success fell from 19-25 % to 0 % in the first round after the release,
+    # at this rate and at 1e-5; at 1e-6 the collapse was only slower).
+    generator_actor_lr: float = 1.5e-4
+    # Once the actor is released, every generator update is followed by one behaviour-cloning step
+    # on a batch of demonstrations at this step size (0 = off), on an Adam state of its own (sharing
+    # the actor's would mix the two gradients in one moment estimate): an anchor to the
+    # demonstrations, the alternating form of TD3+BC's actor loss (RL term + lambda * BC term), so
+    # that a critic fitted to D's still-moving reward cannot walk the generator away from the reach
+    # it cloned. Measured (same study, 17 rounds after the release): anchor 1e-3, success 33 % (44 %
+    # over the last 10 rounds; the cloned policy, held: 19 %); 1e-4, 0 %; off, 0 %.
+    generator_bc_lr: float = 1e-3
+    # SAC generator: its starting temperature. At the learner's 1.0 the entropy bonus (alpha *
+    # -log pi, about 5 a step for the cloned policy) outweighs D's reward (0 to 5) and the actor
+    # widens its spread first: measured on CPU, log sigma rose from -3.1 to -2.8 in 400 updates
+    # even at actor lr 1e-6. (DDPG ignores it.)
+    generator_init_alpha: float = 0.01
     disc_steps: int = 10  # D: discriminator steps per round
     batch_size: int = 256  # positives and negatives per discriminator step (each)
     every: int = 10  # K: learner episodes between rounds during training (0 = only the pre-fill)
@@ -91,6 +104,8 @@ class GailConfig:
         validation.number("gail.generator_updates_per_step", self.generator_updates_per_step, 0, 64, integer=True)
         validation.number("gail.generator_actor_delay", self.generator_actor_delay, 0, None, integer=True)
         validation.number("gail.generator_actor_lr", self.generator_actor_lr, 0.0, None, lo_open=True)
+        validation.number("gail.generator_bc_lr", self.generator_bc_lr, 0.0, None)
+        validation.number("gail.generator_init_alpha", self.generator_init_alpha, 0.0, None, lo_open=True)
         validation.number("gail.disc_steps", self.disc_steps, 0, 100_000, integer=True)
         validation.number("gail.batch_size", self.batch_size, 1, 1 << 16, integer=True)
         validation.number("gail.every", self.every, 0, None, integer=True)
@@ -126,6 +141,7 @@ class Positive:
 class GailState:
     disc: gail.DiscState
     generator: Any  # the generator's agent state (DDPG or SAC)
+    anchor_opt: Any  # the Adam state of the generator's behaviour-cloning anchor (its own, see GailConfig)
     gen_buffer: ring_buffer.RingBuffer  # the generator's transitions (environment reward kept; D's used)
     positives: ring_buffer.RingBuffer  # of Positive
     key: jax.Array
@@ -153,7 +169,7 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
     """``env``: the MJX env the generator plays in (its config decides the task); ``demos``: a
     :class:`netm_jax.demos.Demos`; ``batch_size``: the generator's update batch (the learner's)."""
     agent = agents.get(agent_cfg.algo)
-    agent_cfg = dataclasses.replace(agent_cfg, actor_lr=cfg.generator_actor_lr)  # the generator's own copy
+    agent_cfg = dataclasses.replace(agent_cfg, actor_lr=cfg.generator_actor_lr, init_alpha=cfg.generator_init_alpha)  # the generator's own
     env_cfg = env.cfg
     length, obs_size, act_size = env_cfg.episode_length, env_cfg.observation_size, env_cfg.action_size
     low, high = jnp.asarray(env_cfg.action_low), jnp.asarray(env_cfg.action_high)
@@ -184,6 +200,7 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
         return GailState(
             disc=gail.init(k_disc, obs_size, act_size, disc_cfg),
             generator=generator,
+            anchor_opt=optax.adam(cfg.generator_bc_lr).init(generator.actor_params),
             gen_buffer=ring_buffer.init(cfg.generator_capacity, example),
             positives=positives,
             key=k_loop,
@@ -205,17 +222,26 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
             tr = Transition(es.obs, action, nxt.reward, nxt.obs, jnp.zeros_like(nxt.reward))
             buf = ring_buffer.add(gs.gen_buffer, tr)
 
-            def update(g, ku):
-                batch, _ = ring_buffer.sample(buf, ku, batch_size)
+            def update(carry, ku):
+                g, anchor_opt = carry
+                k_batch, k_demo = jax.random.split(ku)
+                batch, _ = ring_buffer.sample(buf, k_batch, batch_size)
                 batch = batch.replace(reward=gail.reward(gs.disc, batch.obs, batch.action))
                 new = agent.update(g, batch)[0]
+                new_opt = anchor_opt
+                if cfg.generator_bc_lr > 0:
+                    idx = jax.random.randint(k_demo, (cfg.bc_batch_size,), 0, train_obs.shape[0])
+                    bc = lambda p: agent.bc_loss(new, p, train_obs[idx], train_act[idx])  # noqa: E731, B023
+                    params, new_opt, _ = adam_step(new.actor_params, anchor_opt, bc, cfg.generator_bc_lr)
+                    new = new.replace(actor_params=params)
                 hold = new.steps <= cfg.generator_actor_delay
-                held = {f: jax.tree.map(lambda o, n: jnp.where(hold, o, n), getattr(g, f), getattr(new, f))
-                        for f in ACTOR_FIELDS if hasattr(g, f)}  # fmt: skip
-                return new.replace(**held), None
+                keep = lambda o, n: jax.tree.map(lambda a, b: jnp.where(hold, a, b), o, n)  # noqa: E731
+                held = {f: keep(getattr(g, f), getattr(new, f)) for f in ACTOR_FIELDS if hasattr(g, f)}
+                return (new.replace(**held), keep(anchor_opt, new_opt)), None
 
-            generator, _ = jax.lax.scan(update, gs.generator, jax.random.split(k_up, cfg.generator_updates_per_step))
-            return (gs.replace(generator=generator, gen_buffer=buf), nxt), tr
+            carry = (gs.generator, gs.anchor_opt)
+            (generator, anchor_opt), _ = jax.lax.scan(update, carry, jax.random.split(k_up, cfg.generator_updates_per_step))
+            return (gs.replace(generator=generator, anchor_opt=anchor_opt, gen_buffer=buf), nxt), tr
 
         (gs, final), trs = jax.lax.scan(step, (gs, env_state), jax.random.split(k_steps, length))
         # (T, E, ...) -> (E, T, ...): each environment's episode in order.

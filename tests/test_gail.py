@@ -84,6 +84,10 @@ def test_bad_discriminator_config():
         GailConfig(grad_penalty=-1.0)
     with pytest.raises(ConfigError, match="gail.fallback"):
         GailConfig(fallback="ignore")
+    with pytest.raises(ConfigError, match="gail.generator_bc_lr"):
+        GailConfig(generator_bc_lr=-1.0)
+    with pytest.raises(ConfigError, match="gail.generator_init_alpha"):
+        GailConfig(generator_init_alpha=0.0)
 
 
 # -- behaviour cloning -----------------------------------------------------------------------
@@ -290,6 +294,57 @@ def test_demos_round_trip_and_validation(tmp_path):
 
 
 # -- end to end: demos file from the CLI, then NETM training with pre-fill and GAIL rounds -------
+
+
+class _PointEnv:
+    """A jnp stand-in for the MJX env (the pipeline needs reset/step and metrics["success"]):
+    obs drift by the action, success when the first coordinate ends above 0. Compiles in a second."""
+
+    @struct.dataclass
+    class State:
+        obs: jax.Array
+        reward: jax.Array
+        metrics: dict
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+
+    def reset(self, key):
+        return self.State(0.1 * jax.random.normal(key, (OBS,)), jnp.zeros(()), {"success": jnp.zeros(())})
+
+    def step(self, state, action):
+        obs = state.obs.at[:ACT].add(action)
+        return self.State(obs, -jnp.abs(obs[0]), {"success": (obs[0] > 0).astype(jnp.float32)})
+
+
+def _anchor_round(**kw):
+    env_cfg = envs.make_config("static", "osr", "mjx", episode_length=5, success_window=2)
+    cfg = GailConfig(num_envs=2, bc_steps=3, disc_hidden=(8, 8), disc_steps=1, batch_size=8, generator_capacity=100,
+                     positive_capacity=1000, **kw)  # fmt: skip
+    pipe = gail_pipeline.make(cfg, AgentConfig(hidden=(8,)), _PointEnv(env_cfg), _fake_demos(3, length=5), batch_size=4)
+    gs0 = pipe.init(jax.random.PRNGKey(0))
+    gs1, _ = jax.jit(pipe.round)(gs0, _pool(1000))
+    return gs0, gs1
+
+
+def test_generator_anchor_has_its_own_adam_state_and_the_temperature_starts_low():
+    gs0, gs1 = _anchor_round(generator_actor_delay=0, generator_bc_lr=1e-3, generator_init_alpha=0.01)
+    assert np.isclose(float(jnp.exp(gs0.generator.log_alpha)), 0.01)
+    count = lambda opt: int(jax.tree.leaves(opt)[0])  # noqa: E731  (Adam's step count comes first)
+    # 5 steps x 1 update: the actor's Adam state saw the 3 warm-start BC steps and the 5 RL steps
+    # only; the anchor's own state saw exactly its 5 BC steps.
+    assert count(gs0.anchor_opt) == 0 and count(gs1.anchor_opt) == 5
+    assert count(gs0.generator.actor_opt) == 3 and count(gs1.generator.actor_opt) == 3 + 5
+    changed = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(gs0.generator.actor_params), jax.tree.leaves(gs1.generator.actor_params))]
+    assert all(changed)
+
+
+def test_generator_actor_and_anchor_stay_fixed_while_held():
+    gs0, gs1 = _anchor_round(generator_actor_delay=1000, generator_bc_lr=1e-3)
+    for a, b in zip(jax.tree.leaves((gs0.generator.actor_params, gs0.anchor_opt, gs0.generator.log_alpha)),
+                    jax.tree.leaves((gs1.generator.actor_params, gs1.anchor_opt, gs1.generator.log_alpha))):  # fmt: skip
+        assert np.array_equal(a, b)
+    assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(gs0.generator.critic_params), jax.tree.leaves(gs1.generator.critic_params)))
 
 
 def test_netm_trains_end_to_end_with_prefill_and_gail_rounds(tmp_path):

@@ -46,10 +46,18 @@ def weighted_mse(pred, target, weights):
     return jnp.mean(weights * (pred - target) ** 2)
 
 
+def adam_step(params, opt_state, loss_fn, lr: float):
+    """One Adam step of ``params`` on ``loss_fn(params)``: (params, optimiser state, loss)."""
+    loss, grads = jax.value_and_grad(loss_fn)(params)
+    updates, opt_state = optax.adam(lr).update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, loss
+
+
 def actor_adam_step(state, loss_fn, lr: float):
     """One Adam step of ``state.actor_params`` on ``loss_fn(params)``, on the actor's optimiser
     state: (actor params, actor optimiser state, loss). Adam's moments do not depend on the step
-    size, so a step size other than the agent's (behaviour cloning's) may share them."""
-    loss, grads = jax.value_and_grad(loss_fn)(state.actor_params)
-    updates, actor_opt = optax.adam(lr).update(grads, state.actor_opt, state.actor_params)
-    return optax.apply_updates(state.actor_params, updates), actor_opt, loss
+    size, so behaviour cloning *before* learning may share them; a loss interleaved with the
+    agent's own updates must not (the two gradients would mix in one moment estimate and each
+    step would apply the other's direction at its own step size): use :func:`adam_step` with an
+    optimiser state of its own."""
+    return adam_step(state.actor_params, state.actor_opt, loss_fn, lr)
