@@ -18,6 +18,7 @@ from ``mujoco.mj_jacSite``; the arithmetic is this one function.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 LIMIT_MARGIN = 1e-3  # rad kept between IK results and the joint limits
 
@@ -47,7 +48,9 @@ def hinge_jacobian(xaxis, xanchor, point):
     For a hinge with world axis a through anchor o, a point p moves as a x (p - o) per radian.
     Every joint of the Panda is an ancestor of the end-effector, so this is the whole Jacobian;
     it needs only the joint frames from forward kinematics (no com_pos pass, no tree scan).
-    It equals ``mujoco.mj_jacSite`` (tested).
+    It equals ``mujoco.mj_jacSite`` (tested). NumPy in, NumPy out (the CPU backend's path: no
+    eager jax dispatch between MuJoCo calls); jax arrays or tracers in, jax out.
     """
-    jacp = jnp.cross(xaxis, point - xanchor).T
+    xp = np if isinstance(xaxis, np.ndarray) else jnp
+    jacp = xp.cross(xaxis, point - xanchor).T
     return jacp, xaxis.T
