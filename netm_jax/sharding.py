@@ -3,9 +3,9 @@
 Every agent of a run is independent, so the seeds split across devices with no communication:
 :func:`vmap_seeds` is ``jax.vmap`` wrapped in ``jax.shard_map`` over a 1-D mesh, each device
 running the same vmapped program on its own block of seeds. With one device it is plain
-``jax.vmap`` (the single-device program, unchanged). Results do not depend on the device count:
-each seed's computation is the same program on the same inputs (tests/test_sharding.py holds
-it bitwise on CPU with 4 forced host devices).
+``jax.vmap`` (the single-device program, unchanged). Results equal the one-device run's up to
+float rounding, not bitwise: XLA compiles a different program for each per-device batch, which
+rounds differently (tests/test_sharding.py, 4 forced CPU devices; docs/scaling.md).
 
     mesh = sharding.seed_mesh(seeds=6, devices=None)    # all local devices that divide 6
     run = jax.jit(sharding.vmap_seeds(step, mesh, in_axes=(0, None)))

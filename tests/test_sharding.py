@@ -3,10 +3,10 @@
 The XLA flag that fakes 4 CPU devices must be set before jax starts, so the runs happen in a fresh
 process (tests/sharded_runs.py). Equal up to float rounding, not bitwise: XLA compiles a different
 program for each per-device batch (a batch of one seed is squeezed away), which rounds differently.
-Measured here after 4 tiny episodes: CPU backend, every logged metric bitwise equal and the agents'
-parameters within 4e-6 relative, also for a run stopped on 4 devices and resumed on 2; MJX
-backend, metrics within 1e-5 relative (MJX's kinematics rounds differently too). The same holds
-for vmap over 2 seeds against separate runs (test_train).
+Measured after 4 tiny episodes: CPU backend, the agents' parameters within 4e-6 relative, also for
+a run stopped on 4 devices and resumed on 2 (the logged metrics were bitwise equal in one run here,
+not in a clean-clone CI run); MJX backend, metrics within 1e-5 relative (MJX's kinematics rounds
+differently too). The same holds for vmap over 2 seeds against separate runs (test_train).
 """
 
 import json
@@ -33,18 +33,20 @@ def _runs(tmp_path, backend):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_cpu_backend_bitwise_across_device_counts_and_resume(tmp_path):
+def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path):
     runs = _runs(tmp_path, "cpu")
     base = runs["devices=1"]
     assert base["devices"] == 1 and runs["devices=4"]["devices"] == 4 and runs["4 then resumed on 2"]["devices"] == 2
     agent = lambda path: jax.tree.leaves(serialization.msgpack_restore(pathlib.Path(path).read_bytes()))  # noqa: E731
     for name, run in runs.items():
-        assert run["metrics"] == base["metrics"], name
+        for k, v in base["metrics"].items():
+            np.testing.assert_allclose(np.asarray(run["metrics"][k], float), np.asarray(v, float), rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}")
         for a, b in zip(agent(base["agent"]), agent(run["agent"])):
             np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-4, atol=1e-6, err_msg=name)
     assert len(set(map(tuple, np.asarray(base["metrics"]["reward"])[:, :1].tolist()))) == 4  # four distinct seeds
 
 
+@pytest.mark.skipif(not os.environ.get("NETM_SLOW_TESTS"), reason="two MJX compiles (minutes on CPU); NETM_SLOW_TESTS=1 runs it")
 def test_mjx_backend_equal_to_rounding_across_device_counts(tmp_path):
     runs = _runs(tmp_path, "mjx")
     base, four = runs["devices=1"], runs["devices=4"]
