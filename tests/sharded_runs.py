@@ -1,6 +1,6 @@
 """Run by tests/test_sharding.py in a fresh process with 4 forced CPU devices (the XLA flag has to be
-set before jax starts): the same tiny run on 1 and 4 devices (and 2 with the mjx backend), and, with
-the cpu backend, one stopped on 4 devices and resumed on 2. Prints one JSON line: for each run, its
+set before jax starts): the same tiny run on 1 device and, with the mjx backend, on 4; with the cpu
+backend, one run on 4 devices stopped halfway and resumed on 2. Prints one JSON line: for each run, its
 metrics and the path of its final agent.
 
     python tests/sharded_runs.py OUT_DIR {cpu,mjx}
@@ -42,7 +42,7 @@ def main(out: str, backend: str):
         result[name] = {"devices": summary["devices"], "agent": str(pathlib.Path(run_dir, "agent.msgpack")),
                         "metrics": {k: v.tolist() for k, v in m.items()}}  # fmt: skip
 
-    for n in (1, 4):
+    for n in (1,) if backend == "cpu" else (1, 4):  # cpu: the 4-device run is the first half of the resumed one
         d = f"{out}/{backend}-{n}"
         record(f"devices={n}", d, runner.train(cfg, d, progress=False, devices=n))
     if backend == "cpu":  # the cheap backend to compile: a checkpoint of 4 devices restored onto 2

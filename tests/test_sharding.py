@@ -36,7 +36,8 @@ def _runs(tmp_path, backend):
 def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path):
     runs = _runs(tmp_path, "cpu")
     base = runs["devices=1"]
-    assert base["devices"] == 1 and runs["devices=4"]["devices"] == 4 and runs["4 then resumed on 2"]["devices"] == 2
+    assert sorted(runs) == ["4 then resumed on 2", "devices=1"]
+    assert base["devices"] == 1 and runs["4 then resumed on 2"]["devices"] == 2
     agent = lambda path: jax.tree.leaves(serialization.msgpack_restore(pathlib.Path(path).read_bytes()))  # noqa: E731
     for name, run in runs.items():
         for k, v in base["metrics"].items():

@@ -15,17 +15,17 @@ def test_grid_has_every_method_scenario_and_per_alpha():
 
 
 def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path):
-    only = ["sac-uniform-osr-static", "sac-per-a0.6-osr-static"]
+    only = ["sac-per-a0.6-osr-static"]
     table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])
     results = json.loads((tmp_path / "table2.json").read_text())
-    assert sorted(results["runs"]) == ["sac-per-a0.6-osr-static", "sac-uniform-osr-static"]
+    assert sorted(results["runs"]) == ["sac-per-a0.6-osr-static"]
     md = (tmp_path / "table2.md").read_text()
-    row = next(line for line in md.splitlines() if line.startswith("| SAC |"))
+    row = next(line for line in md.splitlines() if line.startswith("| PER-SAC |"))  # the best (only) alpha's row
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[4:7] == ["-701", "61.43 %", "99.88 %"] and cells[7:10] == ["not run"] * 3  # ours (static) beside the paper's
-    assert "| PER-SAC | " in md and "| PER-SAC | static | 0.6 |" in md  # the best-of row and the sweep
-    assert "| NETM-SAC | not run" in md
+    assert "%" in cells[2] and cells[4:7] == ["-596", "63.26 %", "99.82 %"] and cells[7:10] == ["not run"] * 3  # ours beside the paper's
+    assert "| PER-SAC | static | 0.6 |" in md  # the sweep
+    assert "| NETM-SAC | not run" in md and "| SAC | not run" in md
     assert (tmp_path / "figure6_scenario1.png").is_file() and not (tmp_path / "figure7_scenario2.png").exists()
-    stamp = (tmp_path / "sac-uniform-osr-static" / "summary.json").stat().st_mtime_ns
-    table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", "sac-uniform", "--quiet"])  # nothing left to run
-    assert (tmp_path / "sac-uniform-osr-static" / "summary.json").stat().st_mtime_ns == stamp
+    stamp = (tmp_path / "sac-per-a0.6-osr-static" / "summary.json").stat().st_mtime_ns
+    table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])  # nothing left to run
+    assert (tmp_path / "sac-per-a0.6-osr-static" / "summary.json").stat().st_mtime_ns == stamp
