@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import time
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
 
@@ -32,21 +31,14 @@ from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
 from netm_jax.train import make_chunk  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
+from timing import first_and_steady  # noqa: E402  (benchmarks/timing.py)
 
 
 def measure(cfg: TrainConfig, devices: int, episodes: int) -> dict:
     mesh = sharding.seed_mesh(cfg.seeds, devices)
     init, run = make_chunk(cfg)
     ts = jax.jit(sharding.vmap_seeds(init, mesh))(seed_keys(cfg), jnp.arange(cfg.seeds))
-    chunk = jax.jit(lambda ts, n: sharding.vmap_seeds(lambda t: run(t, n), mesh)(ts), static_argnums=1, donate_argnums=0)
-    t0 = time.perf_counter()
-    ts, m = chunk(ts, episodes)
-    jax.block_until_ready(m)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ts, m = chunk(ts, episodes)
-    jax.block_until_ready(m)
-    steady = time.perf_counter() - t0
+    _, first, steady = first_and_steady(sharding.jit_chunk(run, mesh), ts, episodes)
     steps = cfg.seeds * episodes * cfg.env.episode_length
     return {"devices": devices, "compile_and_first_s": first, "steady_s": steady, "env_steps_per_s": steps / steady}
 

@@ -29,12 +29,13 @@ apply_cpu_flags()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from netm_jax import envs  # noqa: E402
+from netm_jax import envs, sharding  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
 from netm_jax.train import make_chunk  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
+from timing import first_and_steady  # noqa: E402  (benchmarks/timing.py)
 
 CAPACITY = 100_000
 
@@ -51,15 +52,7 @@ def ours(agents: int, num_envs: int, dynamics: str, episodes: int):
     )
     init, run = make_chunk(cfg)
     ts = jax.jit(jax.vmap(init))(seed_keys(cfg))
-    chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
-    t0 = time.perf_counter()
-    ts, m = chunk(ts, episodes)
-    jax.block_until_ready(m)
-    compile_and_first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ts, m = chunk(ts, episodes)
-    jax.block_until_ready(m)
-    dt = time.perf_counter() - t0
+    _, compile_and_first, dt = first_and_steady(sharding.jit_chunk(run), ts, episodes)
     steps = agents * num_envs * 100 * episodes
     return {"env_steps_per_s": steps / dt, "run_s": dt, "compile_and_first_s": compile_and_first, "ms_per_sequential_step": 1000 * dt / (100 * episodes)}
 

@@ -136,7 +136,7 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
 
         return jax.lax.scan(one, ts, None, length=n)
 
-    call = jax.jit(lambda ts, n: vmap_seeds(lambda t: rounds(t, n), mesh)(ts), static_argnums=1, donate_argnums=0)
+    call = sharding.jit_chunk(rounds, mesh)
     t0, done, success = time.perf_counter(), 0, []
     while done < g.prefill_max_rounds and sizes.min() < target:
         n = min(rounds_per_call, g.prefill_max_rounds - done)
@@ -175,7 +175,7 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
 def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None):
     _, run = make_chunk(config, pipeline=pipeline)
     every = gail_every(config, pipeline)
-    chunk = jax.jit(lambda ts, n: vmap_seeds(lambda t: run(t, n), mesh)(ts), static_argnums=1, donate_argnums=0)
+    chunk = sharding.jit_chunk(run, mesh)
     while done < config.episodes:
         n = min(chunk_length(config, every), config.episodes - done)
         ts, metrics = chunk(ts, n)
@@ -261,7 +261,7 @@ def train(
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
         fresh = initial_state(config, pipeline, mesh)
         done, ts = checkpoint.restore_latest(mngr, fresh)
-        ts = sharding.place(ts, mesh) if ts is not None else None
+        ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
         if ts is None:  # stopped before its first checkpoint: the same config and seed start again
             ts = fresh
             print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)

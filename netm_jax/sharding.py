@@ -66,6 +66,13 @@ def vmap_seeds(fn, mesh: Optional[Mesh], in_axes=0):
     return jax.shard_map(mapped, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec(AXIS), check_vma=False)
 
 
+def jit_chunk(run, mesh: Optional[Mesh] = None):
+    """``run(state, n) -> (state, out)`` for every seed at once: vmapped over the seeds (split over
+    ``mesh``), jitted with ``n`` static and the state donated (so the replay buffers are updated in
+    place rather than copied each call)."""
+    return jax.jit(lambda ts, n: vmap_seeds(lambda t: run(t, n), mesh)(ts), static_argnums=1, donate_argnums=0)
+
+
 def place(tree, mesh: Optional[Mesh]):
     """Put a seeds-leading pytree (a restored checkpoint, say) on the mesh, split over the seeds."""
     if mesh is None:
