@@ -26,10 +26,11 @@ apply_cpu_flags()
 
 import jax  # noqa: E402
 
-from netm_jax import envs, runner  # noqa: E402
+from netm_jax import envs, runner, sharding  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
+from timing import first_and_steady  # noqa: E402  (benchmarks/timing.py)
 
 WARMUP = 1000
 
@@ -63,13 +64,8 @@ def ours_mjx(seeds: int, timed_episodes: int, dynamics: str) -> dict:
                       replay=ReplayConfig(capacity=100_000), seeds=seeds, warmup_steps=0)  # fmt: skip
     init, run = make_chunk(cfg)
     ts = jax.jit(jax.vmap(init))(runner.seed_keys(cfg), jnp.arange(seeds))
-    chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1, donate_argnums=0)
-    ts, m = chunk(ts, 1)  # compiles; updates from the first step (warm-up 0: same work per step as after it)
-    jax.block_until_ready(m)
-    t0 = time.perf_counter()
-    ts, m = chunk(ts, timed_episodes)
-    jax.block_until_ready(m)
-    dt = time.perf_counter() - t0
+    # Updates from the first step (warm-up 0: the same work per step as after it); the first call compiles.
+    _, _, dt = first_and_steady(sharding.jit_chunk(run), ts, timed_episodes)
     steps = timed_episodes * cfg.env.episode_length * seeds
     return {"impl": "netm-jax (mjx backend on the CPU)", "seeds": seeds, "env_steps_timed": steps, "seconds": dt, "env_steps_per_s": steps / dt}
 
