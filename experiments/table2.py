@@ -106,9 +106,7 @@ def run_grid(preset: Preset, out: pathlib.Path, progress: bool = True, only=None
         if name in results["runs"] and (run_dir / "summary.json").is_file():
             continue  # complete in an earlier call
         t0 = time.perf_counter()
-        partial = (run_dir / "config.json").is_file()
-        if partial and not (run_dir / "checkpoints").is_dir():
-            partial = False
+        partial = (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
         summary = runner.train(None if partial else cfg, str(run_dir), overwrite=not partial, progress=progress, resume=partial)
         results["runs"][name] = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0,
                                  "card": getattr(device, "device_kind", device.platform), "config": config_io.to_dict(cfg)}  # fmt: skip
