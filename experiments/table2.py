@@ -16,22 +16,14 @@ wall-clock per run and card), ``table2.json``, and one learning-curve figure per
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import pathlib
-import time
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
 
 apply_cpu_flags()
 
-import jax  # noqa: E402
-
-from netm_jax import config_io, envs, plotting, runner  # noqa: E402
-from netm_jax.agents.config import AgentConfig  # noqa: E402
-from netm_jax.gail_pipeline import GailConfig  # noqa: E402
-from netm_jax.replay import ReplayConfig  # noqa: E402
-from netm_jax.train_config import TrainConfig  # noqa: E402
+from experiments import grid  # noqa: E402
+from netm_jax import plotting  # noqa: E402
 
 SCENARIOS = {"static": "Environment 1", "dynamic": "Environment 2"}
 REPLAYS = ("ntm", "netm", "uniform", "per")
@@ -49,69 +41,29 @@ PAPER = {
 }
 
 
-@dataclasses.dataclass(frozen=True)
-class Preset:
-    backend: str
-    episodes: int
-    seeds: int
-    alphas: tuple
-    capacity: int = 1_000_000
-    episode_length: int = 100
-    warmup_steps: int = 1000
-    chunk_episodes: int = 50
-    hidden: tuple = (256, 256)
-    gail: GailConfig = GailConfig()
-
-
-PRESETS = {
-    "paper": Preset("mjx", 1000, 3, (0.4, 0.6, 0.8)),
-    # Every method and scenario, tiny, on the CPU backend (the MJX one compiles for a minute a run
-    # on CPU): the grid's code path in a few minutes. NETM's generator still runs in MJX.
-    "smoke": Preset("cpu", 2, 2, (0.6,), capacity=2000, episode_length=8, warmup_steps=8, chunk_episodes=2, hidden=(16,),
-                    gail=GailConfig(demo_episodes=6, num_envs=2, prefill=16, bc_steps=20, disc_hidden=(8, 8), disc_steps=1,
-                                    batch_size=16, every=1, generator_capacity=200, positive_capacity=2000,
-                                    prefill_max_rounds=2, fallback="ntm")),
-}
+# The PER sweep of each preset (the paper's row is the best of it).
+ALPHAS = {"paper": (0.4, 0.6, 0.8), "smoke": (0.6,)}
+PRESETS = grid.PRESETS
 
 
 def method_name(algo: str, replay: str) -> str:
     return {"uniform": "", "per": "PER-", "ntm": "NTM-", "netm": "NETM-"}[replay] + algo.upper()
 
 
-def runs(preset: Preset):
-    """(run name, TrainConfig) for the whole grid, in the order they run."""
+def runs(preset: grid.Preset, alphas=ALPHAS["paper"]):
+    """(run name, key, TrainConfig) for the whole grid, in the order they run."""
     for scenario in SCENARIOS:
-        env = envs.make_config(scenario, "osr", preset.backend, dynamics="kinematic", episode_length=preset.episode_length,
-                               **({"success_window": 2} if preset.episode_length < 20 else {}))  # fmt: skip
         for algo in ALGOS:
             for replay in REPLAYS:
-                for alpha in preset.alphas if replay == "per" else (None,):
-                    rc = ReplayConfig(name=replay, capacity=preset.capacity, **({"alpha_per": alpha} if alpha else {}))
-                    cfg = TrainConfig(env=env, agent=AgentConfig(algo=algo, hidden=preset.hidden), replay=rc, gail=preset.gail,
-                                      episodes=preset.episodes, seeds=preset.seeds, warmup_steps=preset.warmup_steps,
-                                      chunk_episodes=min(preset.chunk_episodes, preset.episodes))  # fmt: skip
+                for alpha in alphas if replay == "per" else (None,):
+                    cfg = preset.config(scenario, "osr", algo, replay, replay_changes={"alpha_per": alpha} if alpha else None)
                     name = f"{algo}-{replay}{f'-a{alpha}' if alpha else ''}-osr-{scenario}"
                     yield name, (algo, replay, alpha, scenario), cfg
 
 
-def run_grid(preset: Preset, out: pathlib.Path, progress: bool = True, only=None) -> dict:
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "table2.json"
-    results = json.loads(path.read_text()) if path.is_file() else {"runs": {}}
-    device = jax.devices()[0]
-    for name, key, cfg in runs(preset):
-        if only and not any(o in name for o in only):
-            continue
-        run_dir = out / name
-        if name in results["runs"] and (run_dir / "summary.json").is_file():
-            continue  # complete in an earlier call
-        t0 = time.perf_counter()
-        partial = (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
-        summary = runner.train(None if partial else cfg, str(run_dir), overwrite=not partial, progress=progress, resume=partial)
-        results["runs"][name] = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0,
-                                 "card": getattr(device, "device_kind", device.platform), "config": config_io.to_dict(cfg)}  # fmt: skip
-        path.write_text(json.dumps(results, indent=2))  # after every run
-    return results
+def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None) -> dict:
+    named = runs(PRESETS[preset_name], ALPHAS[preset_name])
+    return grid.run_all(named, out, "table2.json", progress, only)
 
 
 def best_per(results: dict, algo: str, scenario: str):
@@ -143,9 +95,7 @@ def table(results: dict) -> str:
         if r["key"][1] == "per":
             sweep.append(f"| {method_name(r['key'][0], 'per')} | {r['key'][3]} | {r['key'][2]} | "
                          f"{100 * r['summary']['final_100']['accuracy']['mean']:.2f} % |")  # fmt: skip
-    walls = [r["wall_s"] for r in results["runs"].values()]
-    cards = sorted({r["card"] for r in results["runs"].values()})
-    foot = ["", f"{len(walls)} runs, {sum(walls):.0f} s of wall-clock in all (compile included), on {', '.join(cards)}."]
+    foot = ["", grid.wall_clock_line(results)]
     return "\n".join(lines + sweep + foot)
 
 
@@ -157,7 +107,7 @@ def main(argv=None):
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     out = pathlib.Path(args.out)
-    results = run_grid(PRESETS[args.preset], out, progress=not args.quiet, only=args.only)
+    results = run_grid(args.preset, out, progress=not args.quiet, only=args.only)
     md = f"# Table 2, preset `{args.preset}`\n\nMade by `python -m experiments.table2 --preset {args.preset}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):

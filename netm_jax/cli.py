@@ -127,16 +127,29 @@ def _train_config(args):
     return config_io.from_dict(data)
 
 
+# Config flags a resumed run refuses (its saved config.json decides them).
+RESUME_FIXED = ("config", "algo", "replay", "reward", "scenario", "backend", "dynamics", "obstacle_obs", "seeds", "seed",
+                "num_envs", "updates_per_step", "batch_size", "warmup_steps", "capacity", "demos", "chunk_episodes", "set",
+                "checkpoint_every")  # fmt: skip
+
+
 def cmd_train(args) -> int:
     from netm_jax import runner
 
     if args.resume and args.overwrite:
         raise _usage("--resume and --overwrite exclude each other")
+    if args.resume:
+        # A resumed run keeps its saved config; only its length may change (--episodes extends it).
+        given = [f"--{k.replace('_', '-')}" for k in RESUME_FIXED if getattr(args, k) not in (None, [])]
+        if given:
+            raise _usage(f"--resume continues the run under its saved config; {', '.join(given)} cannot change it "
+                         "(only --episodes may, to extend the run)")  # fmt: skip
     config = None if args.resume else _train_config(args)
     try:
         summary = runner.train(
             config, args.out, overwrite=args.overwrite, progress=not args.quiet, stop_accuracy=args.stop_accuracy,
             resume=args.resume, stop_after=args.stop_after, devices=args.devices,
+            episodes=args.episodes if args.resume else None,
         )  # fmt: skip
     except runner.NonFiniteError as err:
         print(f"netm-jax train: stopped: {err} ({args.out}/diagnostic.json)", file=sys.stderr)
@@ -222,7 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-accuracy", type=float, help="stop when the last-100-episode mean accuracy reaches this")
     p.add_argument("--stop-after", type=_positive_int, help="checkpoint and stop after this many episodes (continue with --resume)")
     p.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint (its saved config)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint (its saved config; --episodes N extends it to N)")
     p.add_argument("--checkpoint-every", type=_positive_int, help="episodes between checkpoints (default 100)")
     p.add_argument("--devices", type=int, default=0,
                    help="local devices the seeds are split over (default 0: all that divide --seeds evenly)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import pathlib
 from typing import Optional
@@ -40,30 +41,54 @@ def load_run(run_dir: str, backend: Optional[str] = None):
     return config, env, agent_states
 
 
-def evaluate_run(run_dir: str, episodes: int, backend: Optional[str] = None, seed: int = 12345) -> dict:
+def _greedy(agent, agent_state):
+    return lambda obs: agent.act(agent_state, obs, jax.random.PRNGKey(0), False)
+
+
+def _cpu_rollout(env, act, keys, length: int, keep_path: bool):
+    """The CPU backend's counterpart of :func:`netm_jax.envs.rollout.rollout`: a host loop, one
+    episode per key; returns (final metrics, trajectory) as NumPy arrays, leading axis = episode."""
+    finals, trajs = [], []
+    for k in keys:
+        st = env.reset(k)
+        traj = {"reward": [], "ee_pos": [], "target_pos": [], "obstacle_pos": []}
+        for _ in range(length):
+            st = env.step(st, np.asarray(act(st.obs), np.float64))
+            traj["reward"].append(float(st.reward))
+            if keep_path:
+                t = st.pipeline_state.task
+                traj["ee_pos"].append(np.asarray(t.ee_pos))
+                traj["target_pos"].append(np.asarray(t.motion.target_pos))
+                traj["obstacle_pos"].append(np.asarray(t.motion.obstacle_pos))
+        finals.append({m: float(st.metrics[m]) for m in ("accuracy", "safe_rate", "episode_reward", "success")})
+        trajs.append({k: np.asarray(v) for k, v in traj.items() if v})
+    stack = lambda rows: {k: np.stack([r[k] for r in rows]) for k in rows[0]}  # noqa: E731
+    return stack(finals), stack(trajs)
+
+
+def rollouts(run_dir: str, episodes: int, backend: Optional[str] = None, seed: int = 12345, keep_path: bool = False):
+    """Greedy episodes of every seed's final agent: (config, final metrics, trajectories), each
+    array with leading axes (seed, episode); ``keep_path`` adds end-effector, target and obstacle
+    positions per step. Every seed's agent meets the same episodes (the same keys)."""
     config, env, states = load_run(run_dir, backend)
     agent = agents.get(config.agent.algo)
     key = jax.random.PRNGKey(seed)
     if config.env.backend == "mjx":
-
-        def one_seed(agent_state):
-            policy = lambda obs: agent.act(agent_state, obs, jax.random.PRNGKey(0), False)  # noqa: E731
-            return rollout(env, policy, key, episodes)[0]
-
-        final = jax.jit(jax.vmap(one_seed))(states)
-        per_seed = {k: np.asarray(final[k]).mean(axis=1) for k in ("accuracy", "safe_rate", "episode_reward", "success")}
+        final, traj = jax.jit(jax.vmap(lambda s: rollout(env, _greedy(agent, s), key, episodes, keep_path)))(states)
+        final, traj = jax.tree.map(np.asarray, (final, traj))
     else:
-        act = jax.jit(lambda s, o: agent.act(s, o, jax.random.PRNGKey(0), False))
-        rows = []
+        act_of = jax.jit(lambda s, obs: _greedy(agent, s)(obs))  # compiled once for every seed
+        per_seed = []
         for i in range(config.seeds):
-            s_i = jax.tree.map(lambda x: x[i], states)
-            ep = []
-            for k in jax.random.split(key, episodes):
-                st = env.reset(k)
-                for _ in range(config.env.episode_length):
-                    st = env.step(st, np.asarray(act(s_i, st.obs), np.float64))
-                ep.append({m: float(st.metrics[m]) for m in ("accuracy", "safe_rate", "episode_reward", "success")})
-            rows.append({m: np.mean([e[m] for e in ep]) for m in ep[0]})
-        per_seed = {m: np.array([r[m] for r in rows]) for m in rows[0]}
+            act = functools.partial(act_of, jax.tree.map(lambda x: x[i], states))
+            per_seed.append(_cpu_rollout(env, act, jax.random.split(key, episodes), config.env.episode_length, keep_path))
+        final, traj = jax.tree.map(lambda *xs: np.stack(xs), *per_seed)
+    final = {k: final[k] for k in ("accuracy", "safe_rate", "episode_reward", "success")}
+    return config, final, traj
+
+
+def evaluate_run(run_dir: str, episodes: int, backend: Optional[str] = None, seed: int = 12345) -> dict:
+    _, final, _ = rollouts(run_dir, episodes, backend, seed)
+    per_seed = {k: np.asarray(v).mean(axis=1) for k, v in final.items()}
     per_seed["reward"] = per_seed.pop("episode_reward")
     return {k: {"mean": float(v.mean()), "std": float(v.std()), "per_seed": v.tolist()} for k, v in per_seed.items()}

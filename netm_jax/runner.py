@@ -242,6 +242,7 @@ def train(
     resume: bool = False,
     stop_after: Optional[int] = None,
     devices: Optional[int] = None,
+    episodes: Optional[int] = None,
 ) -> dict:
     """Train ``config.seeds`` agents side by side and write the run folder. Returns the summary.
 
@@ -250,6 +251,9 @@ def train(
     episodes (for runs split across sessions), stops at the next chunk boundary with a
     checkpoint; ``--resume`` then continues it. ``devices``: how many local devices the seeds
     are split over (None or 0: all that divide the seeds evenly; results do not depend on it).
+    ``episodes`` (with ``resume``): a new length for the run, at least the episodes it has done; a
+    finished run continues to it as if it had been started with that length (PER's beta anneal,
+    the one schedule that depends on the length, then follows the new length from there).
     """
     if resume:
         run_dir = pathlib.Path(out)
@@ -267,6 +271,12 @@ def train(
             print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
         else:
             print(f"resuming {out} from episode {done}", file=sys.stderr)
+        if episodes is not None and episodes != config.episodes:
+            if episodes < done:
+                raise ConfigError(f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}")
+            config = config.replace(episodes=episodes)
+            checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+            print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
         checkpoint.truncate_metrics(run_dir, done)
     else:
         mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing

@@ -137,6 +137,9 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         # two or more updates per step, run in place. Sampling before adding was worse (copies
         # in every case). See the note on issue 7.
         rep = mech.add_step(ts.replay, transitions)
+        # NTM/NETM hold the running episode in a cache, not in a pool: with a warm-up shorter
+        # than the first episode their pools are still empty and a batch would be all zeros.
+        do = do & (mech.stats(rep)["replay_size"] > 0)
         (agent_state, rep), infos = jax.lax.scan(one, (ts.agent, rep), jax.random.split(key, config.updates_per_step))
         info = jax.tree.map(lambda x: jnp.where(do, jnp.mean(x), 0.0), infos)
         info["updated"] = do.astype(jnp.float32)

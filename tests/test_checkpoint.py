@@ -25,13 +25,18 @@ def _rows(d):
 @pytest.mark.parametrize("replay", ["per", "ntm"])
 def test_straight_equals_stop_and_resume(tmp_path, replay):
     runner.train(_cfg(4, replay), str(tmp_path / "straight"), progress=False)
-    # The same run stopped after 2 episodes (checkpointed), then resumed.
     cut = tmp_path / "cut"
-    runner.train(_cfg(4, replay), str(cut), progress=False, stop_after=2)
+    if replay == "per":  # the same run stopped after 2 episodes (checkpointed), then resumed
+        runner.train(_cfg(4, replay), str(cut), progress=False, stop_after=2)
+    else:  # a finished 2-episode run, extended to 4 (NTM has no schedule that depends on the length)
+        runner.train(_cfg(2, replay), str(cut), progress=False)
+        with pytest.raises(ConfigError, match="episodes=1 is below the 2 episodes .* allowed >= 2"):
+            runner.train(None, str(cut), progress=False, resume=True, episodes=1)
     assert len(_rows(cut)) == 4  # 2 episodes x 2 seeds
     with open(cut / "metrics.jsonl", "a") as f:
         f.write('{"episode": 3, "seed": 0, "rew')  # a line cut short by a kill is dropped on resume
-    runner.train(None, str(cut), progress=False, resume=True)
+    runner.train(None, str(cut), progress=False, resume=True, episodes=4 if replay == "ntm" else None)
+    assert json.loads((cut / "config.json").read_text())["episodes"] == 4
     assert _rows(cut) == _rows(tmp_path / "straight")
     assert (cut / "agent.msgpack").read_bytes() == (tmp_path / "straight" / "agent.msgpack").read_bytes()
 

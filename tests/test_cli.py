@@ -72,6 +72,8 @@ def _exit_code(argv) -> int:
         (["train", "--out", "X", "--episodes", "0"], "--episodes: must be a positive integer, got 0"),
         (["train", "--out", "X", "--batch-size", "100", "--capacity", "50"], r"batch_size=100 is out of range: allowed in [1, 50]"),
         (["train", "--out", "X", "--resume"], "--resume: 'X' holds no run (config.json is missing)"),
+        (["train", "--out", "X", "--resume", "--seeds", "4", "--set", "env.ik_iterations=3"],
+         "--seeds, --set cannot change it (only --episodes may, to extend the run)"),
         (["train", "--out", "X", "--set", "env.eps=1"], "unknown config key 'env.eps'"),
         (["eval", "X"], "is not a finished run folder: config.json is missing"),
         (["plot", "X"], "has no metrics.jsonl"),

@@ -1,5 +1,6 @@
-"""SIGKILL at 20 random moments (some inside checkpoint writes): the run resumes every time and
-ends with the same metrics and agents as an uninterrupted run."""
+"""SIGKILL at random moments (some inside checkpoint writes): the run resumes every time and ends
+with the same metrics and agents as an uninterrupted run. NETM_KILLS sets how many kills (CI: 6,
+for its time budget; docs/reliability.md reports a run of 20)."""
 
 import json
 import os
@@ -18,7 +19,7 @@ from netm_jax.replay import ReplayConfig
 from netm_jax.train_config import TrainConfig
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-KILLS = 20
+KILLS = int(os.environ.get("NETM_KILLS", "6"))
 
 
 def _config_file(tmp_path) -> pathlib.Path:

@@ -147,9 +147,33 @@ def test_ntm_end_episode_routes_and_logs():
     assert int(st["pool_success_size"]) == 2 and int(st["pool_failure_size"]) == 2 and int(st["replay_size"]) == 4
 
 
+def test_fixed_pool_weights_are_sampled_and_never_learned():
+    """The fixed-ratio ablation: slots follow the given proportions (an empty pool still drops
+    out and the rest renormalise) and the weight network does not move."""
+    mech = make(ReplayConfig(name="netm", capacity=16, expert_capacity=16, pool_weights=(2, 1, 1)), num_envs=1, episode_length=4)
+    s = mech.init(jnp.zeros(()))
+    s = s.replace(pools=tuple(ring_buffer.add(p, jnp.ones(3)) for p in s.pools))
+    params0 = s.params
+    s, _, _, choice = mech.sample(s, jax.random.PRNGKey(0), 40_000)
+    counts = np.bincount(np.asarray(choice), minlength=3)
+    assert stats.chisquare(counts, 40_000 * np.array([0.5, 0.25, 0.25])).pvalue > 1e-3
+    s = mech.after_update(s, choice, {}, True)
+    s = mech.end_episode(s, EpisodeEnd(success=jnp.array([True]), episode_return=jnp.array([5.0]), actor_loss=jnp.zeros(1)))
+    s = mech.end_episode(s, EpisodeEnd(success=jnp.array([False]), episode_return=jnp.array([-5.0]), actor_loss=jnp.zeros(1)))
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params0), jax.tree.leaves(s.params)))
+    assert np.allclose(mech.stats(s)["alpha_expert"], 0.5)
+    empty_expert = s.replace(pools=(ring_buffer.init(16, jnp.zeros(())), *s.pools[1:]))
+    _, _, _, choice = mech.sample(empty_expert, jax.random.PRNGKey(1), 1000)
+    assert (np.asarray(choice) > 0).all()
+
+
 @pytest.mark.parametrize(
     "kw, message",
     [
+        ({"name": "uniform", "pool_weights": (1.0,)}, "replay.pool_weights is for ntm and netm"),
+        ({"name": "ntm", "pool_weights": (1, 2, 3)}, r"must hold 2 numbers \(success, failure\) for ntm, got 3"),
+        ({"name": "netm", "pool_weights": (0, 0, 0)}, "must not all be 0"),
+        ({"name": "netm", "pool_weights": (1, -1, 0)}, r"replay.pool_weights\[1\]=-1"),
         ({"alpha_per": 1.5}, r"replay.alpha_per=1.5 is out of range: allowed in \[0.0, 1.0\]"),
         ({"beta": -0.1}, "replay.beta=-0.1"),
         ({"capacity": 0}, "replay.capacity=0"),

@@ -6,9 +6,9 @@ from experiments import table2
 
 
 def test_grid_has_every_method_scenario_and_per_alpha():
-    names = [name for name, _, _ in table2.runs(table2.PRESETS["paper"])]
+    names = [name for name, _, _ in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])]
     assert len(names) == 2 * 2 * (3 + 3)  # scenarios x algos x (ntm, netm, uniform + 3 PER alphas)
-    cfgs = {name: cfg for name, _, cfg in table2.runs(table2.PRESETS["paper"])}
+    cfgs = {name: cfg for name, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])}
     c = cfgs["sac-netm-osr-dynamic"]
     assert (c.episodes, c.seeds, c.num_envs, c.updates_per_step, c.env.reward.name, c.replay.capacity) == (1000, 3, 1, 1, "osr", 1_000_000)
     assert cfgs["ddpg-per-a0.8-osr-static"].replay.alpha_per == 0.8

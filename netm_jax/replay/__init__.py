@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Tuple
 
 from netm_jax import validation
 from netm_jax.replay import ntm, per, uniform
@@ -31,6 +32,9 @@ class ReplayConfig:
     weight_lr: float = 1e-3  # NTM/NETM pool-weight network (ours)
     weight_hidden: int = 16
     baseline_decay: float = 0.9  # running baseline of the episode return (REINFORCE)
+    # NTM/NETM: fixed pool proportions instead of the learned ones (an ablation); () = learned.
+    # Order: (success, failure) for NTM, (expert, success, failure) for NETM; normalised to sum 1.
+    pool_weights: Tuple[float, ...] = ()
 
     def __post_init__(self):
         validation.choice("replay", self.name, REPLAYS)
@@ -42,6 +46,18 @@ class ReplayConfig:
         validation.number("replay.weight_lr", self.weight_lr, 0.0, None, lo_open=True)
         validation.number("replay.weight_hidden", self.weight_hidden, 1, 4096, integer=True)
         validation.number("replay.baseline_decay", self.baseline_decay, 0.0, 1.0, hi_open=True)
+        object.__setattr__(self, "pool_weights", tuple(self.pool_weights))  # JSON gives a list
+        if self.pool_weights:
+            want = {"ntm": 2, "netm": 3}.get(self.name)
+            if want is None:
+                raise validation.ConfigError(f"replay.pool_weights is for ntm and netm, not {self.name!r}; leave it empty")
+            if len(self.pool_weights) != want:
+                order = "(success, failure)" if want == 2 else "(expert, success, failure)"
+                raise validation.ConfigError(f"replay.pool_weights must hold {want} numbers {order} for {self.name}, got {len(self.pool_weights)}")
+            for i, w in enumerate(self.pool_weights):
+                validation.number(f"replay.pool_weights[{i}]", w, 0.0, None)
+            if sum(self.pool_weights) <= 0:
+                raise validation.ConfigError("replay.pool_weights must not all be 0")
 
     def n_transitions(self, num_envs: int = 1, episode_length: int = 100) -> int:
         """Transitions of memory the mechanism allocates (for the up-front memory check)."""
@@ -57,5 +73,5 @@ def make(cfg: ReplayConfig, num_envs: int = 1, episode_length: int = 100, total_
     if cfg.name == "per":
         return per.make(cfg.capacity, cfg.alpha_per, cfg.beta, cfg.per_eps, total_samples)
     mech, _ = ntm.make(cfg.capacity, num_envs, episode_length, cfg.name == "netm", cfg.expert_capacity,
-                       cfg.weight_lr, cfg.weight_hidden, cfg.baseline_decay)  # fmt: skip
+                       cfg.weight_lr, cfg.weight_hidden, cfg.baseline_decay, cfg.pool_weights or None)  # fmt: skip
     return mech

@@ -9,7 +9,9 @@ without a branch in the loop:
     sample(state, key, batch_size)                -> (state, batch, weights, sample_info)
     after_update(state, sample_info, update_info, valid) -> state  # e.g. PER writes new priorities;
                                                   # valid False: the update was discarded (warm-up)
-    stats(state)                                  -> dict of scalars logged per episode
+    stats(state)                                  -> dict of scalars logged per episode; must hold
+                                                  # "replay_size" (transitions a batch can draw from:
+                                                  # the loop does not update while it is 0)
 """
 
 from __future__ import annotations

@@ -60,14 +60,19 @@ class NTMState:
 
 
 def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert_capacity: int = 10_000,
-         lr: float = 1e-3, hidden: int = 16, baseline_decay: float = 0.9) -> ReplayMechanism:  # fmt: skip
+         lr: float = 1e-3, hidden: int = 16, baseline_decay: float = 0.9, fixed_weights=None) -> ReplayMechanism:  # fmt: skip
+    """``fixed_weights``: pool proportions held constant (the fixed-ratio ablation); w is then not learned."""
     names = ("expert", "success", "failure") if expert else ("success", "failure")
     k = len(names)
     high = jnp.asarray([n in ("expert", "success") for n in names], jnp.float32)
     net = PoolWeightNet(k, hidden)
     opt = optax.adam(lr)
 
+    fixed = None if fixed_weights is None else jnp.asarray(fixed_weights, jnp.float32) / sum(fixed_weights)
+
     def alpha_of(params, inputs):
+        if fixed is not None:
+            return fixed
         return jax.nn.softmax(net.apply(params, inputs))
 
     def sizes(s: NTMState):
@@ -123,7 +128,7 @@ def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert
 
         grads = jax.grad(loss)(s.params)
         updates, opt_state = opt.update(grads, s.opt_state, s.params)
-        learn = total > 0
+        learn = (total > 0) & (fixed is None)
         params = jax.tree.map(lambda new, old: jnp.where(learn, new, old), optax.apply_updates(s.params, updates), s.params)
         opt_state = jax.tree.map(lambda new, old: jnp.where(learn, new, old), opt_state, s.opt_state)
         baseline = jnp.where(s.episodes > 0, baseline_decay * s.baseline + (1 - baseline_decay) * ret, ret)

@@ -1,0 +1,153 @@
+"""The ablations the paper does not run, one study per notebook under ``notebooks/``.
+
+    python -m experiments.ablations gsr_terms --preset paper --out experiments/results/ablations   # GPU
+    python -m experiments.ablations all --preset smoke --out /tmp/ablations                         # CPU, minutes
+
+Studies (scenario 2, the dynamic one, where the paper says GSR and NETM matter most):
+
+- ``gsr_terms``: GSR whole, and without each of its terms in turn: the velocity match (c3 = 0),
+  the global repulsion (c2 = 0), the progress bonus R1 (tau = 0), the arrival bonus R2
+  (delta = 0). SAC with uniform replay, so that the reward is the only thing that changes.
+- ``gsr_sensitivity``: GSR's repulsion exponent n and velocity weight c3 around the defaults
+  (n = 35, c3 = 10), one at a time (same learner).
+- ``netm_refresh``: NETM-SAC (OSR) with GAIL rounds during training (every 10 episodes, the
+  default) against GAIL only for the pre-fill (``gail.every = 0``).
+- ``pool_ratios``: NETM-SAC (OSR) with the learned pool weights, with fixed equal weights
+  (1/3 each), and with weights fixed from the start at the mean the learned network settled on
+  (its last 100 episodes, seeds pooled): does learning the proportions matter, or only where
+  they end up?
+
+All runs share one folder and one results file (``ablations.json``): a run two studies need is
+trained once, and a cut study continues where it stopped (experiments/grid.py). Each study
+writes ``<study>.md`` (its table) and ``<study>.png`` (its learning curves).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import numpy as np  # noqa: E402
+
+from experiments import grid  # noqa: E402
+from netm_jax import plotting  # noqa: E402
+from netm_jax.logger import read_metrics  # noqa: E402
+from netm_jax.rewards import RewardConfig  # noqa: E402
+
+RESULTS = "ablations.json"
+GSR_DROPS = {"velocity": {"c3": 0.0}, "global repulsion": {"c2": 0.0}, "R1 (progress)": {"tau": 0.0}, "R2 (arrival)": {"delta": 0.0}}
+N_VALUES = (15.0, 55.0)  # around the default 35
+C3_VALUES = (3.0, 30.0)  # around the default 10
+STUDIES = ("gsr_terms", "gsr_sensitivity", "netm_refresh", "pool_ratios")
+
+
+def _slug(changes: dict) -> str:
+    return "-".join(f"{k}{v:g}" for k, v in sorted(changes.items())) or "default"
+
+
+def gsr_run(preset: grid.Preset, changes: dict):
+    """SAC, uniform replay, dynamic scenario, GSR with ``changes`` to its constants."""
+    return f"sac-uniform-gsr-{_slug(changes)}-dynamic", ["gsr", changes], preset.config("dynamic", "gsr", "sac", "uniform", reward_changes=changes)
+
+
+def netm_run(preset: grid.Preset, tag: str, replay_changes=None, gail_changes=None):
+    cfg = preset.config("dynamic", "osr", "sac", "netm", replay_changes=replay_changes, gail_changes=gail_changes)
+    return f"netm-sac-osr-dynamic-{tag}", ["netm", tag], cfg
+
+
+def learned_mean_weights(run_dir: pathlib.Path) -> tuple:
+    """The learned pool weights' mean over the run's last 100 episodes and its seeds."""
+    m = read_metrics(run_dir)
+    return tuple(round(float(np.nanmean(m[f"alpha_{p}"][:, -100:])), 4) for p in ("expert", "success", "failure"))
+
+
+def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: bool = True, only=None):
+    """Train the study's runs; returns [(label, run name)] in table order."""
+    if study == "gsr_terms":
+        named = [("GSR (all terms)", gsr_run(preset, {}))] + [(f"GSR without {term}", gsr_run(preset, ch)) for term, ch in GSR_DROPS.items()]
+    elif study == "gsr_sensitivity":
+        d = RewardConfig()
+        named = [(f"n = {d.n:g}, c3 = {d.c3:g} (default)", gsr_run(preset, {}))]
+        named += [(f"n = {n:g}", gsr_run(preset, {"n": n})) for n in N_VALUES]
+        named += [(f"c3 = {c3:g}", gsr_run(preset, {"c3": c3})) for c3 in C3_VALUES]
+    elif study == "netm_refresh":
+        named = [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned")),
+                 ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}))]  # fmt: skip
+    elif study == "pool_ratios":
+        learned = netm_run(preset, "learned")
+        grid.run_all([learned], out, RESULTS, progress, only)  # the fixed-at-learned run needs its weights
+        named = [("learned weights (default)", learned), ("fixed 1/3 each", netm_run(preset, "fixed-equal", {"pool_weights": (1.0, 1.0, 1.0)}))]
+        if (out / learned[0] / "metrics.jsonl").is_file():
+            w = learned_mean_weights(out / learned[0])
+            named.append((f"fixed at the learned mean {w}", netm_run(preset, "fixed-learned", {"pool_weights": w})))
+    else:
+        raise ValueError(f"unknown study {study!r}; allowed: {', '.join(STUDIES)}")
+    grid.run_all([r for _, r in named], out, RESULTS, progress, only)
+    return [(label, r[0]) for label, r in named]
+
+
+def table(labels_and_names, results: dict, out: pathlib.Path) -> str:
+    lines = ["| variant | accuracy (last 100) | safe rate | success | reward | episodes with a collision |", "|---|---|---|---|---|---|"]
+    for label, name in labels_and_names:
+        r = results["runs"].get(name)
+        if r is None:
+            lines.append(f"| {label} | not run | | | | |")
+            continue
+        cells = []
+        for k, scale, fmt in (("accuracy", 100, ".2f"), ("safe_rate", 100, ".2f"), ("success", 100, ".1f"), ("reward", 1, ".0f")):
+            mean, std = grid.final(r, k)
+            cells.append(f"{scale * mean:{fmt}} ± {scale * std:{fmt}}{' %' if scale == 100 else ''}")
+        safe = read_metrics(out / name)["safe_rate"]
+        cells.append(f"{(safe < 1).sum(axis=1).mean():.1f} of {safe.shape[1]}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def run_study(study: str, preset_name: str = "smoke", out="experiments/results/ablations", progress: bool = True, only=None) -> dict:
+    """Train (or continue) one study and write its table and curves; returns what it wrote."""
+    preset, out = grid.PRESETS[preset_name], pathlib.Path(out)
+    named = study_runs(study, preset, out, progress, only)
+    results = json.loads((out / RESULTS).read_text())
+    md = "\n".join([f"# Ablation `{study}`, preset `{preset_name}`", "",
+                    f"Made by `python -m experiments.ablations {study} --preset {preset_name}` (or notebooks/{study}.ipynb); "
+                    "final-100-episode means ± std over seeds; collision episodes are counted over training, mean over seeds.", "",
+                    table(named, results, out), "", grid.wall_clock_line({"runs": {n: results["runs"][n] for _, n in named if n in results["runs"]}})])  # fmt: skip
+    (out / f"{study}.md").write_text(md + "\n")
+    done = [(label, name) for label, name in named if (out / name / "metrics.jsonl").is_file()]
+    png = out / f"{study}.png"
+    plotting.plot_runs([str(out / n) for _, n in done], str(png), smooth=max(1, min(20, preset.episodes // 5)), labels=[lab for lab, _ in done])
+    return {"markdown": md, "png": str(png), "runs": dict((lab, n) for lab, n in named)}
+
+
+def show(result: dict) -> None:
+    """Print a study's table, and in a notebook display its curves."""
+    print(result["markdown"])
+    try:
+        from IPython import get_ipython
+        from IPython.display import Image, display
+
+        if get_ipython() is not None:
+            display(Image(filename=result["png"]))
+    except ImportError:  # run outside Jupyter (CI executes the notebooks' code as a script)
+        pass
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("study", choices=STUDIES + ("all",))
+    p.add_argument("--preset", choices=sorted(grid.PRESETS), default="smoke")
+    p.add_argument("--out", default="experiments/results/ablations")
+    p.add_argument("--only", nargs="*", help="train only the runs whose name contains one of these")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    for study in STUDIES if args.study == "all" else (args.study,):
+        show(run_study(study, args.preset, args.out, not args.quiet, args.only))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,217 @@
+"""The paper's Figures 8, 9 and 10: NETM-SAC in scenario 2 (dynamic target, dynamic obstacles).
+
+    python -m experiments.figures --preset paper --out experiments/results/figures   # GPU, across sessions
+    python -m experiments.figures --preset paper --only osr ...                       # one call's share: OSR + Figure 8
+    python -m experiments.figures --preset smoke --out /tmp/figures                   # CPU, a minute
+
+Three runs, one after another (each continues where an earlier call stopped, see experiments/grid.py):
+
+- ``netm-sac-osr-dynamic`` and ``netm-sac-gsr-dynamic``: 2000 episodes (twice Table 2's length),
+  3 seeds: **Figure 9** (OSR vs GSR learning curves) and the count of episodes with any collision
+  (the paper: 3 for GSR vs 170 for OSR "after 2000 episodes"; we count them over the 2000
+  training episodes and over 100 greedy episodes of the final agents, the two readings).
+- ``netm-sac-osr-dynamic-3000``: a copy of the OSR run, continued from its 2000-episode checkpoint
+  to 3000 (equal to a straight 3000-episode run; no NETM schedule depends on the length):
+  **Figure 8**, the share of high-reward batch slots (expert + success pools) over training.
+- **Figure 10**: greedy episodes of the two 2000-episode runs' final agents; three pairs, one
+  episode of each reward, with safe rate 100 % and the closest accuracies (the paper shows paths
+  at 83 % accuracy and 100 % safe rate), drawn as end-effector and target paths in 3D.
+
+Writes ``figures.json`` (runs, counts, the chosen episodes), ``figures.md``, ``figure8.png``,
+``figure9.png``, ``figure10.png`` and ``figure10_paths.npz`` (the plotted paths, pair by pair).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import pathlib
+import shutil
+import time
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import numpy as np  # noqa: E402
+
+from experiments import grid  # noqa: E402
+from netm_jax import config_io, evaluate, plotting, runner  # noqa: E402
+from netm_jax.logger import read_metrics  # noqa: E402
+
+PAPER = {"collision_episodes": {"gsr": 3, "osr": 170}, "figure10": {"accuracy": 0.83, "safe_rate": 1.0},
+         "figure8_share": {"0-500": (0.2, 0.3), "500-2000": (0.5, 0.6), "2000+": 0.6}}  # fmt: skip
+REWARDS = ("osr", "gsr")
+FIG8 = "netm-sac-osr-dynamic-3000"
+
+
+def run_name(reward: str) -> str:
+    return f"netm-sac-{reward}-dynamic"
+
+
+def fig9_runs(preset: grid.Preset):
+    for reward in REWARDS:
+        yield run_name(reward), ("sac", "netm", reward, "dynamic"), preset.config("dynamic", reward, "sac", "netm", episodes=preset.scaled(2))
+
+
+def extend_fig8(preset: grid.Preset, out: pathlib.Path, results: dict, progress: bool) -> None:
+    """Figure 8's run: the OSR run's folder copied and continued to 3x Table 2's length (from its
+    last checkpoint; without one, as on a machine that did not train it, from episode 0)."""
+    target, src, dst = preset.scaled(3), out / run_name("osr"), out / FIG8
+    if FIG8 in results["runs"] and (dst / "summary.json").is_file():
+        return
+    if not (src / "summary.json").is_file():
+        return  # Figure 9's OSR run first
+    if not (dst / "config.json").is_file():
+        shutil.copytree(src, dst, dirs_exist_ok=True)
+        (dst / "summary.json").unlink(missing_ok=True)
+    t0 = time.perf_counter()
+    summary = runner.train(None, str(dst), progress=progress, resume=True, episodes=target)
+    cfg = config_io.from_dict(json.loads((dst / "config.json").read_text()))
+    results["runs"][FIG8] = {"key": ["sac", "netm", "osr", "dynamic"], "summary": summary, "wall_s": time.perf_counter() - t0,
+                             "card": grid.card(), "config": config_io.to_dict(cfg), "continued_from": run_name("osr")}  # fmt: skip
+
+
+def collision_counts(out: pathlib.Path, eval_final: dict) -> dict:
+    """Episodes with any collision, per seed: over training, and over the greedy episodes."""
+    counts = {}
+    for reward in REWARDS:
+        safe = read_metrics(out / run_name(reward))["safe_rate"]
+        train = (safe < 1.0).sum(axis=1)
+        greedy = (eval_final[reward]["safe_rate"] < 1.0).sum(axis=1)
+        counts[reward] = {"training": train.tolist(), "training_mean": float(train.mean()), "training_episodes": int(safe.shape[1]),
+                          "greedy": greedy.tolist(), "greedy_mean": float(greedy.mean()),
+                          "greedy_episodes": int(eval_final[reward]["safe_rate"].shape[1])}  # fmt: skip
+    return counts
+
+
+def choose_pairs(final: dict, n_pairs: int = 3):
+    """``n_pairs`` (OSR episode, GSR episode) index pairs (seed, episode), each episode used once:
+    both collision-free, accuracies as close as possible, higher accuracy first on ties."""
+    cands = {}
+    for reward in REWARDS:
+        acc, safe = final[reward]["accuracy"], final[reward]["safe_rate"]
+        ok = np.argwhere(safe >= 1.0)
+        if not len(ok):  # no collision-free episode: fall back to the safest ones
+            ok = np.argwhere(safe >= safe.max())
+        cands[reward] = [(int(s), int(e), float(acc[s, e])) for s, e in ok]
+    pairs = sorted(itertools.product(cands["osr"], cands["gsr"]), key=lambda p: (round(abs(p[0][2] - p[1][2]), 6), -(p[0][2] + p[1][2])))
+    chosen, used = [], set()
+    for o, g in pairs:
+        if ("osr", o[:2]) in used or ("gsr", g[:2]) in used:
+            continue
+        chosen.append({"osr": {"seed": o[0], "episode": o[1], "accuracy": o[2]}, "gsr": {"seed": g[0], "episode": g[1], "accuracy": g[2]}})
+        used |= {("osr", o[:2]), ("gsr", g[:2])}
+        if len(chosen) == n_pairs:
+            break
+    return chosen
+
+
+def plot_fig8(run_dir: pathlib.Path, path: pathlib.Path, smooth: int):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = read_metrics(run_dir)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, keys, title in ((axes[0], ("high_reward_share",), "share of batch slots from M_e + success pool"),
+                            (axes[1], ("alpha_expert", "alpha_success", "alpha_failure"), "pool weights alpha")):  # fmt: skip
+        for k in keys:
+            y = plotting._smooth(m[k], smooth)
+            x = np.arange(y.shape[1]) + (smooth if y.shape[1] < m[k].shape[1] else 1)
+            ax.plot(x, y.mean(axis=0), label=f"{k} ({y.shape[0]} seeds)")
+            ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2)
+        ax.set_title(title)
+        ax.set_xlabel("episode")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_fig10(traj: dict, pairs: list, path: pathlib.Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(5 * max(1, len(pairs)), 9))
+    for row, reward in enumerate(REWARDS):
+        for col, pair in enumerate(pairs):
+            s, e = pair[reward]["seed"], pair[reward]["episode"]
+            ax = fig.add_subplot(2, max(1, len(pairs)), row * max(1, len(pairs)) + col + 1, projection="3d")
+            ee, tg = traj[reward]["ee_pos"][s, e], traj[reward]["target_pos"][s, e]
+            ax.plot(*ee.T, label="end-effector")
+            ax.plot(*tg.T, "--", label="target")
+            ax.scatter(*ee[0], marker="o", s=20)
+            obs = traj[reward]["obstacle_pos"][s, e]  # (T, 3 cubes, 3)
+            for c in range(obs.shape[1]):
+                ax.plot(*obs[:, c].T, ":", color="gray", label="obstacles" if c == 0 else None)
+            ax.set_title(f"{reward.upper()}-SAC: accuracy {100 * pair[reward]['accuracy']:.0f} %, safe 100 %", fontsize=9)
+            if col == 0 and row == 0:
+                ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(results: dict, counts: dict, pairs: list, preset: str) -> str:
+    lines = [f"# Figures 8-10, preset `{preset}`", "", f"Made by `python -m experiments.figures --preset {preset}`.", "",
+             "| run | episodes | accuracy (last 100) | safe rate | reward |", "|---|---|---|---|---|"]  # fmt: skip
+    for name, r in results["runs"].items():
+        acc, sacc = grid.final(r, "accuracy")
+        safe, ssafe = grid.final(r, "safe_rate")
+        rew, srew = grid.final(r, "reward")
+        lines.append(f"| {name} | {r['summary']['episodes']} | {100 * acc:.2f} ± {100 * sacc:.2f} % | {100 * safe:.2f} ± {100 * ssafe:.2f} % | {rew:.0f} ± {srew:.0f} |")
+    lines += ["", "Episodes with any collision (per seed; paper, after 2000 episodes: GSR 3, OSR 170):", "",
+              "| reward | over training | mean | over greedy episodes after training | mean |", "|---|---|---|---|---|"]  # fmt: skip
+    for reward, c in counts.items():
+        lines.append(f"| {reward.upper()} | {c['training']} of {c['training_episodes']} | {c['training_mean']:.1f} | "
+                     f"{c['greedy']} of {c['greedy_episodes']} | {c['greedy_mean']:.1f} |")  # fmt: skip
+    lines += ["", "Figure 10's episodes (seed, episode, accuracy; all collision-free unless none was):", ""]
+    for p in pairs:
+        lines.append(f"- OSR seed {p['osr']['seed']} ep {p['osr']['episode']} {100 * p['osr']['accuracy']:.0f} % | "
+                     f"GSR seed {p['gsr']['seed']} ep {p['gsr']['episode']} {100 * p['gsr']['accuracy']:.0f} %")  # fmt: skip
+    lines += ["", grid.wall_clock_line(results)]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", choices=sorted(grid.PRESETS), default="smoke")
+    p.add_argument("--out", default="experiments/results/figures")
+    p.add_argument("--eval-episodes", type=int, default=100, help="greedy episodes per seed for the counts and Figure 10")
+    p.add_argument("--only", choices=REWARDS, help="train only this reward's runs (osr: Figure 9's OSR run and Figure 8's)")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    preset, out = grid.PRESETS[args.preset], pathlib.Path(args.out)
+    results = grid.run_all(fig9_runs(preset), out, "figures.json", progress=not args.quiet, only=[args.only] if args.only else None)
+    if args.only in (None, "osr"):
+        extend_fig8(preset, out, results, progress=not args.quiet)
+    (out / "figures.json").write_text(json.dumps(results, indent=2))
+    smooth = max(1, min(20, preset.episodes // 5))
+    if FIG8 in results["runs"]:
+        plot_fig8(out / FIG8, out / "figure8.png", smooth)
+    if not all(run_name(r) in results["runs"] for r in REWARDS):
+        print(f"Figures 9 and 10 wait for both runs; done: {sorted(results['runs'])}")
+        return
+    plotting.plot_runs([str(out / run_name(r)) for r in REWARDS], str(out / "figure9.png"), smooth=smooth, labels=["OSR-NETM-SAC", "GSR-NETM-SAC"])
+    final, traj = {}, {}
+    for reward in REWARDS:
+        _, final[reward], traj[reward] = evaluate.rollouts(str(out / run_name(reward)), args.eval_episodes, keep_path=True)
+    counts = collision_counts(out, final)
+    pairs = choose_pairs(final)
+    plot_fig10(traj, pairs, out / "figure10.png")
+    np.savez_compressed(out / "figure10_paths.npz", **{f"{r}_{k}": np.stack([traj[r][k][q[r]["seed"], q[r]["episode"]] for q in pairs])
+                                                       for r in REWARDS for k in ("ee_pos", "target_pos", "obstacle_pos")})  # fmt: skip
+    results.update(collision_episodes=counts, figure10_pairs=pairs, paper=PAPER)
+    (out / "figures.json").write_text(json.dumps(results, indent=2))
+    md = report(results, counts, pairs, args.preset)
+    (out / "figures.md").write_text(md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()

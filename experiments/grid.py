@@ -1,0 +1,107 @@
+"""What every experiment script shares: a size preset, and a set of named runs that continues
+where it stopped.
+
+A :class:`Preset` sizes the runs ("paper": the paper's protocol on MJX; "smoke": the same code
+path, tiny, on the CPU backend, for tests and notebooks in CI). :func:`run_all` trains named
+configs one after another through ``netm_jax.runner.train`` and records each in a JSON file
+after it finishes; a run already complete there is skipped, and one cut (by the end of a device
+session) is resumed from its checkpoint, so a long study can be run across several calls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+from typing import Iterable, Optional, Sequence, Tuple
+
+import jax
+
+from netm_jax import config_io, envs, runner
+from netm_jax.agents.config import AgentConfig
+from netm_jax.gail_pipeline import GailConfig
+from netm_jax.replay import ReplayConfig
+from netm_jax.train_config import TrainConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    backend: str
+    episodes: int
+    seeds: int
+    capacity: int = 1_000_000
+    episode_length: int = 100
+    warmup_steps: int = 1000
+    chunk_episodes: int = 50
+    hidden: tuple = (256, 256)
+    gail: GailConfig = GailConfig()
+
+    def config(self, scenario: str = "dynamic", reward: str = "osr", algo: str = "sac", replay: str = "uniform",
+               episodes: Optional[int] = None, reward_changes: Optional[dict] = None, replay_changes: Optional[dict] = None,
+               gail_changes: Optional[dict] = None) -> TrainConfig:  # fmt: skip
+        """One run of this size; ``*_changes`` set single fields (an ablation's knob)."""
+        episodes = self.episodes if episodes is None else episodes
+        short = {"success_window": 2} if self.episode_length < 20 else {}
+        env = envs.make_config(scenario, reward, self.backend, dynamics="kinematic", episode_length=self.episode_length,
+                               **short, **(reward_changes or {}))  # fmt: skip
+        rc = ReplayConfig(name=replay, capacity=self.capacity, **(replay_changes or {}))
+        gail = dataclasses.replace(self.gail, **(gail_changes or {}))
+        return TrainConfig(env=env, agent=AgentConfig(algo=algo, hidden=self.hidden), replay=rc, gail=gail,
+                           episodes=episodes, seeds=self.seeds, warmup_steps=self.warmup_steps,
+                           chunk_episodes=min(self.chunk_episodes, episodes))  # fmt: skip
+
+    def scaled(self, episodes_ratio: float) -> int:
+        """Episodes for a study the paper runs ``episodes_ratio`` times as long as Table 2."""
+        return max(1, round(self.episodes * episodes_ratio))
+
+
+# NETM's pipeline at a size the CPU finishes in seconds (its generator still runs in MJX).
+SMOKE_GAIL = GailConfig(demo_episodes=6, num_envs=2, prefill=16, bc_steps=20, disc_hidden=(8, 8), disc_steps=1, batch_size=16,
+                        every=1, generator_capacity=200, positive_capacity=2000, prefill_max_rounds=2, fallback="ntm")  # fmt: skip
+
+PRESETS = {
+    "paper": Preset("mjx", 1000, 3),
+    # The MJX backend compiles for a minute a run on CPU; the CPU backend runs the same learner.
+    "smoke": Preset("cpu", 2, 2, capacity=2000, episode_length=8, warmup_steps=8, chunk_episodes=2, hidden=(16,), gail=SMOKE_GAIL),
+}
+
+
+def card() -> str:
+    device = jax.devices()[0]
+    return getattr(device, "device_kind", device.platform)
+
+
+def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,
+            only: Optional[Sequence[str]] = None) -> dict:  # fmt: skip
+    """Train each ``(name, key, config)`` into ``out/name``; the results file ``out/results_name``
+    holds, per name, its key, summary, wall-clock, card and config, and is rewritten after every
+    run. ``only``: run just the names containing one of these substrings."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / results_name
+    results = json.loads(path.read_text()) if path.is_file() else {"runs": {}}
+    for name, key, cfg in named:
+        if only and not any(o in name for o in only):
+            continue
+        run_dir = out / name
+        if name in results["runs"] and (run_dir / "summary.json").is_file():
+            continue  # complete in an earlier call
+        t0 = time.perf_counter()
+        partial = (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
+        summary = runner.train(None if partial else cfg, str(run_dir), overwrite=not partial, progress=progress, resume=partial)
+        results["runs"][name] = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0, "card": card(),
+                                 "config": config_io.to_dict(cfg)}  # fmt: skip
+        path.write_text(json.dumps(results, indent=2))
+    return results
+
+
+def final(entry: dict, metric: str) -> Tuple[float, float]:
+    """(mean, std over seeds) of a run's final-100-episode metric."""
+    f = entry["summary"]["final_100"][metric]
+    return f["mean"], f["std_over_seeds"]
+
+
+def wall_clock_line(results: dict) -> str:
+    walls = [r["wall_s"] for r in results["runs"].values()]
+    cards = sorted({r["card"] for r in results["runs"].values()})
+    return f"{len(walls)} runs, {sum(walls):.0f} s of wall-clock in all (compile included), on {', '.join(cards) or 'nothing yet'}."

@@ -1,0 +1,75 @@
+"""The ablation notebooks run end to end at the smoke size (their code cells executed in order, as
+a script: no Jupyter kernel is needed), and experiments/figures.py's smoke preset does too."""
+
+import json
+import os
+import pathlib
+
+import pytest
+
+from experiments import ablations
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+
+
+@pytest.fixture(scope="module")
+def shared_out(tmp_path_factory):
+    # One output folder for all the notebooks: the runs two studies share are trained once.
+    return tmp_path_factory.mktemp("ablations")
+
+
+def test_every_study_has_a_notebook():
+    assert sorted(p.stem for p in NOTEBOOKS) == sorted(ablations.STUDIES)
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_notebook_runs_at_smoke_size(path, shared_out, monkeypatch, capsys):
+    nb = json.loads(path.read_text())
+    assert all(not c.get("outputs") for c in nb["cells"] if c["cell_type"] == "code"), "commit notebooks without outputs"
+    monkeypatch.setenv("NETM_PRESET", "smoke")
+    monkeypatch.setenv("NETM_OUT", str(shared_out))
+    monkeypatch.chdir(path.parent)
+    namespace = {"__name__": "__notebook__"}
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            exec(compile("".join(cell["source"]), f"{path.name}", "exec"), namespace)  # noqa: S102
+    printed = capsys.readouterr().out
+    assert f"# Ablation `{path.stem}`, preset `smoke`" in printed and "not run" not in printed
+    assert (shared_out / f"{path.stem}.md").is_file() and (shared_out / f"{path.stem}.png").is_file()
+    rows = [line for line in printed.splitlines() if line.startswith("| ") and "%" in line]
+    assert len(rows) == len(namespace["result"]["runs"]) >= 2
+
+
+def test_figures_smoke_writes_every_figure(tmp_path, monkeypatch):
+    """experiments/figures.py end to end at the smoke size, GAIL left out (as NETM's fallback
+    does; the pipeline has its own end-to-end test in test_gail.py): the two Figure 9 runs, the
+    Figure 8 run continued from the OSR run's checkpoint, the counts and Figure 10's pairs."""
+    from experiments import figures
+    from netm_jax import runner
+    from netm_jax.logger import read_metrics
+
+    monkeypatch.setattr(runner, "make_pipeline", lambda config: None)
+    figures.main(["--preset", "smoke", "--out", str(tmp_path), "--eval-episodes", "3", "--quiet"])
+    for name in ("figure8.png", "figure9.png", "figure10.png", "figure10_paths.npz", "figures.md"):
+        assert (tmp_path / name).is_file(), name
+    results = json.loads((tmp_path / "figures.json").read_text())
+    assert results["runs"][figures.FIG8]["summary"]["episodes"] == 6  # 3x the smoke preset's 2 episodes
+    # The continued run's first 4 episodes are the OSR run's, row for row.
+    osr, fig8 = read_metrics(tmp_path / figures.run_name("osr")), read_metrics(tmp_path / figures.FIG8)
+    assert all((fig8[k][:, :4] == osr[k]).all() for k in ("reward", "accuracy", "high_reward_share"))
+    counts = results["collision_episodes"]
+    assert counts["osr"]["training_episodes"] == 4 and counts["gsr"]["greedy_episodes"] == 3
+    assert len(results["figure10_pairs"]) == 3
+
+
+def test_figure10_pairs_are_collision_free_distinct_and_closest():
+    import numpy as np
+
+    from experiments import figures
+
+    final = {"osr": {"accuracy": np.array([[0.8, 0.5, 0.9]]), "safe_rate": np.array([[1.0, 1.0, 0.9]])},
+             "gsr": {"accuracy": np.array([[0.52, 0.81, 0.3]]), "safe_rate": np.array([[1.0, 1.0, 1.0]])}}  # fmt: skip
+    pairs = figures.choose_pairs(final, 2)
+    got = [(p["osr"]["episode"], p["gsr"]["episode"]) for p in pairs]
+    assert got == [(0, 1), (1, 0)]  # 0.8~0.81 then 0.5~0.52; OSR's colliding episode 2 is never used
