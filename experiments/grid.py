@@ -39,16 +39,17 @@ class Preset:
 
     def config(self, scenario: str = "dynamic", reward: str = "osr", algo: str = "sac", replay: str = "uniform",
                episodes: Optional[int] = None, reward_changes: Optional[dict] = None, replay_changes: Optional[dict] = None,
-               gail_changes: Optional[dict] = None) -> TrainConfig:  # fmt: skip
+               gail_changes: Optional[dict] = None, seeds: Optional[int] = None) -> TrainConfig:  # fmt: skip
         """One run of this size; ``*_changes`` set single fields (an ablation's knob)."""
         episodes = self.episodes if episodes is None else episodes
+        seeds = self.seeds if seeds is None else seeds
         short = {"success_window": 2} if self.episode_length < 20 else {}
         env = envs.make_config(scenario, reward, self.backend, dynamics="kinematic", episode_length=self.episode_length,
                                **short, **(reward_changes or {}))  # fmt: skip
         rc = ReplayConfig(name=replay, capacity=self.capacity, **(replay_changes or {}))
         gail = dataclasses.replace(self.gail, **(gail_changes or {}))
         return TrainConfig(env=env, agent=AgentConfig(algo=algo, hidden=self.hidden), replay=rc, gail=gail,
-                           episodes=episodes, seeds=self.seeds, warmup_steps=self.warmup_steps,
+                           episodes=episodes, seeds=seeds, warmup_steps=self.warmup_steps,
                            chunk_episodes=min(self.chunk_episodes, episodes))  # fmt: skip
 
     def scaled(self, episodes_ratio: float) -> int:

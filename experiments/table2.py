@@ -6,7 +6,8 @@
 Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`` of the sweep
 (the paper's row is the best, by final accuracy; the sweep is shown too). Each (method, scenario)
 is one ``netm_jax.runner.train`` call, its seeds vmapped in one jitted program (the paper's
-protocol: one environment per agent, one update per step). Runs already complete in ``--out`` are
+protocol: one environment per agent, one update per step); PER's whole sweep is one such call,
+its 3 x 3 agents in groups of one alpha each (``replay.alpha_per_sweep``): 16 calls, not 24. Runs already complete in ``--out`` are
 kept, so a grid interrupted by the end of a device session continues where it stopped (a partly
 done run is resumed from its checkpoint). Writes ``table2.md`` (ours beside the paper's values,
 wall-clock per run and card), ``table2.json``, and one learning-curve figure per scenario
@@ -42,7 +43,7 @@ PAPER = {
 
 
 # The PER sweep of each preset (the paper's row is the best of it).
-ALPHAS = {"paper": (0.4, 0.6, 0.8), "smoke": (0.6,)}
+ALPHAS = {"paper": (0.4, 0.6, 0.8), "smoke": (0.4, 0.8)}
 PRESETS = grid.PRESETS
 
 
@@ -51,14 +52,17 @@ def method_name(algo: str, replay: str) -> str:
 
 
 def runs(preset: grid.Preset, alphas=ALPHAS["paper"]):
-    """(run name, key, TrainConfig) for the whole grid, in the order they run."""
+    """(run name, key, TrainConfig) for the whole grid, in the order they run. PER's alpha sweep is
+    one run per (algorithm, scenario): its seeds vmapped in groups, one group per alpha."""
     for scenario in SCENARIOS:
         for algo in ALGOS:
             for replay in REPLAYS:
-                for alpha in alphas if replay == "per" else (None,):
-                    cfg = preset.config(scenario, "osr", algo, replay, replay_changes={"alpha_per": alpha} if alpha else None)
-                    name = f"{algo}-{replay}{f'-a{alpha}' if alpha else ''}-osr-{scenario}"
-                    yield name, (algo, replay, alpha, scenario), cfg
+                if replay == "per":
+                    cfg = preset.config(scenario, "osr", algo, "per", replay_changes={"alpha_per_sweep": tuple(alphas)},
+                                        seeds=preset.seeds * len(alphas))  # fmt: skip
+                    yield f"{algo}-per-sweep-osr-{scenario}", (algo, "per", "sweep", scenario), cfg
+                else:
+                    yield f"{algo}-{replay}-osr-{scenario}", (algo, replay, None, scenario), preset.config(scenario, "osr", algo, replay)
 
 
 def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None) -> dict:
@@ -66,8 +70,17 @@ def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=No
     return grid.run_all(named, out, "table2.json", progress, only)
 
 
+def per_alpha(results: dict):
+    """One entry per (algorithm, scenario, alpha) from the sweep runs' groups."""
+    for name, r in results["runs"].items():
+        if r["key"][1] == "per":
+            for g in r["summary"]["groups"]:
+                yield {"key": [r["key"][0], "per", g["alpha_per"], r["key"][3]], "summary": {"final_100": g["final_100"]},
+                       "run": name, "seeds": g["seeds"]}  # fmt: skip
+
+
 def best_per(results: dict, algo: str, scenario: str):
-    cands = [r for r in results["runs"].values() if r["key"][:2] == [algo, "per"] and r["key"][3] == scenario]
+    cands = [r for r in per_alpha(results) if r["key"][0] == algo and r["key"][3] == scenario]
     return max(cands, key=lambda r: r["summary"]["final_100"]["accuracy"]["mean"]) if cands else None
 
 
@@ -91,10 +104,9 @@ def table(results: dict) -> str:
                 cells += [f"{p[0]}", f"{p[1]:.2f} %", f"{p[2]:.2f} %"]
             lines.append(f"| {method_name(algo, replay)} | " + " | ".join(cells) + " |")
     sweep = ["", "PER's alpha_per sweep (final accuracy, mean over seeds):", "", "| method | scenario | alpha_per | A_c |", "|---|---|---|---|"]
-    for r in results["runs"].values():
-        if r["key"][1] == "per":
-            sweep.append(f"| {method_name(r['key'][0], 'per')} | {r['key'][3]} | {r['key'][2]} | "
-                         f"{100 * r['summary']['final_100']['accuracy']['mean']:.2f} % |")  # fmt: skip
+    for r in per_alpha(results):
+        sweep.append(f"| {method_name(r['key'][0], 'per')} | {r['key'][3]} | {r['key'][2]} | "
+                     f"{100 * r['summary']['final_100']['accuracy']['mean']:.2f} % |")  # fmt: skip
     foot = ["", grid.wall_clock_line(results)]
     return "\n".join(lines + sweep + foot)
 
@@ -111,10 +123,19 @@ def main(argv=None):
     md = f"# Table 2, preset `{args.preset}`\n\nMade by `python -m experiments.table2 --preset {args.preset}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):
-        names = [n for n, r in results["runs"].items() if r["key"][3] == scenario and (r["key"][1] != "per" or r is best_per(results, r["key"][0], scenario))]
-        if names:
-            labels = [method_name(results["runs"][n]["key"][0], results["runs"][n]["key"][1]) for n in names]
-            plotting.plot_runs([str(out / n) for n in names], str(out / fig), smooth=20, labels=labels)
+        curves = []  # (run, label, seed range): PER's curve is its best alpha's group
+        for n, r in results["runs"].items():
+            algo, replay = r["key"][:2]
+            if r["key"][3] != scenario:
+                continue
+            if replay == "per":
+                best = best_per(results, algo, scenario)
+                curves.append((n, f"{method_name(algo, replay)} (alpha {best['key'][2]})", tuple(best["seeds"])))
+            else:
+                curves.append((n, method_name(algo, replay), None))
+        if curves:
+            plotting.plot_runs([str(out / n) for n, _, _ in curves], str(out / fig), smooth=20, labels=[c[1] for c in curves],
+                               seed_ranges=[c[2] for c in curves])  # fmt: skip
     print(md)
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pathlib
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -20,7 +20,9 @@ def _smooth(x: np.ndarray, window: int) -> np.ndarray:
     return np.stack([np.convolve(row, kernel, mode="valid") for row in x])
 
 
-def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 10, labels: Optional[Sequence[str]] = None) -> str:
+def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 10, labels: Optional[Sequence[str]] = None,
+              seed_ranges: Optional[Sequence[Optional[Tuple[int, int]]]] = None) -> str:  # fmt: skip
+    """``seed_ranges``: per run, (first, end) of the seeds to draw (a group of a sweep), or None for all."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -31,6 +33,8 @@ def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 
         if not (pathlib.Path(run) / "metrics.jsonl").is_file():
             raise ConfigError(f"{run!r} has no metrics.jsonl (not a run folder)")
         m = read_metrics(run)
+        if seed_ranges and seed_ranges[i] is not None:
+            m = {k: v[seed_ranges[i][0]:seed_ranges[i][1]] for k, v in m.items()}
         label = labels[i] if labels else pathlib.Path(run).name
         for ax, (key, title, scale) in zip(axes, PANELS):
             y = _smooth(scale * m[key], smooth)

@@ -71,8 +71,17 @@ def _nbytes(tree) -> int:
     return int(sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(tree) if hasattr(x, "dtype")))
 
 
+def final_100(metrics: dict, tail: slice) -> dict:
+    """Mean over the seeds' last-100 episodes, and the spread of the seeds' own means."""
+    return {k: {"mean": float(metrics[k][:, tail].mean()), "std_over_seeds": float(metrics[k][:, tail].mean(axis=1).std())}
+            for k in ("reward", "accuracy", "safe_rate", "success")}  # fmt: skip
+
+
 def seed_keys(config: TrainConfig):
-    return jnp.stack([jax.random.PRNGKey(config.seed + i) for i in range(config.seeds)])
+    """Agent i's key: seed + i, or in a sweep of G groups seed + i % (seeds / G), so that each group
+    meets the same seeds as a run of its own."""
+    per_group = config.seeds // config.groups()
+    return jnp.stack([jax.random.PRNGKey(config.seed + i % per_group) for i in range(config.seeds)])
 
 
 class Progress:
@@ -354,11 +363,13 @@ def train(
         "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
         "devices": 1 if mesh is None else mesh.size,
         "interrupted": state["interrupted"],
-        "final_100": {
-            k: {"mean": float(all_m[k][:, tail].mean()), "std_over_seeds": float(all_m[k][:, tail].mean(axis=1).std())}
-            for k in ("reward", "accuracy", "safe_rate", "success")
-        },
+        "final_100": final_100(all_m, tail),
     }
+    if config.groups() > 1:  # PER's alpha sweep: each group's own figures
+        per_group = config.seeds // config.groups()
+        summary["groups"] = [{"alpha_per": a, "seeds": [g * per_group, (g + 1) * per_group],
+                              "final_100": final_100({k: v[g * per_group:(g + 1) * per_group] for k, v in all_m.items()}, tail)}
+                             for g, a in enumerate(config.replay.alpha_per_sweep)]  # fmt: skip
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

@@ -79,7 +79,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
     cfg_env, n_envs = config.env, config.num_envs
     agent = agents.get(config.agent.algo)
     total_samples = config.episodes * cfg_env.episode_length * config.updates_per_step
-    mech = replay.make(config.replay, n_envs, cfg_env.episode_length, total_samples)
+    mech = replay.make(config.replay, n_envs, cfg_env.episode_length, total_samples, config.seeds)
     low, high = jnp.asarray(cfg_env.action_low), jnp.asarray(cfg_env.action_high)
     length = cfg_env.episode_length
 
@@ -91,7 +91,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         zero = jnp.zeros((), jnp.int32)
         # The pipeline's key is derived from the seed's, apart from the learner's own stream.
         g = None if pipeline is None else pipeline.init(jax.random.fold_in(key, 0x6A11))
-        return TrainState(agent=agent_state, replay=mech.init(example), key=k_loop, env_steps=zero, episode=zero,
+        return TrainState(agent=agent_state, replay=mech.init(example, seed_index), key=k_loop, env_steps=zero, episode=zero,
                           seed_index=jnp.asarray(seed_index, jnp.int32), gail=g)  # fmt: skip
 
     def episode_keys(ts: TrainState):

@@ -50,6 +50,11 @@ class TrainConfig:
         validation.number("keep_checkpoints", self.keep_checkpoints, 1, 1000, integer=True)
         if self.env.backend == "cpu" and self.num_envs != 1:
             raise validation.ConfigError(f"num_envs={self.num_envs}: the cpu backend runs one environment per agent (use backend 'mjx')")
+        sweep = len(self.replay.alpha_per_sweep)
+        if sweep and self.seeds % sweep:
+            raise validation.ConfigError(
+                f"seeds={self.seeds} must be a multiple of the {sweep} values of replay.alpha_per_sweep (one group of seeds each)"
+            )
         if self.replay.name == "netm" and self.gail.prefill > self.replay.expert_capacity:
             raise validation.ConfigError(
                 f"gail.prefill={self.gail.prefill} is over replay.expert_capacity={self.replay.expert_capacity}: M_e cannot hold it"
@@ -71,6 +76,10 @@ class TrainConfig:
         if self.replay.name == "netm":
             n += self.gail.n_transitions(self.env.episode_length)
         return self.seeds * nbytes(n, example)
+
+    def groups(self) -> int:
+        """Groups of seeds that differ in a hyper-parameter (PER's alpha sweep); 1 otherwise."""
+        return max(1, len(self.replay.alpha_per_sweep))
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)

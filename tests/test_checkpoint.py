@@ -89,3 +89,27 @@ def test_nan_in_one_seed_is_caught_and_reported(tmp_path):
     assert len(seed0) == 3 and all(r["nonfinite_reward"] == 0 and r["nonfinite_loss"] == 0 for r in seed0)
     assert all(r == r for row in seed0 for r in row.values())  # no NaN anywhere in the healthy seed
     assert sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
+
+
+def test_a_per_alpha_sweep_run_equals_one_run_per_alpha(tmp_path):
+    """replay.alpha_per_sweep: 2 alphas x 1 seed in one vmapped run against two runs of their own
+    (same seeds); equal to float rounding (vmapping 2 agents instead of 1 rounds differently)."""
+    import numpy as np
+
+    from netm_jax.logger import read_metrics
+
+    sweep = _cfg(2, "per").replace(seeds=2, replay=ReplayConfig(name="per", capacity=100, alpha_per_sweep=(0.3, 0.9)))
+    summary = runner.train(sweep, str(tmp_path / "sweep"), progress=False)
+    assert [g["alpha_per"] for g in summary["groups"]] == [0.3, 0.9] and summary["groups"][1]["seeds"] == [1, 2]
+    m = read_metrics(tmp_path / "sweep")
+    assert np.allclose(m["per_alpha"][:, -1], [0.3, 0.9])
+    for i, alpha in enumerate((0.3, 0.9)):
+        own = _cfg(2, "per").replace(seeds=1, replay=ReplayConfig(name="per", capacity=100, alpha_per=alpha))
+        runner.train(own, str(tmp_path / f"a{alpha}"), progress=False)
+        o = read_metrics(tmp_path / f"a{alpha}")
+        for k in ("reward", "accuracy", "critic_loss", "per_max_priority"):
+            assert np.allclose(m[k][i], o[k][0], rtol=1e-4, atol=1e-6), (alpha, k, m[k][i], o[k][0])
+    with pytest.raises(ConfigError, match="seeds=3 must be a multiple of the 2 values of replay.alpha_per_sweep"):
+        sweep.replace(seeds=3)
+    with pytest.raises(ConfigError, match="replay.alpha_per_sweep is for per"):
+        ReplayConfig(name="ntm", alpha_per_sweep=(0.5,))

@@ -27,6 +27,9 @@ class ReplayConfig:
     capacity: int = 1_000_000  # Table 1: the buffer (uniform, PER) or each of the success/failure pools
     expert_capacity: int = 10_000  # Table 1: M_e
     alpha_per: float = 0.6  # PER priority exponent; the paper sweeps it
+    # PER: a sweep of alpha_per as one program: the seeds split into len(sweep) equal groups, group g
+    # runs alpha_per_sweep[g] with the same seeds as every other group (agent i: seed + i % group).
+    alpha_per_sweep: Tuple[float, ...] = ()
     beta: float = 0.4  # PER importance exponent at the start, annealed linearly to 1
     per_eps: float = 1e-6  # PER: priority = |TD error| + per_eps
     weight_lr: float = 1e-3  # NTM/NETM pool-weight network (ours)
@@ -47,6 +50,11 @@ class ReplayConfig:
         validation.number("replay.weight_hidden", self.weight_hidden, 1, 4096, integer=True)
         validation.number("replay.baseline_decay", self.baseline_decay, 0.0, 1.0, hi_open=True)
         object.__setattr__(self, "pool_weights", tuple(self.pool_weights))  # JSON gives a list
+        object.__setattr__(self, "alpha_per_sweep", tuple(self.alpha_per_sweep))
+        if self.alpha_per_sweep and self.name != "per":
+            raise validation.ConfigError(f"replay.alpha_per_sweep is for per, not {self.name!r}; leave it empty")
+        for i, a in enumerate(self.alpha_per_sweep):
+            validation.number(f"replay.alpha_per_sweep[{i}]", a, 0.0, 1.0)
         if self.pool_weights:
             want = {"ntm": 2, "netm": 3}.get(self.name)
             if want is None:
@@ -67,11 +75,13 @@ class ReplayConfig:
         return 2 * self.capacity + cache + (self.expert_capacity if self.name == "netm" else 0)
 
 
-def make(cfg: ReplayConfig, num_envs: int = 1, episode_length: int = 100, total_samples: int = 1) -> ReplayMechanism:
+def make(cfg: ReplayConfig, num_envs: int = 1, episode_length: int = 100, total_samples: int = 1, seeds: int = 1) -> ReplayMechanism:
+    """``seeds``: the agents vmapped together (PER's alpha sweep splits them into groups)."""
     if cfg.name == "uniform":
         return uniform.make(cfg.capacity)
     if cfg.name == "per":
-        return per.make(cfg.capacity, cfg.alpha_per, cfg.beta, cfg.per_eps, total_samples)
+        group = seeds // max(1, len(cfg.alpha_per_sweep))
+        return per.make(cfg.capacity, cfg.alpha_per, cfg.beta, cfg.per_eps, total_samples, cfg.alpha_per_sweep, group)
     mech, _ = ntm.make(cfg.capacity, num_envs, episode_length, cfg.name == "netm", cfg.expert_capacity,
                        cfg.weight_lr, cfg.weight_hidden, cfg.baseline_decay, cfg.pool_weights or None)  # fmt: skip
     return mech

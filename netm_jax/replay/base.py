@@ -3,7 +3,8 @@
 The training loop knows nothing else about replay, so uniform replay, PER, NTM and NETM plug in
 without a branch in the loop:
 
-    init(example_transition)                      -> state
+    init(example_transition, agent_index=0)       -> state       # agent_index: the agent's place among
+                                                  # those vmapped together (PER's alpha sweep)
     add_step(state, transitions)                  -> state       # one env step, leading axis = num_envs
     end_episode(state, episode)                   -> state       # EpisodeEnd: success flags, returns, ...
     sample(state, key, batch_size)                -> (state, batch, weights, sample_info)
@@ -33,7 +34,7 @@ class EpisodeEnd:
 
 class ReplayMechanism(NamedTuple):
     name: str
-    init: Callable[[Any], Any]
+    init: Callable[..., Any]
     add_step: Callable[[Any, Any], Any]
     end_episode: Callable[[Any, EpisodeEnd], Any]
     sample: Callable[[Any, jax.Array, int], tuple]

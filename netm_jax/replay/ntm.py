@@ -78,7 +78,7 @@ def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert
     def sizes(s: NTMState):
         return jnp.stack([p.size for p in s.pools])
 
-    def init(example):
+    def init(example, agent_index=0):
         params = net.init(jax.random.PRNGKey(0), jnp.zeros(2))
         caps = (expert_capacity, capacity, capacity) if expert else (capacity, capacity)
         z = jnp.zeros(())

@@ -6,9 +6,14 @@
   linearly from ``beta`` to 1 over the run's updates;
 - after each update the sampled items' priorities become (|TD error| + eps)^alpha, unless the
   update was discarded (warm-up), when they are left alone.
+
+alpha lives in the state, so that agents vmapped side by side can run different alphas (the
+paper's sweep as one program: ``alphas`` holds one value per group of ``group_size`` agents).
 """
 
 from __future__ import annotations
+
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +29,7 @@ class PERState:
     tree: sum_tree.SumTree
     max_priority: jax.Array  # max (|delta| + eps) seen, before the alpha exponent
     samples: jax.Array  # int32 batches drawn (drives the beta schedule)
+    alpha: jax.Array  # this agent's priority exponent
 
 
 def importance_weights(probs, size, beta):
@@ -35,15 +41,20 @@ def beta_at(beta0: float, samples, total_samples: int):
     return beta0 + (1.0 - beta0) * jnp.minimum(1.0, samples / max(total_samples, 1))
 
 
-def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: int) -> ReplayMechanism:
-    def init(example):
+def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: int, alphas: Sequence[float] = (),
+         group_size: int = 1) -> ReplayMechanism:  # fmt: skip
+    """``alphas`` (optional): agent i runs ``alphas[i // group_size]`` instead of ``alpha``."""
+    table = jnp.asarray(tuple(alphas) or (alpha,), jnp.float32)
+
+    def init(example, agent_index=0):
         one = jnp.ones((), jnp.float32)
-        return PERState(ring_buffer.init(capacity, example), sum_tree.init(capacity), one, jnp.zeros((), jnp.int32))
+        a = table[jnp.minimum(jnp.asarray(agent_index) // group_size, len(table) - 1)]
+        return PERState(ring_buffer.init(capacity, example), sum_tree.init(capacity), one, jnp.zeros((), jnp.int32), a)
 
     def add_step(s: PERState, items):
         n = jax.tree.leaves(items)[0].shape[0]
         idx = (s.buffer.insert + jnp.arange(n)) % capacity
-        tree = sum_tree.update(s.tree, idx, jnp.full((n,), s.max_priority**alpha))
+        tree = sum_tree.update(s.tree, idx, jnp.full((n,), s.max_priority**s.alpha))
         return s.replace(buffer=ring_buffer.add(s.buffer, items), tree=tree)
 
     def sample(s: PERState, key, batch_size: int):
@@ -55,11 +66,12 @@ def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: in
     def after_update(s: PERState, idx, info, valid):
         raw = jnp.abs(info["td_error"]) + eps
         old = s.tree.nodes[s.tree.leaves_start + idx]
-        tree = sum_tree.update(s.tree, idx, jnp.where(valid, raw**alpha, old))
+        tree = sum_tree.update(s.tree, idx, jnp.where(valid, raw**s.alpha, old))
         max_p = jnp.where(valid, jnp.maximum(s.max_priority, jnp.max(raw)), s.max_priority)
         return s.replace(tree=tree, max_priority=max_p)
 
     def stats(s: PERState):
-        return {"replay_size": s.buffer.size, "per_beta": beta_at(beta, s.samples, total_samples), "per_max_priority": s.max_priority}
+        return {"replay_size": s.buffer.size, "per_beta": beta_at(beta, s.samples, total_samples), "per_max_priority": s.max_priority,
+                "per_alpha": s.alpha}  # fmt: skip
 
     return ReplayMechanism("per", init, add_step, lambda s, episode: s, sample, after_update, stats)

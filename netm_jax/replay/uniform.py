@@ -9,7 +9,7 @@ from netm_jax.replay.base import ReplayMechanism
 
 
 def make(capacity: int) -> ReplayMechanism:
-    def init(example):
+    def init(example, agent_index=0):
         return ring_buffer.init(capacity, example)
 
     def sample(buf, key, batch_size):
