@@ -66,27 +66,37 @@ def learned_mean_weights(run_dir: pathlib.Path) -> tuple:
     return tuple(round(float(np.nanmean(m[f"alpha_{p}"][:, -100:])), 4) for p in ("expert", "success", "failure"))
 
 
-def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: bool = True, only=None):
-    """Train the study's runs; returns [(label, run name)] in table order."""
+def study_configs(study: str, preset: grid.Preset, learned_weights=None):
+    """[(label, (run name, key, TrainConfig))] of a study, in table order. ``pool_ratios``' last
+    variant needs the learned run's mean weights (``learned_weights``) and is left out without them."""
     if study == "gsr_terms":
-        named = [("GSR (all terms)", gsr_run(preset, {}))] + [(f"GSR without {term}", gsr_run(preset, ch)) for term, ch in GSR_DROPS.items()]
-    elif study == "gsr_sensitivity":
+        return [("GSR (all terms)", gsr_run(preset, {}))] + [(f"GSR without {term}", gsr_run(preset, ch)) for term, ch in GSR_DROPS.items()]
+    if study == "gsr_sensitivity":
         d = RewardConfig()
         named = [(f"n = {d.n:g}, c3 = {d.c3:g} (default)", gsr_run(preset, {}))]
         named += [(f"n = {n:g}", gsr_run(preset, {"n": n})) for n in N_VALUES]
-        named += [(f"c3 = {c3:g}", gsr_run(preset, {"c3": c3})) for c3 in C3_VALUES]
-    elif study == "netm_refresh":
-        named = [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned")),
-                 ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}))]  # fmt: skip
-    elif study == "pool_ratios":
-        learned = netm_run(preset, "learned")
-        grid.run_all([learned], out, RESULTS, progress, only)  # the fixed-at-learned run needs its weights
-        named = [("learned weights (default)", learned), ("fixed 1/3 each", netm_run(preset, "fixed-equal", {"pool_weights": (1.0, 1.0, 1.0)}))]
-        if (out / learned[0] / "metrics.jsonl").is_file():
-            w = learned_mean_weights(out / learned[0])
-            named.append((f"fixed at the learned mean {w}", netm_run(preset, "fixed-learned", {"pool_weights": w})))
-    else:
-        raise ValueError(f"unknown study {study!r}; allowed: {', '.join(STUDIES)}")
+        return named + [(f"c3 = {c3:g}", gsr_run(preset, {"c3": c3})) for c3 in C3_VALUES]
+    if study == "netm_refresh":
+        return [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned")),
+                ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}))]  # fmt: skip
+    if study == "pool_ratios":
+        named = [("learned weights (default)", netm_run(preset, "learned")),
+                 ("fixed 1/3 each", netm_run(preset, "fixed-equal", {"pool_weights": (1.0, 1.0, 1.0)}))]  # fmt: skip
+        if learned_weights is not None:
+            named.append((f"fixed at the learned mean {learned_weights}", netm_run(preset, "fixed-learned", {"pool_weights": learned_weights})))
+        return named
+    raise ValueError(f"unknown study {study!r}; allowed: {', '.join(STUDIES)}")
+
+
+def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: bool = True, only=None):
+    """Train the study's runs; returns [(label, run name)] in table order."""
+    learned = None
+    if study == "pool_ratios":  # the fixed-at-learned variant needs the learned run first
+        first = study_configs(study, preset)[0][1]
+        grid.run_all([first], out, RESULTS, progress, only)
+        if (out / first[0] / "metrics.jsonl").is_file():
+            learned = learned_mean_weights(out / first[0])
+    named = study_configs(study, preset, learned)
     grid.run_all([r for _, r in named], out, RESULTS, progress, only)
     return [(label, r[0]) for label, r in named]
 
