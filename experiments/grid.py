@@ -39,8 +39,9 @@ class Preset:
 
     def config(self, scenario: str = "dynamic", reward: str = "osr", algo: str = "sac", replay: str = "uniform",
                episodes: Optional[int] = None, reward_changes: Optional[dict] = None, replay_changes: Optional[dict] = None,
-               gail_changes: Optional[dict] = None, seeds: Optional[int] = None) -> TrainConfig:  # fmt: skip
-        """One run of this size; ``*_changes`` set single fields (an ablation's knob)."""
+               gail_changes: Optional[dict] = None, seeds: Optional[int] = None, scenario_sweep: tuple = ()) -> TrainConfig:  # fmt: skip
+        """One run of this size; ``*_changes`` set single fields (an ablation's knob);
+        ``scenario_sweep``: both scenarios in the one run (groups of seeds, TrainConfig)."""
         episodes = self.episodes if episodes is None else episodes
         seeds = self.seeds if seeds is None else seeds
         short = {"success_window": 2} if self.episode_length < 20 else {}
@@ -50,7 +51,7 @@ class Preset:
         gail = dataclasses.replace(self.gail, **(gail_changes or {}))
         return TrainConfig(env=env, agent=AgentConfig(algo=algo, hidden=self.hidden), replay=rc, gail=gail,
                            episodes=episodes, seeds=seeds, warmup_steps=self.warmup_steps,
-                           chunk_episodes=min(self.chunk_episodes, episodes))  # fmt: skip
+                           chunk_episodes=min(self.chunk_episodes, episodes), scenario_sweep=scenario_sweep)  # fmt: skip
 
     def scaled(self, episodes_ratio: float) -> int:
         """Episodes for a study the paper runs ``episodes_ratio`` times as long as Table 2."""

@@ -6,8 +6,8 @@
 Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`` of the sweep
 (the paper's row is the best, by final accuracy; the sweep is shown too). Each (method, scenario)
 is one ``netm_jax.runner.train`` call, its seeds vmapped in one jitted program (the paper's
-protocol: one environment per agent, one update per step); PER's whole sweep is one such call,
-its 3 x 3 agents in groups of one alpha each (``replay.alpha_per_sweep``): 16 calls, not 24. Runs already complete in ``--out`` are
+protocol: one environment per agent, one update per step); both scenarios of a method share one
+call, and PER's whole alpha sweep with them (groups of seeds, see :func:`runs`): 10 calls, not 24. Runs already complete in ``--out`` are
 kept, so a grid interrupted by the end of a device session continues where it stopped (a partly
 done run is resumed from its checkpoint). Writes ``table2.md`` (ours beside the paper's values,
 wall-clock per run and card), ``table2.json``, and one learning-curve figure per scenario
@@ -52,17 +52,23 @@ def method_name(algo: str, replay: str) -> str:
 
 
 def runs(preset: grid.Preset, alphas=ALPHAS["paper"]):
-    """(run name, key, TrainConfig) for the whole grid, in the order they run. PER's alpha sweep is
-    one run per (algorithm, scenario): its seeds vmapped in groups, one group per alpha."""
-    for scenario in SCENARIOS:
-        for algo in ALGOS:
-            for replay in REPLAYS:
-                if replay == "per":
-                    cfg = preset.config(scenario, "osr", algo, "per", replay_changes={"alpha_per_sweep": tuple(alphas)},
-                                        seeds=preset.seeds * len(alphas))  # fmt: skip
-                    yield f"{algo}-per-sweep-osr-{scenario}", (algo, "per", "sweep", scenario), cfg
-                else:
-                    yield f"{algo}-{replay}-osr-{scenario}", (algo, replay, None, scenario), preset.config(scenario, "osr", algo, replay)
+    """(run name, key, TrainConfig) for the whole grid, in the order they run: 10 programs.
+
+    Agents that can share a program do (the protocol is latency-bound: 18 agents vmapped cost
+    about what 3 do): both scenarios of a method are one run (``scenario_sweep``), and PER's
+    alpha sweep nests inside it (``replay.alpha_per_sweep``: 2 scenarios x 3 alphas x 3 seeds).
+    NETM runs per scenario (its demonstrations and generator are the scenario's)."""
+    both = tuple(SCENARIOS)
+    for algo in ALGOS:
+        for replay in REPLAYS:
+            if replay == "netm":
+                for scenario in SCENARIOS:
+                    yield f"{algo}-netm-osr-{scenario}", (algo, "netm", None, scenario), preset.config(scenario, "osr", algo, "netm")
+                continue
+            sweep = {"alpha_per_sweep": tuple(alphas)} if replay == "per" else None
+            n = preset.seeds * len(both) * (len(alphas) if sweep else 1)
+            cfg = preset.config(both[0], "osr", algo, replay, replay_changes=sweep, seeds=n, scenario_sweep=both)
+            yield f"{algo}-{replay}{'-sweep' if sweep else ''}-osr-both", (algo, replay, "sweep" if sweep else None, "both"), cfg
 
 
 def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None) -> dict:
@@ -70,18 +76,18 @@ def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=No
     return grid.run_all(named, out, "table2.json", progress, only)
 
 
-def per_alpha(results: dict):
-    """One entry per (algorithm, scenario, alpha) from the sweep runs' groups."""
+def entries(results: dict):
+    """One entry per (algorithm, replay, alpha, scenario): a run, or one group of a sweep run."""
     for name, r in results["runs"].items():
-        if r["key"][1] == "per":
-            for g in r["summary"]["groups"]:
-                yield {"key": [r["key"][0], "per", g["alpha_per"], r["key"][3]], "summary": {"final_100": g["final_100"]},
-                       "run": name, "seeds": g["seeds"]}  # fmt: skip
+        algo, replay = r["key"][:2]
+        for g in r["summary"].get("groups") or [{"scenario": r["key"][3], "final_100": r["summary"]["final_100"], "seeds": None}]:
+            yield {"key": [algo, replay, g.get("alpha_per"), g["scenario"]], "final_100": g["final_100"], "run": name, "seeds": g["seeds"]}
 
 
-def best_per(results: dict, algo: str, scenario: str):
-    cands = [r for r in per_alpha(results) if r["key"][0] == algo and r["key"][3] == scenario]
-    return max(cands, key=lambda r: r["summary"]["final_100"]["accuracy"]["mean"]) if cands else None
+def entry(results: dict, algo: str, replay: str, scenario: str):
+    """The table's cell source: the run (group) of this method and scenario; PER's best alpha."""
+    cands = [e for e in entries(results) if e["key"][:2] == [algo, replay] and e["key"][3] == scenario]
+    return max(cands, key=lambda e: e["final_100"]["accuracy"]["mean"]) if cands else None
 
 
 def table(results: dict) -> str:
@@ -91,12 +97,11 @@ def table(results: dict) -> str:
         for replay in REPLAYS:
             cells = []
             for i, scenario in enumerate(SCENARIOS):
-                r = best_per(results, algo, scenario) if replay == "per" else next(
-                    (r for r in results["runs"].values() if r["key"] == [algo, replay, None, scenario]), None)
-                if r is None:
+                e = entry(results, algo, replay, scenario)
+                if e is None:
                     cells += ["not run"] * 3
                 else:
-                    f = r["summary"]["final_100"]
+                    f = e["final_100"]
                     cells += [f"{f['reward']['mean']:.0f} ± {f['reward']['std_over_seeds']:.0f}",
                               f"{100 * f['accuracy']['mean']:.2f} ± {100 * f['accuracy']['std_over_seeds']:.2f} %",
                               f"{100 * f['safe_rate']['mean']:.2f} ± {100 * f['safe_rate']['std_over_seeds']:.2f} %"]  # fmt: skip
@@ -104,9 +109,9 @@ def table(results: dict) -> str:
                 cells += [f"{p[0]}", f"{p[1]:.2f} %", f"{p[2]:.2f} %"]
             lines.append(f"| {method_name(algo, replay)} | " + " | ".join(cells) + " |")
     sweep = ["", "PER's alpha_per sweep (final accuracy, mean over seeds):", "", "| method | scenario | alpha_per | A_c |", "|---|---|---|---|"]
-    for r in per_alpha(results):
-        sweep.append(f"| {method_name(r['key'][0], 'per')} | {r['key'][3]} | {r['key'][2]} | "
-                     f"{100 * r['summary']['final_100']['accuracy']['mean']:.2f} % |")  # fmt: skip
+    for e in entries(results):
+        if e["key"][1] == "per":
+            sweep.append(f"| {method_name(e['key'][0], 'per')} | {e['key'][3]} | {e['key'][2]} | {100 * e['final_100']['accuracy']['mean']:.2f} % |")
     foot = ["", grid.wall_clock_line(results)]
     return "\n".join(lines + sweep + foot)
 
@@ -123,16 +128,13 @@ def main(argv=None):
     md = f"# Table 2, preset `{args.preset}`\n\nMade by `python -m experiments.table2 --preset {args.preset}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):
-        curves = []  # (run, label, seed range): PER's curve is its best alpha's group
-        for n, r in results["runs"].items():
-            algo, replay = r["key"][:2]
-            if r["key"][3] != scenario:
-                continue
-            if replay == "per":
-                best = best_per(results, algo, scenario)
-                curves.append((n, f"{method_name(algo, replay)} (alpha {best['key'][2]})", tuple(best["seeds"])))
-            else:
-                curves.append((n, method_name(algo, replay), None))
+        curves = []  # (run, label, seed range): a sweep run's curve is its group's (PER: the best alpha's)
+        for algo in ALGOS:
+            for replay in REPLAYS:
+                e = entry(results, algo, replay, scenario)
+                if e is not None:
+                    alpha = f" (alpha {e['key'][2]})" if replay == "per" else ""
+                    curves.append((e["run"], method_name(algo, replay) + alpha, tuple(e["seeds"]) if e["seeds"] else None))
         if curves:
             plotting.plot_runs([str(out / n) for n, _, _ in curves], str(out / fig), smooth=20, labels=[c[1] for c in curves],
                                seed_ranges=[c[2] for c in curves])  # fmt: skip

@@ -28,7 +28,7 @@ from netm_jax import checkpoint, config_io, envs, sharding
 from netm_jax.agents.base import Transition
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
-from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, make_chunk, make_learner, make_pipeline
+from netm_jax.train import EPISODE_METRICS, NONFINITE, dynamic_of, gail_every, make_chunk, make_learner, make_pipeline
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -80,8 +80,7 @@ def final_100(metrics: dict, tail: slice) -> dict:
 def seed_keys(config: TrainConfig):
     """Agent i's key: seed + i, or in a sweep of G groups seed + i % (seeds / G), so that each group
     meets the same seeds as a run of its own."""
-    per_group = config.seeds // config.groups()
-    return jnp.stack([jax.random.PRNGKey(config.seed + i % per_group) for i in range(config.seeds)])
+    return jnp.stack([jax.random.PRNGKey(config.seed + i % config.per_group()) for i in range(config.seeds)])
 
 
 class Progress:
@@ -211,10 +210,11 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     act = jax.jit(vmap_seeds(act_one, mesh))
 
     seeds, length = config.seeds, config.env.episode_length
+    dynamic = dynamic_of(config)
     pending = []
     while done < config.episodes:
         ts, reset_keys, step_keys = episode_keys(ts)
-        states = [env.reset(reset_keys[s, 0]) for s in range(seeds)]
+        states = [env.reset(reset_keys[s, 0], dynamic(s)) for s in range(seeds)]
         infos = []
         for t in range(length):
             obs = jnp.stack([s.obs for s in states])[:, None]
@@ -365,11 +365,11 @@ def train(
         "interrupted": state["interrupted"],
         "final_100": final_100(all_m, tail),
     }
-    if config.groups() > 1:  # PER's alpha sweep: each group's own figures
-        per_group = config.seeds // config.groups()
-        summary["groups"] = [{"alpha_per": a, "seeds": [g * per_group, (g + 1) * per_group],
-                              "final_100": final_100({k: v[g * per_group:(g + 1) * per_group] for k, v in all_m.items()}, tail)}
-                             for g, a in enumerate(config.replay.alpha_per_sweep)]  # fmt: skip
+    if config.groups() > 1:  # the sweeps: each group's own figures
+        n = config.per_group()
+        summary["groups"] = [{**label, "seeds": [g * n, (g + 1) * n],
+                              "final_100": final_100({k: v[g * n:(g + 1) * n] for k, v in all_m.items()}, tail)}
+                             for g, label in enumerate(config.group_labels())]  # fmt: skip
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

@@ -79,7 +79,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
     cfg_env, n_envs = config.env, config.num_envs
     agent = agents.get(config.agent.algo)
     total_samples = config.episodes * cfg_env.episode_length * config.updates_per_step
-    mech = replay.make(config.replay, n_envs, cfg_env.episode_length, total_samples, config.seeds)
+    mech = replay.make(config.replay, n_envs, cfg_env.episode_length, total_samples, config.per_group())
     low, high = jnp.asarray(cfg_env.action_low), jnp.asarray(cfg_env.action_high)
     length = cfg_env.episode_length
 
@@ -190,6 +190,17 @@ def _all_finite(tree):
     return jnp.all(jnp.stack(leaves))
 
 
+def dynamic_of(config: TrainConfig):
+    """Agent index -> its scenario's ``dynamic`` flag under ``scenario_sweep`` (a traced bool from
+    a traced index, a bool from an int); None without the sweep (the env's own scenario)."""
+    if not config.scenario_sweep:
+        return lambda agent_index: None
+    flags = [sc == "dynamic" for sc in config.scenario_sweep]
+    span = config.per_group() * max(1, len(config.replay.alpha_per_sweep))  # agents per scenario
+    table = jnp.asarray(flags)
+    return lambda i: flags[i // span] if isinstance(i, int) else table[i // span]
+
+
 def make_env(config: TrainConfig):
     return envs.from_config(config.env)
 
@@ -211,10 +222,11 @@ def make_chunk(config: TrainConfig, env=None, pipeline="auto"):
     pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
     learner = make_learner(config, env.observation_size, pipeline)
     every = gail_every(config, pipeline)
+    dynamic = dynamic_of(config)
 
     def episode(ts: TrainState, _):
         ts, reset_keys, step_keys = learner.episode_keys(ts)
-        env_state = jax.vmap(env.reset)(reset_keys)
+        env_state = jax.vmap(lambda k: env.reset(k, dynamic(ts.seed_index)))(reset_keys)
 
         def step(carry, key):
             ts, es = carry

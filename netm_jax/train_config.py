@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Tuple
 
 from netm_jax import validation
 from netm_jax.agents.config import AgentConfig
-from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.config import SCENARIOS, EnvConfig
 from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.replay.ring_buffer import nbytes
@@ -36,6 +37,10 @@ class TrainConfig:
     # ``debug_nan_seed``'s rewards are NaN. -1 (the default) disables it.
     debug_nan_seed: int = -1
     debug_nan_episode: int = -1
+    # Both scenarios in one program: the seeds split into len(scenario_sweep) equal groups (outer;
+    # PER's alpha sweep nests inside), group g running scenario_sweep[g] in place of env.scenario,
+    # each group meeting the same seeds. Not for NETM (its demonstrations and generator are per scenario).
+    scenario_sweep: Tuple[str, ...] = ()
 
     def __post_init__(self):
         validation.number("episodes", self.episodes, 1, None, integer=True)
@@ -50,10 +55,14 @@ class TrainConfig:
         validation.number("keep_checkpoints", self.keep_checkpoints, 1, 1000, integer=True)
         if self.env.backend == "cpu" and self.num_envs != 1:
             raise validation.ConfigError(f"num_envs={self.num_envs}: the cpu backend runs one environment per agent (use backend 'mjx')")
-        sweep = len(self.replay.alpha_per_sweep)
-        if sweep and self.seeds % sweep:
+        object.__setattr__(self, "scenario_sweep", tuple(self.scenario_sweep))  # JSON gives a list
+        for i, sc in enumerate(self.scenario_sweep):
+            validation.choice(f"scenario_sweep[{i}]", sc, SCENARIOS)
+        if self.scenario_sweep and self.replay.name == "netm":
+            raise validation.ConfigError("scenario_sweep is not for replay 'netm' (its demonstrations and generator are per scenario); leave it empty")
+        if self.seeds % self.groups():
             raise validation.ConfigError(
-                f"seeds={self.seeds} must be a multiple of the {sweep} values of replay.alpha_per_sweep (one group of seeds each)"
+                f"seeds={self.seeds} must be a multiple of the {self.groups()} groups of scenario_sweep x replay.alpha_per_sweep (one group of seeds each)"
             )
         if self.replay.name == "netm" and self.gail.prefill > self.replay.expert_capacity:
             raise validation.ConfigError(
@@ -78,8 +87,17 @@ class TrainConfig:
         return self.seeds * nbytes(n, example)
 
     def groups(self) -> int:
-        """Groups of seeds that differ in a hyper-parameter (PER's alpha sweep); 1 otherwise."""
-        return max(1, len(self.replay.alpha_per_sweep))
+        """Groups of seeds that differ in the scenario or PER's alpha (the sweeps); 1 otherwise."""
+        return max(1, len(self.scenario_sweep)) * max(1, len(self.replay.alpha_per_sweep))
+
+    def per_group(self) -> int:
+        return self.seeds // self.groups()
+
+    def group_labels(self) -> list:
+        """What each group of seeds runs, in seed order: [{"scenario": ..., "alpha_per": ...}]."""
+        scenarios = self.scenario_sweep or (self.env.scenario,)
+        alphas = self.replay.alpha_per_sweep or (None,)
+        return [{"scenario": sc, **({} if a is None else {"alpha_per": a})} for sc in scenarios for a in alphas]
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)

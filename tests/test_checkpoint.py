@@ -91,25 +91,33 @@ def test_nan_in_one_seed_is_caught_and_reported(tmp_path):
     assert sorted(p.name for p in (tmp_path / "r" / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
 
 
-def test_a_per_alpha_sweep_run_equals_one_run_per_alpha(tmp_path):
-    """replay.alpha_per_sweep: 2 alphas x 1 seed in one vmapped run against two runs of their own
-    (same seeds); equal to float rounding (vmapping 2 agents instead of 1 rounds differently)."""
+def test_a_sweep_run_equals_one_run_per_group(tmp_path):
+    """scenario_sweep x replay.alpha_per_sweep: 2 scenarios x 2 alphas x 1 seed in one vmapped run,
+    against runs of their own for two of the groups (same seeds); equal to float rounding
+    (vmapping 4 agents instead of 1 rounds differently)."""
     import numpy as np
 
     from netm_jax.logger import read_metrics
 
-    sweep = _cfg(2, "per").replace(seeds=2, replay=ReplayConfig(name="per", capacity=100, alpha_per_sweep=(0.3, 0.9)))
+    sweep = _cfg(2, "per").replace(seeds=4, scenario_sweep=("static", "dynamic"),
+                                   replay=ReplayConfig(name="per", capacity=100, alpha_per_sweep=(0.3, 0.9)))  # fmt: skip
     summary = runner.train(sweep, str(tmp_path / "sweep"), progress=False)
-    assert [g["alpha_per"] for g in summary["groups"]] == [0.3, 0.9] and summary["groups"][1]["seeds"] == [1, 2]
+    labels = [(g["scenario"], g["alpha_per"], g["seeds"]) for g in summary["groups"]]
+    assert labels == [("static", 0.3, [0, 1]), ("static", 0.9, [1, 2]), ("dynamic", 0.3, [2, 3]), ("dynamic", 0.9, [3, 4])]
     m = read_metrics(tmp_path / "sweep")
-    assert np.allclose(m["per_alpha"][:, -1], [0.3, 0.9])
-    for i, alpha in enumerate((0.3, 0.9)):
+    assert np.allclose(m["per_alpha"][:, -1], [0.3, 0.9, 0.3, 0.9])
+    for i, scenario, alpha in ((0, "static", 0.3), (3, "dynamic", 0.9)):
         own = _cfg(2, "per").replace(seeds=1, replay=ReplayConfig(name="per", capacity=100, alpha_per=alpha))
-        runner.train(own, str(tmp_path / f"a{alpha}"), progress=False)
-        o = read_metrics(tmp_path / f"a{alpha}")
+        own = own.replace(env=own.env.replace(scenario=scenario))
+        runner.train(own, str(tmp_path / f"{scenario}{alpha}"), progress=False)
+        o = read_metrics(tmp_path / f"{scenario}{alpha}")
         for k in ("reward", "accuracy", "critic_loss", "per_max_priority"):
-            assert np.allclose(m[k][i], o[k][0], rtol=1e-4, atol=1e-6), (alpha, k, m[k][i], o[k][0])
-    with pytest.raises(ConfigError, match="seeds=3 must be a multiple of the 2 values of replay.alpha_per_sweep"):
-        sweep.replace(seeds=3)
+            assert np.allclose(m[k][i], o[k][0], rtol=1e-4, atol=1e-6), (scenario, alpha, k, m[k][i], o[k][0])
+    with pytest.raises(ConfigError, match="seeds=6 must be a multiple of the 4 groups"):
+        sweep.replace(seeds=6)
     with pytest.raises(ConfigError, match="replay.alpha_per_sweep is for per"):
         ReplayConfig(name="ntm", alpha_per_sweep=(0.5,))
+    with pytest.raises(ConfigError, match="scenario_sweep is not for replay 'netm'"):
+        TrainConfig(replay=ReplayConfig(name="netm", capacity=100), scenario_sweep=("static", "dynamic"), seeds=2)
+    with pytest.raises(ConfigError, match="scenario_sweep\\[1\\]"):
+        _cfg(2).replace(scenario_sweep=("static", "dynamc"), seeds=2)

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from netm_jax import envs
 from netm_jax import metrics as metrics_lib
 from netm_jax.envs import ik, motion
 
@@ -156,3 +157,19 @@ def test_out_of_box_actions_are_clipped(cpu_env_factory):
     big = env.step(s0, np.array([5.0, 0.0, 0.0]))
     ok = env.step(s0, np.array([0.1, 0.0, 0.0]))
     assert np.allclose(big.obs, ok.obs)
+
+
+def test_a_traced_scenario_flag_gives_each_scenarios_episode():
+    """motion.init_motion's ``dynamic`` flag (traced under vmap, for agents of both scenarios in
+    one program) gives, key for key, the static and the dynamic scenario's own initial motion (to
+    float rounding: vmapped and jitted against eager)."""
+    static, dynamic = envs.make_config("static", "osr", "cpu"), envs.make_config("dynamic", "osr", "cpu")
+    shoulder, hand = jnp.array([0.0, 0.0, 0.33]), jnp.array([0.3, 0.0, 0.5])
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    flags = jnp.array([False, True, False, True])
+    mixed = jax.jit(jax.vmap(lambda k, f: motion.init_motion(k, static, shoulder, hand, f)))(keys, flags)
+    for i, cfg in enumerate((static, dynamic, static, dynamic)):
+        own = motion.init_motion(keys[i], cfg, shoulder, hand)
+        for a, b in zip(jax.tree.leaves(own), jax.tree.leaves(jax.tree.map(lambda x: x[i], mixed))):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    assert float(jnp.abs(mixed.target_amp[1]).sum()) > 0 and float(jnp.abs(mixed.target_amp[0]).sum()) == 0

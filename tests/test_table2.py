@@ -7,26 +7,29 @@ from experiments import table2
 
 def test_grid_has_every_method_scenario_and_per_alpha():
     names = [name for name, _, _ in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])]
-    assert len(names) == 2 * 2 * 4  # scenarios x algos x (ntm, netm, uniform, PER's sweep as one run)
+    assert len(names) == 2 * (3 + 2)  # algos x (ntm, uniform, PER's sweep: both scenarios a run; netm per scenario)
     cfgs = {name: cfg for name, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])}
     c = cfgs["sac-netm-osr-dynamic"]
+    assert cfgs["sac-uniform-osr-both"].scenario_sweep == ("static", "dynamic") and cfgs["sac-uniform-osr-both"].seeds == 6
     assert (c.episodes, c.seeds, c.num_envs, c.updates_per_step, c.env.reward.name, c.replay.capacity) == (1000, 3, 1, 1, "osr", 1_000_000)
-    per = cfgs["ddpg-per-sweep-osr-static"]
-    assert per.replay.alpha_per_sweep == (0.4, 0.6, 0.8) and per.seeds == 9 and per.groups() == 3
+    per = cfgs["ddpg-per-sweep-osr-both"]
+    assert per.replay.alpha_per_sweep == (0.4, 0.6, 0.8) and per.seeds == 18 and per.groups() == 6
 
 
 def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path):
-    only = ["sac-per-sweep-osr-static"]
+    only = ["sac-per-sweep-osr-both"]
     table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])
     results = json.loads((tmp_path / "table2.json").read_text())
-    assert sorted(results["runs"]) == ["sac-per-sweep-osr-static"]
+    assert sorted(results["runs"]) == ["sac-per-sweep-osr-both"]
     md = (tmp_path / "table2.md").read_text()
-    row = next(line for line in md.splitlines() if line.startswith("| PER-SAC |"))  # the best (only) alpha's row
+    row = next(line for line in md.splitlines() if line.startswith("| PER-SAC |"))  # each scenario's best alpha
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert "%" in cells[2] and cells[4:7] == ["-596", "63.26 %", "99.82 %"] and cells[7:10] == ["not run"] * 3  # ours beside the paper's
-    assert "| PER-SAC | static | 0.4 |" in md and "| PER-SAC | static | 0.8 |" in md  # the sweep, one run
+    assert "%" in cells[2] and cells[4:7] == ["-596", "63.26 %", "99.82 %"]  # ours beside the paper's, scenario 1
+    assert "%" in cells[8] and cells[10:13] == ["-808", "50.26 %", "99.65 %"]  # and scenario 2, from the same run
+    for scenario in ("static", "dynamic"):  # the sweep: 2 scenarios x 2 alphas, one run
+        assert f"| PER-SAC | {scenario} | 0.4 |" in md and f"| PER-SAC | {scenario} | 0.8 |" in md
     assert "| NETM-SAC | not run" in md and "| SAC | not run" in md
-    assert (tmp_path / "figure6_scenario1.png").is_file() and not (tmp_path / "figure7_scenario2.png").exists()
-    stamp = (tmp_path / "sac-per-sweep-osr-static" / "summary.json").stat().st_mtime_ns
+    assert (tmp_path / "figure6_scenario1.png").is_file() and (tmp_path / "figure7_scenario2.png").is_file()
+    stamp = (tmp_path / "sac-per-sweep-osr-both" / "summary.json").stat().st_mtime_ns
     table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])  # nothing left to run
-    assert (tmp_path / "sac-per-sweep-osr-static" / "summary.json").stat().st_mtime_ns == stamp
+    assert (tmp_path / "sac-per-sweep-osr-both" / "summary.json").stat().st_mtime_ns == stamp

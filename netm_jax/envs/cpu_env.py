@@ -46,7 +46,7 @@ class PandaCpuEnv:
         c = self.consts
         self._jacp = np.zeros((3, self.model.nv))
         self._jacr = np.zeros((3, self.model.nv))
-        self._init_motion = jax.jit(lambda key: motion.init_motion(key, cfg, c.shoulder, c.hand))
+        self._init_motion = jax.jit(lambda key, dynamic: motion.init_motion(key, cfg, c.shoulder, c.hand, dynamic))
         self._initial = jax.jit(functools.partial(task.initial_task, cfg, c))
         self._prepare = jax.jit(self._prepare_impl)
         self._dls = jax.jit(
@@ -66,9 +66,10 @@ class PandaCpuEnv:
         action, invalid = task.clean_action(self.cfg, action)
         return task.ik_target(self.cfg, t.ee_pos, action), motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt), invalid
 
-    def reset(self, rng) -> State:
+    def reset(self, rng, dynamic=None) -> State:
+        """``dynamic``: None = the config's scenario; a bool chooses this episode's."""
         c = self.consts
-        m = self._init_motion(rng)
+        m = self._init_motion(rng, self.cfg.scenario == "dynamic" if dynamic is None else bool(dynamic))
         q = np.asarray(c.q_rest, np.float64)
         self._load(q, np.zeros_like(q), q, m)
         mujoco.mj_kinematics(self.model, self.data)

@@ -48,9 +48,10 @@ class PandaMjxEnv(Env):
     def backend(self) -> str:
         return "mjx"
 
-    def reset(self, rng: jax.Array) -> State:
+    def reset(self, rng: jax.Array, dynamic=None) -> State:
+        """``dynamic``: None = the config's scenario; a bool (traced or not) chooses this episode's."""
         c = self.consts
-        m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand)
+        m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand, dynamic)
         d = mjx.make_data(self.mx)
         d = d.replace(qpos=c.q_rest, ctrl=c.q_rest, mocap_pos=self._mocap(d, m))
         d = mjx.kinematics(self.mx, d)

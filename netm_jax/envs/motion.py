@@ -43,20 +43,27 @@ def _segment_distance(p, a, b):
     return jnp.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
 
 
-def init_motion(key, cfg: EnvConfig, shoulder, hand) -> Motion:
+def init_motion(key, cfg: EnvConfig, shoulder, hand, dynamic=None) -> Motion:
     """Random initial target and cubes. ``shoulder`` and ``hand`` (arm at its ready pose) are
-    kept ``obstacle_clearance`` away from spawning cubes, as is the target."""
+    kept ``obstacle_clearance`` away from spawning cubes, as is the target.
+
+    ``dynamic``: None follows ``cfg.scenario``; a (traced) bool chooses per call, so that agents
+    of both scenarios can be vmapped together (the same key gives the same episode either way)."""
     k_tc, k_amp, k_om, k_ph, k_obs, k_dir, k_speed = jax.random.split(key, 7)
     t_lo, t_hi = jnp.asarray(cfg.target_low), jnp.asarray(cfg.target_high)
-    if cfg.scenario == "dynamic":
+    if dynamic is None:
+        dynamic = cfg.scenario == "dynamic"
+    if dynamic is False:
+        amp = jnp.zeros(3)
+        omega = jnp.zeros(3)
+        phase = jnp.zeros(3)
+    else:
         amp = jax.random.uniform(k_amp, (3,), minval=cfg.target_amplitude[0], maxval=cfg.target_amplitude[1])
         amp = jnp.minimum(amp, 0.5 * (t_hi - t_lo))
         omega = 2 * jnp.pi * jax.random.uniform(k_om, (3,), minval=cfg.target_frequency[0], maxval=cfg.target_frequency[1])
         phase = jax.random.uniform(k_ph, (3,), minval=0.0, maxval=2 * jnp.pi)
-    else:
-        amp = jnp.zeros(3)
-        omega = jnp.zeros(3)
-        phase = jnp.zeros(3)
+        if dynamic is not True:  # traced: the static scenario's zeros where it is False
+            amp, omega, phase = (jnp.where(dynamic, x, 0.0) for x in (amp, omega, phase))
     centre = jax.random.uniform(k_tc, (3,), minval=t_lo + amp, maxval=t_hi - amp)
     target0 = centre + amp * jnp.sin(phase)
 

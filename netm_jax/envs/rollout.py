@@ -5,10 +5,11 @@ from __future__ import annotations
 import jax
 
 
-def rollout(env, policy, key, n_episodes: int, keep_path: bool = False):
+def rollout(env, policy, key, n_episodes: int, keep_path: bool = False, dynamic=None):
     """Returns (final per-episode metrics, per-step trajectory dict), leading axis = episode.
 
-    ``policy(obs) -> action`` must be pure JAX. The trajectory holds reward, within, collision,
+    ``policy(obs) -> action`` must be pure JAX. ``dynamic``: the scenario's flag for every episode
+    (None: the env's own scenario). The trajectory holds reward, within, collision,
     and with ``keep_path`` the end-effector and target positions (for plots).
     """
     length = env.cfg.episode_length
@@ -22,7 +23,8 @@ def rollout(env, policy, key, n_episodes: int, keep_path: bool = False):
                 out.update(ee_pos=t.ee_pos, target_pos=t.motion.target_pos, obstacle_pos=t.motion.obstacle_pos)
             return state, out
 
-        final, traj = jax.lax.scan(body, env.reset(k), None, length=length)
+        start = env.reset(k) if dynamic is None else env.reset(k, dynamic)
+        final, traj = jax.lax.scan(body, start, None, length=length)
         return final.metrics, traj
 
     return jax.vmap(episode)(jax.random.split(key, n_episodes))

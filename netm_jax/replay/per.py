@@ -43,12 +43,12 @@ def beta_at(beta0: float, samples, total_samples: int):
 
 def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: int, alphas: Sequence[float] = (),
          group_size: int = 1) -> ReplayMechanism:  # fmt: skip
-    """``alphas`` (optional): agent i runs ``alphas[i // group_size]`` instead of ``alpha``."""
+    """``alphas`` (optional): agent i runs ``alphas[(i // group_size) % len(alphas)]`` instead of ``alpha``."""
     table = jnp.asarray(tuple(alphas) or (alpha,), jnp.float32)
 
     def init(example, agent_index=0):
         one = jnp.ones((), jnp.float32)
-        a = table[jnp.minimum(jnp.asarray(agent_index) // group_size, len(table) - 1)]
+        a = table[(jnp.asarray(agent_index) // group_size) % len(table)]
         return PERState(ring_buffer.init(capacity, example), sum_tree.init(capacity), one, jnp.zeros((), jnp.int32), a)
 
     def add_step(s: PERState, items):
