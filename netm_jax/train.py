@@ -79,7 +79,8 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
     cfg_env, n_envs = config.env, config.num_envs
     agent = agents.get(config.agent.algo)
     total_samples = config.episodes * cfg_env.episode_length * config.updates_per_step
-    mech = replay.make(config.replay, n_envs, cfg_env.episode_length, total_samples, config.per_group())
+    alphas = tuple(g["alpha_per"] for g in config.group_labels()) if config.replay.alpha_per_sweep else ()
+    mech = replay.make(config.replay, n_envs, cfg_env.episode_length, total_samples, config.per_group(), alphas)
     low, high = jnp.asarray(cfg_env.action_low), jnp.asarray(cfg_env.action_high)
     length = cfg_env.episode_length
 
@@ -195,10 +196,9 @@ def dynamic_of(config: TrainConfig):
     a traced index, a bool from an int); None without the sweep (the env's own scenario)."""
     if not config.scenario_sweep:
         return lambda agent_index: None
-    flags = [sc == "dynamic" for sc in config.scenario_sweep]
-    span = config.per_group() * max(1, len(config.replay.alpha_per_sweep))  # agents per scenario
-    table = jnp.asarray(flags)
-    return lambda i: flags[i // span] if isinstance(i, int) else table[i // span]
+    flags = [g["scenario"] == "dynamic" for g in config.group_labels()]
+    table, n = jnp.asarray(flags), config.per_group()
+    return lambda i: flags[i // n] if isinstance(i, int) else table[i // n]
 
 
 def make_env(config: TrainConfig):

@@ -27,8 +27,8 @@ class ReplayConfig:
     capacity: int = 1_000_000  # Table 1: the buffer (uniform, PER) or each of the success/failure pools
     expert_capacity: int = 10_000  # Table 1: M_e
     alpha_per: float = 0.6  # PER priority exponent; the paper sweeps it
-    # PER: a sweep of alpha_per as one program: the seeds split into len(sweep) equal groups, group g
-    # runs alpha_per_sweep[g] with the same seeds as every other group (TrainConfig.group_labels).
+    # PER: a sweep of alpha_per as one program: the seeds split into equal groups, one per value (nested
+    # in TrainConfig.scenario_sweep's), each meeting the same seeds (TrainConfig.group_labels).
     alpha_per_sweep: Tuple[float, ...] = ()
     beta: float = 0.4  # PER importance exponent at the start, annealed linearly to 1
     per_eps: float = 1e-6  # PER: priority = |TD error| + per_eps
@@ -75,12 +75,14 @@ class ReplayConfig:
         return 2 * self.capacity + cache + (self.expert_capacity if self.name == "netm" else 0)
 
 
-def make(cfg: ReplayConfig, num_envs: int = 1, episode_length: int = 100, total_samples: int = 1, group_size: int = 1) -> ReplayMechanism:
-    """``group_size``: agents per group of a sweep (PER's alpha: agent i runs sweep[(i // group_size) % len])."""
+def make(cfg: ReplayConfig, num_envs: int = 1, episode_length: int = 100, total_samples: int = 1, group_size: int = 1,
+         group_alphas=()) -> ReplayMechanism:  # fmt: skip
+    """``group_alphas``: under a sweep, each group's PER alpha in seed order (TrainConfig.group_labels),
+    groups of ``group_size`` agents; () = ``cfg.alpha_per`` for every agent."""
     if cfg.name == "uniform":
         return uniform.make(cfg.capacity)
     if cfg.name == "per":
-        return per.make(cfg.capacity, cfg.alpha_per, cfg.beta, cfg.per_eps, total_samples, cfg.alpha_per_sweep, group_size)
+        return per.make(cfg.capacity, cfg.alpha_per, cfg.beta, cfg.per_eps, total_samples, group_alphas, group_size)
     mech, _ = ntm.make(cfg.capacity, num_envs, episode_length, cfg.name == "netm", cfg.expert_capacity,
                        cfg.weight_lr, cfg.weight_hidden, cfg.baseline_decay, cfg.pool_weights or None)  # fmt: skip
     return mech

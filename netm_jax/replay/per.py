@@ -8,7 +8,7 @@
   update was discarded (warm-up), when they are left alone.
 
 alpha lives in the state, so that agents vmapped side by side can run different alphas (the
-paper's sweep as one program: ``alphas`` holds one value per group of ``group_size`` agents).
+paper's sweep as one program: ``alphas`` holds each group's value, groups of ``group_size`` agents).
 """
 
 from __future__ import annotations
@@ -43,12 +43,12 @@ def beta_at(beta0: float, samples, total_samples: int):
 
 def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: int, alphas: Sequence[float] = (),
          group_size: int = 1) -> ReplayMechanism:  # fmt: skip
-    """``alphas`` (optional): agent i runs ``alphas[(i // group_size) % len(alphas)]`` instead of ``alpha``."""
+    """``alphas`` (optional, one per group): agent i runs ``alphas[i // group_size]`` instead of ``alpha``."""
     table = jnp.asarray(tuple(alphas) or (alpha,), jnp.float32)
 
     def init(example, agent_index=0):
         one = jnp.ones((), jnp.float32)
-        a = table[(jnp.asarray(agent_index) // group_size) % len(table)]
+        a = table[jnp.asarray(agent_index) // group_size] if len(table) > 1 else table[0]
         return PERState(ring_buffer.init(capacity, example), sum_tree.init(capacity), one, jnp.zeros((), jnp.int32), a)
 
     def add_step(s: PERState, items):
