@@ -37,7 +37,7 @@ apply_cpu_flags()
 import numpy as np  # noqa: E402
 
 from experiments import grid  # noqa: E402
-from netm_jax import config_io, evaluate, plotting, runner  # noqa: E402
+from netm_jax import evaluate, plotting, runner  # noqa: E402
 from netm_jax.logger import read_metrics  # noqa: E402
 
 PAPER = {"collision_episodes": {"gsr": 3, "osr": 170}, "figure10": {"accuracy": 0.83, "safe_rate": 1.0},
@@ -68,9 +68,9 @@ def extend_fig8(preset: grid.Preset, out: pathlib.Path, results: dict, progress:
         (dst / "summary.json").unlink(missing_ok=True)
     t0 = time.perf_counter()
     summary = runner.train(None, str(dst), progress=progress, resume=True, episodes=target)
-    cfg = config_io.from_dict(json.loads((dst / "config.json").read_text()))
     results["runs"][FIG8] = {"key": ["sac", "netm", "osr", "dynamic"], "summary": summary, "wall_s": time.perf_counter() - t0,
-                             "card": grid.card(), "config": config_io.to_dict(cfg), "continued_from": run_name("osr")}  # fmt: skip
+                             "card": grid.card(), "config": json.loads((dst / "config.json").read_text()),
+                             "continued_from": run_name("osr")}  # fmt: skip
 
 
 def collision_counts(out: pathlib.Path, eval_final: dict) -> dict:
@@ -119,10 +119,7 @@ def plot_fig8(run_dir: pathlib.Path, path: pathlib.Path, smooth: int):
     for ax, keys, title in ((axes[0], ("high_reward_share",), "share of batch slots from M_e + success pool"),
                             (axes[1], ("alpha_expert", "alpha_success", "alpha_failure"), "pool weights alpha")):  # fmt: skip
         for k in keys:
-            y = plotting._smooth(m[k], smooth)
-            x = np.arange(y.shape[1]) + (smooth if y.shape[1] < m[k].shape[1] else 1)
-            ax.plot(x, y.mean(axis=0), label=f"{k} ({y.shape[0]} seeds)")
-            ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2)
+            plotting.band(ax, m[k], smooth, k)
         ax.set_title(title)
         ax.set_xlabel("episode")
         ax.legend(fontsize=8)

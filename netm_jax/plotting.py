@@ -20,6 +20,15 @@ def _smooth(x: np.ndarray, window: int) -> np.ndarray:
     return np.stack([np.convolve(row, kernel, mode="valid") for row in x])
 
 
+def band(ax, values: np.ndarray, smooth: int, label: str) -> None:
+    """One learning curve on ``ax``: the mean over seeds of ``values`` (seeds, episodes), smoothed
+    by a moving average, with the seeds' min-max band."""
+    y = _smooth(values, smooth)
+    x = np.arange(y.shape[1]) + (smooth if y.shape[1] < values.shape[1] else 1)
+    ax.plot(x, y.mean(axis=0), label=f"{label} ({y.shape[0]} seeds)")
+    ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2)
+
+
 def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 10, labels: Optional[Sequence[str]] = None,
               seed_ranges: Optional[Sequence[Optional[Tuple[int, int]]]] = None) -> str:  # fmt: skip
     """``seed_ranges``: per run, (first, end) of the seeds to draw (a group of a sweep), or None for all."""
@@ -37,11 +46,7 @@ def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 
             m = {k: v[seed_ranges[i][0]:seed_ranges[i][1]] for k, v in m.items()}
         label = labels[i] if labels else pathlib.Path(run).name
         for ax, (key, title, scale) in zip(axes, PANELS):
-            y = _smooth(scale * m[key], smooth)
-            x = np.arange(y.shape[1]) + (smooth if y.shape[1] < m[key].shape[1] else 1)
-            mean = y.mean(axis=0)
-            ax.plot(x, mean, label=f"{label} ({y.shape[0]} seeds)")
-            ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2)
+            band(ax, scale * m[key], smooth, label)
             ax.set_title(title)
             ax.set_xlabel("episode")
     axes[0].legend(fontsize=8)
