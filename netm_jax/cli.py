@@ -127,10 +127,9 @@ def _train_config(args):
     return config_io.from_dict(data)
 
 
-# Config flags a resumed run refuses (its saved config.json decides them).
-RESUME_FIXED = ("config", "algo", "replay", "reward", "scenario", "backend", "dynamics", "obstacle_obs", "seeds", "seed",
-                "num_envs", "updates_per_step", "batch_size", "warmup_steps", "capacity", "demos", "chunk_episodes", "set",
-                "checkpoint_every")  # fmt: skip
+# `train` flags that steer a run rather than configure it: all that --resume accepts (--episodes
+# extends the run). Every other flag sets a config field, which a resumed run's config.json decides.
+RUN_CONTROL = ("command", "func", "out", "resume", "overwrite", "quiet", "episodes", "stop_accuracy", "stop_after", "devices")
 
 
 def cmd_train(args) -> int:
@@ -140,7 +139,7 @@ def cmd_train(args) -> int:
         raise _usage("--resume and --overwrite exclude each other")
     if args.resume:
         # A resumed run keeps its saved config; only its length may change (--episodes extends it).
-        given = [f"--{k.replace('_', '-')}" for k in RESUME_FIXED if getattr(args, k) not in (None, [])]
+        given = [f"--{k.replace('_', '-')}" for k, v in vars(args).items() if k not in RUN_CONTROL and v not in (None, [])]
         if given:
             raise _usage(f"--resume continues the run under its saved config; {', '.join(given)} cannot change it "
                          "(only --episodes may, to extend the run)")  # fmt: skip
