@@ -1,0 +1,73 @@
+"""The learner's per-step call alone on the CPU: one transition into the replay and one SAC update
+(the jitted, seed-vmapped, donated ``learn`` the CPU backend's loop calls every step), without
+the environment or the host loop, so that the per-step breakdown in benchmarks/NOTES.md has a
+command behind it.
+
+    python benchmarks/cpu_update.py --out benchmarks/results/cpu_update.json
+
+Settings as cpu_vs_sb3.py's: SAC 256x256, batch 64, replay 100,000, warm-up 0 (every call
+updates). Prints a Markdown table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+from netm_jax import envs, runner, sharding  # noqa: E402
+from netm_jax.agents.base import Transition  # noqa: E402
+from netm_jax.agents.config import AgentConfig  # noqa: E402
+from netm_jax.replay import ReplayConfig  # noqa: E402
+from netm_jax.train import make_learner  # noqa: E402
+from netm_jax.train_config import TrainConfig  # noqa: E402
+
+
+def time_learn(seeds: int, calls: int) -> dict:
+    cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu"), agent=AgentConfig(algo="sac"),
+                      replay=ReplayConfig(capacity=100_000), seeds=seeds, warmup_steps=0)  # fmt: skip
+    learner = make_learner(cfg, cfg.env.observation_size, None)
+    ts = runner.initial_state(cfg, None)
+    learn = jax.jit(sharding.vmap_seeds(learner.learn, None), donate_argnums=0)
+    obs = jnp.zeros((seeds, 1, cfg.env.observation_size))
+    tr = Transition(obs, jnp.zeros((seeds, 1, 3)), jnp.zeros((seeds, 1)), obs, jnp.zeros((seeds, 1)))
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    for _ in range(3):  # compile and warm
+        ts, info = learn(ts, tr, keys)
+    jax.block_until_ready(ts)
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        ts, info = learn(ts, tr, keys)
+    jax.block_until_ready(ts)
+    ms = (time.perf_counter() - t0) / calls * 1e3
+    return {"seeds": seeds, "calls": calls, "ms_per_call": ms, "ms_per_agent_update": ms / seeds}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
+    p.add_argument("--calls", type=int, default=200)
+    p.add_argument("--out", default="cpu_update.json")
+    args = p.parse_args(argv)
+    rows = [time_learn(s, args.calls) for s in args.seeds]
+    result = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores", "jax": jax.__version__,
+              "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": rows}  # fmt: skip
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=2)
+    print(f"# The learner's per-step call on the CPU ({result['machine']}, jax {result['jax']})\n")
+    print("| agents | ms per call | ms per agent's update |\n|---|---|---|")
+    for r in rows:
+        print(f"| {r['seeds']} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
