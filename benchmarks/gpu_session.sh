@@ -11,7 +11,7 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/card.txt"
 # Long studies run outside $OUT (their run folders hold more files than come back) and return as one
-# tarball <name>.tgz without checkpoints; unpacked into experiments/results/<name> and committed, it is
+# tarball <name>.tgz without checkpoints or agent states (one was over the 16 MiB a file may return); unpacked into experiments/results/<name> and committed, it is
 # where the next session's call continues (complete runs are kept, a cut one starts again).
 study() {  # name timeout command...: the command gets --out /tmp/<name>
   local name=$1 limit=$2 rc
@@ -19,7 +19,7 @@ study() {  # name timeout command...: the command gets --out /tmp/<name>
   mkdir -p "/tmp/$name" && cp -r "experiments/results/$name/." "/tmp/$name/" 2>/dev/null
   timeout "$limit" "$@" --out "/tmp/$name" > "$OUT/$name.log" 2>&1
   rc=$?
-  tar czf "$OUT/$name.tgz" --exclude=checkpoints --exclude='events.out*' -C /tmp "$name"
+  tar czf "$OUT/$name.tgz" --exclude=checkpoints --exclude='events.out*' --exclude='*.msgpack' -C /tmp "$name"
   return $rc
 }
 for part in "$@"; do

@@ -13,7 +13,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import sys
 import time
+import traceback
 from typing import Iterable, Optional, Sequence, Tuple
 
 import jax
@@ -78,7 +80,11 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
             only: Optional[Sequence[str]] = None) -> dict:  # fmt: skip
     """Train each ``(name, key, config)`` into ``out/name``; the results file ``out/results_name``
     holds, per name, its key, summary, wall-clock, card and config, and is rewritten after every
-    run. ``only``: run just the names containing one of these substrings."""
+    run. ``only``: run just the names containing one of these substrings.
+
+    A run that raises (a GAIL pre-fill short of its target, say) is recorded under ``failed`` with
+    its error, and the grid goes on with the next run: one device session should not be lost to
+    one run. It is tried again by the next call; :func:`failures` lists what is still failed."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / results_name
     results = json.loads(path.read_text()) if path.is_file() else {"runs": {}}
@@ -90,11 +96,30 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
             continue  # complete in an earlier call
         t0 = time.perf_counter()
         partial = (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
-        summary = runner.train(None if partial else cfg, str(run_dir), overwrite=not partial, progress=progress, resume=partial)
+        try:
+            summary = runner.train(None if partial else cfg, str(run_dir), overwrite=not partial, progress=progress, resume=partial)
+        except Exception as e:  # noqa: BLE001  (recorded and reported; the next run still gets its turn)
+            traceback.print_exc()
+            print(f"{name}: failed ({type(e).__name__}: {e}); going on with the next run", file=sys.stderr)
+            results.setdefault("failed", {})[name] = {"error": f"{type(e).__name__}: {e}", "card": card(),
+                                                      "wall_s": time.perf_counter() - t0}  # fmt: skip
+            path.write_text(json.dumps(results, indent=2))
+            continue
+        results.get("failed", {}).pop(name, None)
         results["runs"][name] = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0, "card": card(),
                                  "config": config_io.to_dict(cfg)}  # fmt: skip
         path.write_text(json.dumps(results, indent=2))
     return results
+
+
+def failures(results: dict) -> dict:
+    """The runs whose last try raised: name -> {"error", "card", "wall_s"}."""
+    return results.get("failed", {})
+
+
+def failure_lines(results: dict) -> list:
+    """Markdown lines naming each failed run and its error (none: no lines)."""
+    return [f"- `{name}` failed on {f['card']}: {f['error']}" for name, f in failures(results).items()]
 
 
 def final(entry: dict, metric: str) -> Tuple[float, float]:

@@ -8,7 +8,7 @@ self-increasing expert pool M_e (the paper's section 3.1.1 and its Figure 2).
 
 One round, all of it pure JAX (jit/vmap/scan):
 
-1. the generator (a DDPG or SAC agent, the learner's algorithm) plays ``generator_episodes``
+1. the generator (a SAC agent by default, ``generator_algo``; whatever the learner's algorithm) plays ``generator_episodes``
    episodes in ``num_envs`` MJX environments at once. Every step its transitions enter its own
    replay buffer and it takes ``generator_updates_per_step`` updates on batches whose reward is
    the discriminator's, r = -log(1 - D(s, a)), computed at sampling time from the current D
@@ -56,6 +56,12 @@ class GailConfig:
     demo_episodes: int = 200
     held_out: float = 0.2  # share of the demo episodes kept out of the discriminator's training (>= 1 episode)
     num_envs: int = 16  # the generator's parallel environments
+    # The generator's algorithm, whatever the learner's. SAC by default: a DDPG generator explores
+    # with the learner's Gaussian noise (0.2 of the action box, about 4x the spread SAC's clone
+    # learns), and on the GPU (Table 2, DDPG-NETM, static, 3 seeds) it succeeded in 0-6 % of its
+    # episodes even while its cloned actor was held, 0.17 % over 300 rounds, so M_e never filled;
+    # the SAC generator filled it in 35 rounds (26 %, NETM-SAC, dynamic).
+    generator_algo: str = "sac"
     generator_episodes: int = 1  # G: generator episodes per round
     generator_updates_per_step: int = 1
     # The generator's actor (and SAC's temperature) stays at its behaviour-cloned values for this
@@ -100,6 +106,7 @@ class GailConfig:
         validation.number("gail.demo_episodes", self.demo_episodes, 1, 100_000, integer=True)
         validation.number("gail.held_out", self.held_out, 0.0, 1.0, hi_open=True)
         validation.number("gail.num_envs", self.num_envs, 1, 1 << 16, integer=True)
+        validation.choice("gail.generator_algo", self.generator_algo, agents.ALGOS)
         validation.number("gail.generator_episodes", self.generator_episodes, 1, 1000, integer=True)
         validation.number("gail.generator_updates_per_step", self.generator_updates_per_step, 0, 64, integer=True)
         validation.number("gail.generator_actor_delay", self.generator_actor_delay, 0, None, integer=True)
@@ -168,8 +175,9 @@ def split_demos(demos, held_out: float):
 def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 64) -> Pipeline:
     """``env``: the MJX env the generator plays in (its config decides the task); ``demos``: a
     :class:`netm_jax.demos.Demos`; ``batch_size``: the generator's update batch (the learner's)."""
+    # The generator's own agent: its algorithm, actor step size and temperature; the networks are the learner's.
+    agent_cfg = dataclasses.replace(agent_cfg, algo=cfg.generator_algo, actor_lr=cfg.generator_actor_lr, init_alpha=cfg.generator_init_alpha)
     agent = agents.get(agent_cfg.algo)
-    agent_cfg = dataclasses.replace(agent_cfg, actor_lr=cfg.generator_actor_lr, init_alpha=cfg.generator_init_alpha)  # the generator's own
     env_cfg = env.cfg
     length, obs_size, act_size = env_cfg.episode_length, env_cfg.observation_size, env_cfg.action_size
     low, high = jnp.asarray(env_cfg.action_low), jnp.asarray(env_cfg.action_high)

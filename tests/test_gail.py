@@ -88,6 +88,8 @@ def test_bad_discriminator_config():
         GailConfig(generator_bc_lr=-1.0)
     with pytest.raises(ConfigError, match="gail.generator_init_alpha"):
         GailConfig(generator_init_alpha=0.0)
+    with pytest.raises(ConfigError, match="gail.generator_algo"):
+        GailConfig(generator_algo="td3")
 
 
 # -- behaviour cloning -----------------------------------------------------------------------
@@ -337,6 +339,17 @@ def test_generator_anchor_has_its_own_adam_state_and_the_temperature_starts_low(
     assert count(gs0.generator.actor_opt) == 3 and count(gs1.generator.actor_opt) == 3 + 5
     changed = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(gs0.generator.actor_params), jax.tree.leaves(gs1.generator.actor_params))]
     assert all(changed)
+
+
+@pytest.mark.parametrize("generator_algo", ["sac", "ddpg"])
+def test_generator_algorithm_is_its_own_not_the_learners(generator_algo):
+    # A DDPG learner: the generator is SAC unless gail.generator_algo says otherwise.
+    env_cfg = envs.make_config("static", "osr", "mjx", episode_length=5, success_window=2)
+    cfg = GailConfig(num_envs=2, bc_steps=1, disc_hidden=(8, 8), generator_algo=generator_algo)
+    pipe = gail_pipeline.make(cfg, AgentConfig(algo="ddpg", hidden=(8,)), _PointEnv(env_cfg), _fake_demos(3, length=5), batch_size=4)
+    generator = pipe.init(jax.random.PRNGKey(0)).generator
+    assert generator.config.algo == generator_algo
+    assert hasattr(generator, "log_alpha") == (generator_algo == "sac")
 
 
 def test_generator_actor_and_anchor_stay_fixed_while_held():

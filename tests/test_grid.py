@@ -1,0 +1,50 @@
+"""experiments/grid.py: a run that raises is recorded and the grid goes on; the next call tries it again."""
+
+import json
+import pathlib
+
+import pytest
+
+from experiments import grid
+from netm_jax import runner
+
+
+def _fake_train(fail: set, calls: list):
+    def train(cfg, run_dir, **kw):
+        calls.append(run_dir)
+        if any(run_dir.endswith(n) for n in fail):
+            raise runner.PrefillError("GAIL pre-fill: M_e holds [0] of 16 transitions")
+        pathlib.Path(run_dir).mkdir(parents=True, exist_ok=True)
+        (pathlib.Path(run_dir) / "summary.json").write_text("{}")
+        return {"final_100": {}}
+
+    return train
+
+
+def test_a_failing_run_is_recorded_and_the_next_runs_then_retried(tmp_path, monkeypatch, capsys):
+    cfg = grid.PRESETS["smoke"].config()
+    named = [("a", ["a"], cfg), ("b", ["b"], cfg)]
+    calls = []
+    monkeypatch.setattr(runner, "train", _fake_train({"a"}, calls))
+    results = grid.run_all(named, tmp_path, "r.json", progress=False)
+    assert [c.rsplit("/", 1)[-1] for c in calls] == ["a", "b"]  # b still got its turn
+    assert sorted(results["runs"]) == ["b"] and list(grid.failures(results)) == ["a"]
+    assert "PrefillError: GAIL pre-fill" in grid.failures(results)["a"]["error"]
+    assert json.loads((tmp_path / "r.json").read_text())["failed"]["a"]["error"].startswith("PrefillError")
+    assert grid.failure_lines(results) == [f"- `a` failed on {grid.card()}: PrefillError: GAIL pre-fill: M_e holds [0] of 16 transitions"]
+    assert "a: failed (PrefillError" in capsys.readouterr().err
+    calls.clear()
+    monkeypatch.setattr(runner, "train", _fake_train(set(), calls))
+    results = grid.run_all(named, tmp_path, "r.json", progress=False)  # b is complete: only a again
+    assert [c.rsplit("/", 1)[-1] for c in calls] == ["a"]
+    assert sorted(results["runs"]) == ["a", "b"] and grid.failures(results) == {}
+
+
+def test_table2_names_a_failed_run_and_exits_non_zero(tmp_path, monkeypatch):
+    from experiments import table2
+
+    monkeypatch.setattr(runner, "train", _fake_train({"sac-netm-osr-static"}, []))
+    with pytest.raises(SystemExit, match="sac-netm-osr-static"):
+        table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", "sac-netm-osr-static", "--quiet"])
+    md = (tmp_path / "table2.md").read_text()
+    assert "- `sac-netm-osr-static` failed on" in md and "| NETM-SAC | not run" in md
