@@ -91,7 +91,7 @@ def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert
             counts=jnp.zeros(k),
             baseline=z,
             episodes=jnp.zeros((), jnp.int32),
-            last_weights=jnp.full((k,), 1.0 / k),
+            last_weights=jnp.full((k,), 1.0 / k, jnp.float32),  # strong-typed: a weak one retraces the chunk after its first call
             last_share=z,
         )
 
