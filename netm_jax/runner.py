@@ -28,7 +28,7 @@ from netm_jax import checkpoint, config_io, envs, sharding
 from netm_jax.agents.base import Transition
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
-from netm_jax.train import EPISODE_METRICS, NONFINITE, dynamic_of, gail_every, make_chunk, make_learner, make_pipeline
+from netm_jax.train import EPISODE_METRICS, NONFINITE, dynamic_of, gail_every, gail_rounds, make_episodes, make_learner, make_pipeline
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -125,9 +125,12 @@ class PrefillError(RuntimeError):
 
 
 def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[pathlib.Path] = None, progress: bool = True,
-                        rounds_per_call: int = 5, mesh=None):  # fmt: skip
+                        rounds_per_call: int = 5, mesh=None, rounds=None):  # fmt: skip
     """Run GAIL rounds (jitted, vmapped over seeds) until every seed's M_e holds ``gail.prefill``
     transitions, or ``gail.prefill_max_rounds`` rounds have run. Writes ``gail_prefill.json``.
+    ``rounds``: the jitted ``gail_rounds`` call (one round a call) training goes on to use, so
+    it compiles once; built from ``learner`` when not given. A progress line every
+    ``rounds_per_call`` rounds.
 
     Short of the target: :class:`PrefillError`, or with ``gail.fallback == "ntm"`` a warning and
     training goes on with what M_e holds (an empty pool is masked out: NTM)."""
@@ -136,25 +139,16 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
     sizes = np.asarray(ts.replay.pools[0].size)
     if target == 0 or sizes.min() >= target:
         return ts, None
-
-    def rounds(ts, n):
-        def one(ts, _):
-            ts = learner.gail_round(ts)
-            return ts, ts.gail.stats["generator_success"]
-
-        return jax.lax.scan(one, ts, None, length=n)
-
-    call = sharding.jit_chunk(rounds, mesh)
+    rounds = sharding.jit_chunk(gail_rounds(learner), mesh) if rounds is None else rounds
     t0, done, success = time.perf_counter(), 0, []
     while done < g.prefill_max_rounds and sizes.min() < target:
-        n = min(rounds_per_call, g.prefill_max_rounds - done)
-        ts, s = call(ts, n)
-        done += n
+        ts, s = rounds(ts, 1)
+        done += 1
         success.append(np.asarray(s))
         sizes = np.asarray(ts.replay.pools[0].size)
-        if progress:
+        if progress and (done % rounds_per_call == 0 or sizes.min() >= target):
             print(f"gail pre-fill: round {done} | M_e {int(sizes.min()):,}/{target:,} (least-filled seed) | "
-                  f"generator success {100 * float(np.mean(success[-1])):.0f}%", file=sys.stderr)  # fmt: skip
+                  f"generator success {100 * float(np.mean(success[-rounds_per_call:])):.0f}%", file=sys.stderr)  # fmt: skip
     success = np.concatenate(success, axis=1)  # (seeds, rounds)
     report = {
         "target": target,
@@ -180,27 +174,41 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
     return ts, report
 
 
-def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None):
-    _, run = make_chunk(config, pipeline=pipeline)
+def run_blocks(episodes, rounds, ts, n: int, every: int):
+    """``n`` episodes on the schedule of :func:`netm_jax.train.make_chunk`, as separate calls:
+    ``episodes(ts, k)`` for blocks of ``every`` (all ``n`` at once without GAIL), each full block
+    followed by ``rounds(ts, 1)``, one GAIL round. Returns (ts, metrics (seeds, n))."""
+    ms = []
+    while n > 0:
+        k = min(every, n) if every else n
+        ts, m = episodes(ts, k)
+        ms.append(m)
+        n -= k
+        if every and k == every:
+            ts, _ = rounds(ts, 1)
+    return ts, (ms[0] if len(ms) == 1 else jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), *ms))
+
+
+def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
+    _, run = make_episodes(config, pipeline=pipeline, learner=learner)
     every = gail_every(config, pipeline)
-    chunk = sharding.jit_chunk(run, mesh)
+    episodes = sharding.jit_chunk(run, mesh)
     while done < config.episodes:
         n = min(chunk_length(config, every), config.episodes - done)
-        ts, metrics = chunk(ts, n)
+        ts, metrics = run_blocks(episodes, rounds, ts, n, every)
         done += n
         if on_chunk(done, n, ts, metrics):
             break
     return ts
 
 
-def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None):
+def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
     env = envs.from_config(config.env)
-    learner = make_learner(config, env.observation_size, pipeline)
+    learner = make_learner(config, env.observation_size, pipeline) if learner is None else learner
     # The training state is donated: without it every call would copy the whole replay buffer.
     v = lambda f: jax.jit(vmap_seeds(f, mesh), donate_argnums=0)  # noqa: E731
     episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
     every = gail_every(config, pipeline)
-    gail_round = v(learner.gail_round) if every else None
     chunk = chunk_length(config, every)
 
     def act_one(ts, obs, key):
@@ -233,7 +241,7 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
         pending.append(m)
         done += 1
         if every and done % every == 0:  # the same schedule as the MJX loop's blocks
-            ts = gail_round(ts)
+            ts, _ = rounds(ts, 1)
         if len(pending) == chunk or done == config.episodes:
             metrics = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *pending)
             n, pending = len(pending), []
@@ -340,13 +348,15 @@ def train(
 
     previous = signal.signal(signal.SIGINT, interrupt)
     run = _run_mjx if config.env.backend == "mjx" else _run_cpu
+    # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
+    learner = make_learner(config, config.env.observation_size, pipeline)
+    rounds = sharding.jit_chunk(gail_rounds(learner), mesh) if pipeline is not None else None
     try:
         if pipeline is not None and done == 0:
-            learner = make_learner(config, config.env.observation_size, pipeline)
-            ts, _ = prefill_expert_pool(config, learner, ts, run_dir, progress, mesh=mesh)
+            ts, _ = prefill_expert_pool(config, learner, ts, run_dir, progress, mesh=mesh, rounds=rounds)
             state["ts"] = ts
         if done < config.episodes:
-            run(config, on_chunk, ts, done, pipeline, mesh)
+            run(config, on_chunk, ts, done, pipeline, mesh, learner, rounds)
     finally:
         signal.signal(signal.SIGINT, previous)
         log.close()

@@ -210,18 +210,23 @@ def gail_every(config: TrainConfig, pipeline: Optional[gail_pipeline.Pipeline]) 
     return config.gail.every if pipeline is not None else 0
 
 
-def make_chunk(config: TrainConfig, env=None, pipeline="auto"):
-    """(init(key) -> TrainState, run(TrainState, n_episodes static) -> (TrainState, metrics (n,))).
+def gail_rounds(learner: Learner):
+    """``rounds(ts, n) -> (ts, generator success of each round (n,))``: n of NETM's GAIL rounds.
+    The runner jits it once and calls it with n = 1 for the pre-fill and between blocks of
+    learner episodes, so the round compiles once a run."""
 
-    With NETM's pipeline a GAIL round follows every ``gail.every``-th episode of the chunk, so
-    chunks whose length is a multiple of it keep the schedule exact across chunks (the runner's
-    are)."""
-    if config.env.backend != "mjx":
-        raise ValueError("make_chunk runs the MJX backend; the cpu backend trains through netm_jax.runner")
-    env = make_env(config) if env is None else env
-    pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
-    learner = make_learner(config, env.observation_size, pipeline)
-    every = gail_every(config, pipeline)
+    def rounds(ts: TrainState, n: int):
+        def one(ts, _):
+            ts = learner.gail_round(ts)
+            return ts, ts.gail.stats["generator_success"]
+
+        return jax.lax.scan(one, ts, None, length=n)
+
+    return rounds
+
+
+def _episode_fn(config: TrainConfig, env, learner: Learner):
+    """One learner episode (the scan body of the chunks): reset, 100 steps of act / step / learn, end."""
     dynamic = dynamic_of(config)
 
     def episode(ts: TrainState, _):
@@ -239,6 +244,41 @@ def make_chunk(config: TrainConfig, env=None, pipeline="auto"):
 
         (ts, env_state), infos = jax.lax.scan(step, (ts, env_state), step_keys)
         return learner.end_episode(ts, env_state.metrics, infos)
+
+    return episode
+
+
+def _parts(config: TrainConfig, env, pipeline, learner):
+    if config.env.backend != "mjx":
+        raise ValueError("make_chunk runs the MJX backend; the cpu backend trains through netm_jax.runner")
+    env = make_env(config) if env is None else env
+    pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
+    learner = make_learner(config, env.observation_size, pipeline) if learner is None else learner
+    return pipeline, learner, _episode_fn(config, env, learner)
+
+
+def make_episodes(config: TrainConfig, env=None, pipeline="auto", learner: Optional[Learner] = None):
+    """(init(key) -> TrainState, run(TrainState, n_episodes static) -> (TrainState, metrics (n,))):
+    learner episodes alone, no GAIL round (the runner interleaves NETM's rounds as calls of their
+    own: one program each compiles faster than the two in one, and the round's program is the
+    pre-fill's). ``learner``: reuse one (the runner's, whose GAIL round is already compiled)."""
+    _, learner, episode = _parts(config, env, pipeline, learner)
+
+    def run(ts: TrainState, n_episodes: int):
+        return jax.lax.scan(episode, ts, None, length=n_episodes)
+
+    return learner.init, run
+
+
+def make_chunk(config: TrainConfig, env=None, pipeline="auto", learner: Optional[Learner] = None):
+    """(init(key) -> TrainState, run(TrainState, n_episodes static) -> (TrainState, metrics (n,))).
+
+    With NETM's pipeline a GAIL round follows every ``gail.every``-th episode of the chunk, so
+    chunks whose length is a multiple of it keep the schedule exact across chunks (the runner's
+    are). The whole schedule in one program, as :func:`make_train` needs; the runner runs the same
+    schedule as separate calls (:func:`make_episodes`, :func:`gail_rounds`)."""
+    pipeline, learner, episode = _parts(config, env, pipeline, learner)
+    every = gail_every(config, pipeline)
 
     def run(ts: TrainState, n_episodes: int):
         if not every:

@@ -200,10 +200,10 @@ def _netm_config(**gail_kw):
 def test_prefill_stops_when_the_expert_pool_holds_its_target(tmp_path):
     cfg = _netm_config(prefill=10_000, prefill_max_rounds=1000)
     ts, report = runner.prefill_expert_pool(cfg, _OneEpisodePerRound(), _fake_state(2, 10_000), tmp_path, progress=False, rounds_per_call=7)
-    # 100 rounds fill 10,000; calls of 7 rounds stop at the first call boundary past it (105).
-    assert report["reached"] and report["rounds"] == 105
+    # 100 rounds fill 10,000: one round a call, so it stops there (progress lines every 7 rounds).
+    assert report["reached"] and report["rounds"] == 100
     assert np.asarray(ts.replay.pools[0].size).tolist() == [10_000, 10_000]
-    assert json.loads((tmp_path / "gail_prefill.json").read_text())["rounds"] == 105
+    assert json.loads((tmp_path / "gail_prefill.json").read_text())["rounds"] == 100
 
 
 def test_prefill_short_of_its_target_errors_or_falls_back():

@@ -1,0 +1,125 @@
+"""Time to solve (issue 7, target 5): wall-clock until the dynamic scenario is solved as well as the
+paper's best, in the fast ``num_envs`` regime.
+
+    python benchmarks/time_to_solve.py --out $OUT/time_to_solve.json                       # GPU
+    python benchmarks/time_to_solve.py --settings 4x1 --episodes 4 --chunk 2 --seeds 1 \
+        --capacity 2000 --budget-s 120                                                    # CPU smoke
+
+"Solved": the last-100-episode mean accuracy (mean over seeds) reaches the paper's best, 62.69 %
+(NETM-SAC, environment 2, Table 2), and the safe rate 99.5 %. With ``num_envs`` environments an
+agent's logged episode is the mean of its ``num_envs`` parallel episodes, so 100 of them hold
+100 x num_envs episodes. Each setting ``ENVSxUPDATES`` (environments per agent x gradient updates
+per environment step) trains SAC from scratch in chunks of ``--chunk`` episodes through the same
+jitted loop as ``netm-jax train`` (``make_chunk``), until solved, ``--episodes`` or ``--budget-s``
+of wall-clock (compile included). Prints a Markdown table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from netm_jax import envs, sharding  # noqa: E402
+from netm_jax.agents.config import AgentConfig  # noqa: E402
+from netm_jax.replay import ReplayConfig  # noqa: E402
+from netm_jax.runner import seed_keys  # noqa: E402
+from netm_jax.train import make_chunk  # noqa: E402
+from netm_jax.train_config import TrainConfig  # noqa: E402
+
+PAPER_BEST = 0.6269  # NETM-SAC, environment 2 (dynamic), Table 2
+SAFE = 0.995
+
+
+def parse_setting(text: str):
+    try:
+        envs_, updates = (int(x) for x in text.lower().split("x"))
+        assert envs_ >= 1 and updates >= 1
+    except (ValueError, AssertionError):
+        raise argparse.ArgumentTypeError(f"--settings: {text!r} is not ENVSxUPDATES with both >= 1 (e.g. 256x4)") from None
+    return envs_, updates
+
+
+def solve(num_envs: int, updates: int, args) -> dict:
+    cfg = TrainConfig(
+        env=envs.make_config("dynamic", args.reward, "mjx", dynamics=args.dynamics),
+        agent=AgentConfig(algo="sac"),
+        replay=ReplayConfig(capacity=args.capacity),
+        seeds=args.seeds,
+        num_envs=num_envs,
+        updates_per_step=updates,
+        episodes=args.episodes,
+        warmup_steps=args.warmup_steps,
+        chunk_episodes=args.chunk,
+    )
+    init, run = make_chunk(cfg)
+    chunk = sharding.jit_chunk(run)
+    t0 = time.perf_counter()
+    ts = jax.jit(jax.vmap(init))(seed_keys(cfg))
+    acc, safe, first_call, done, solved_at = [], [], None, 0, None
+    best = 0.0
+    while done < args.episodes and time.perf_counter() - t0 < args.budget_s:
+        n = min(args.chunk, args.episodes - done)
+        c0 = time.perf_counter()
+        ts, m = chunk(ts, n)
+        acc.append(np.asarray(m["accuracy"]))  # (seeds, n): the sync point
+        safe.append(np.asarray(m["safe_rate"]))
+        first_call = time.perf_counter() - c0 if first_call is None else first_call
+        done += n
+        a, s = np.concatenate(acc, 1)[:, -100:].mean(), np.concatenate(safe, 1)[:, -100:].mean()
+        best = max(best, float(a)) if done >= 100 else best
+        if done >= min(100, args.episodes) and a >= PAPER_BEST and s >= SAFE:
+            solved_at = time.perf_counter() - t0
+            break
+    wall = time.perf_counter() - t0
+    a_all, s_all = np.concatenate(acc, 1), np.concatenate(safe, 1)
+    return {
+        "num_envs": num_envs, "updates_per_step": updates, "seeds": args.seeds, "solved": solved_at is not None,
+        "solved_s_incl_compile": solved_at, "wall_s": wall, "first_call_s_incl_compile": first_call,
+        "episodes": done, "env_steps_per_agent": done * num_envs * 100,
+        "last100_accuracy": float(a_all[:, -100:].mean()), "last100_safe_rate": float(s_all[:, -100:].mean()),
+        "best_last100_accuracy": best,
+    }  # fmt: skip
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--settings", type=parse_setting, nargs="+", default=[parse_setting(s) for s in ("64x1", "256x1", "256x4")])
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--episodes", type=int, default=2000, help="most episodes per agent before giving up")
+    p.add_argument("--budget-s", type=float, default=150.0, help="most wall-clock per setting, compile included")
+    p.add_argument("--chunk", type=int, default=10, help="episodes per jitted call (the check runs between calls)")
+    p.add_argument("--capacity", type=int, default=1_000_000)
+    p.add_argument("--warmup-steps", type=int, default=1000)
+    p.add_argument("--reward", choices=("osr", "gsr"), default="osr")
+    p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic")
+    p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
+    args = p.parse_args(argv)
+    device = jax.devices()[0]
+    meta = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__, "python": platform.python_version(),
+            "target_accuracy": PAPER_BEST, "target_safe_rate": SAFE, **{k: v for k, v in vars(args).items() if k not in ("settings", "out")}}  # fmt: skip
+    rows = []
+    for num_envs, updates in args.settings:
+        rows.append(solve(num_envs, updates, args))
+        print(json.dumps(rows[-1]), flush=True)
+        with open(args.out, "w") as f:  # after every setting: a cut call keeps what it measured
+            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    print(f"\n# Time to solve, dynamic scenario, {args.reward.upper()}, SAC, {args.seeds} seeds ({meta['device']})\n")
+    print("| envs per agent | updates per step | solved | time (compile incl.) | first call | episodes | last-100 accuracy | safe rate |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        t = f"{r['solved_s_incl_compile']:.0f} s" if r["solved"] else f"not in {r['wall_s']:.0f} s"
+        print(f"| {r['num_envs']} | {r['updates_per_step']} | {'yes' if r['solved'] else 'no'} | {t} | {r['first_call_s_incl_compile']:.0f} s | "
+              f"{r['episodes']} | {100 * r['last100_accuracy']:.2f} % | {100 * r['last100_safe_rate']:.2f} % |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
