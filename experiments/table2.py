@@ -7,7 +7,7 @@ Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`
 (the paper's row is the best, by final accuracy; the sweep is shown too). Each (method, scenario)
 is one ``netm_jax.runner.train`` call, its seeds vmapped in one jitted program (the paper's
 protocol: one environment per agent, one update per step); both scenarios of a method share one
-call, and PER's whole alpha sweep with them (groups of seeds, see :func:`runs`): 10 calls, not 24. Runs already complete in ``--out`` are
+call, NETM's too, and PER's whole alpha sweep with them (groups of seeds, see :func:`runs`): 8 calls, not 24. Runs already complete in ``--out`` are
 kept, so a grid interrupted by the end of a device session continues where it stopped (a partly
 done run is resumed from its checkpoint). Writes ``table2.md`` (ours beside the paper's values,
 wall-clock per run and card), ``table2.json``, and one learning-curve figure per scenario
@@ -51,20 +51,21 @@ def method_name(algo: str, replay: str) -> str:
     return {"uniform": "", "per": "PER-", "ntm": "NTM-", "netm": "NETM-"}[replay] + algo.upper()
 
 
+# The order the runs go in: NETM's last (the longest: its GAIL pre-fill and rounds), so that a
+# cut session has the other methods of both algorithms first.
+RUN_ORDER = ("uniform", "per", "ntm", "netm")
+
+
 def runs(preset: grid.Preset, alphas=ALPHAS["paper"]):
-    """(run name, key, TrainConfig) for the whole grid, in the order they run: 10 programs.
+    """(run name, key, TrainConfig) for the whole grid, in the order they run: 8 programs.
 
     Agents that can share a program do (the protocol is latency-bound: 18 agents vmapped cost
-    about what 3 do): both scenarios of a method are one run (``scenario_sweep``), and PER's
-    alpha sweep nests inside it (``replay.alpha_per_sweep``: 2 scenarios x 3 alphas x 3 seeds).
-    NETM runs per scenario (its demonstrations and generator are the scenario's)."""
+    about what 3 do): both scenarios of a method are one run (``scenario_sweep``; NETM's groups
+    each with their scenario's demonstrations and generator), and PER's alpha sweep nests inside
+    it (``replay.alpha_per_sweep``: 2 scenarios x 3 alphas x 3 seeds)."""
     both = tuple(SCENARIOS)
-    for algo in ALGOS:
-        for replay in REPLAYS:
-            if replay == "netm":
-                for scenario in SCENARIOS:
-                    yield f"{algo}-netm-osr-{scenario}", (algo, "netm", None, scenario), preset.config(scenario, "osr", algo, "netm")
-                continue
+    for replay in RUN_ORDER:
+        for algo in ALGOS:
             sweep = {"alpha_per_sweep": tuple(alphas)} if replay == "per" else None
             n = preset.seeds * len(both) * (len(alphas) if sweep else 1)
             cfg = preset.config(both[0], "osr", algo, replay, replay_changes=sweep, seeds=n, scenario_sweep=both)

@@ -34,6 +34,7 @@ from typing import Any, NamedTuple, Tuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -155,10 +156,11 @@ class GailState:
     rounds: jax.Array  # int32
     admitted_total: jax.Array  # int32 transitions the filter has put into M_e
     stats: dict  # the latest round's figures (STATS), plus bc_loss from the warm start
+    group: jax.Array  # int32: which group's demonstrations and scenario (a scenario sweep's; 0 otherwise)
 
 
 class Pipeline(NamedTuple):
-    init: Any  # key -> GailState
+    init: Any  # (key, group=0) -> GailState
     round: Any  # (GailState, expert pool RingBuffer) -> (GailState, expert pool)
     add_learner_successes: Any  # (GailState, episode cache data (E, T, ...), success (E,)) -> GailState
     stats: Any  # GailState -> dict of scalars
@@ -172,36 +174,78 @@ def split_demos(demos, held_out: float):
     return n - n_out, n_out
 
 
-def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 64) -> Pipeline:
+@struct.dataclass
+class GroupDemos:
+    """Each group's training and held-out demonstrations, flattened to transitions and padded to
+    the longest group's (leading axis: group); ``*_n``: each group's real count."""
+
+    train_obs: jax.Array  # (G, N, O)
+    train_act: jax.Array  # (G, N, A)
+    train_n: jax.Array  # (G,) int32
+    out_obs: jax.Array
+    out_act: jax.Array
+    out_n: jax.Array
+
+
+def group_demos(demos_per_group, held_out: float) -> GroupDemos:
+    """Split each group's :class:`netm_jax.demos.Demos` (:func:`split_demos`) and stack them.
+    Without a held-out episode the expert accuracy is measured on the training demos (the docs say so)."""
+    parts = []
+    for d in demos_per_group:
+        n_train, n_out = split_demos(d, held_out)
+        flat = lambda x: np.asarray(x, np.float32).reshape((-1,) + x.shape[2:])  # noqa: E731  (episodes, T, ...) -> (episodes * T, ...)
+        tr = (flat(d.obs[:n_train]), flat(d.action[:n_train]))
+        parts.append((tr, (flat(d.obs[n_train:]), flat(d.action[n_train:])) if n_out else tr))
+
+    def stack(arrays):
+        n = max(a.shape[0] for a in arrays)
+        return jnp.asarray(np.stack([np.pad(a, [(0, n - a.shape[0])] + [(0, 0)] * (a.ndim - 1)) for a in arrays]))
+
+    count = lambda xs: jnp.asarray([x.shape[0] for x in xs], jnp.int32)  # noqa: E731
+    return GroupDemos(stack([p[0][0] for p in parts]), stack([p[0][1] for p in parts]), count([p[0][0] for p in parts]),
+                      stack([p[1][0] for p in parts]), stack([p[1][1] for p in parts]), count([p[1][0] for p in parts]))  # fmt: skip
+
+
+def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 64, dynamic=None) -> Pipeline:
     """``env``: the MJX env the generator plays in (its config decides the task); ``demos``: a
-    :class:`netm_jax.demos.Demos`; ``batch_size``: the generator's update batch (the learner's)."""
+    :class:`netm_jax.demos.Demos`; ``batch_size``: the generator's update batch (the learner's).
+
+    A scenario sweep (groups of agents in different scenarios, one program): ``demos`` one Demos
+    per group and ``dynamic`` each group's scenario flag; an agent's pipeline, made by
+    ``init(key, group)``, clones, anchors to and judges against its group's demonstrations only,
+    and its generator plays its group's scenario."""
     # The generator's own agent: its algorithm, actor step size and temperature; the networks are the learner's.
     agent_cfg = dataclasses.replace(agent_cfg, algo=cfg.generator_algo, actor_lr=cfg.generator_actor_lr, init_alpha=cfg.generator_init_alpha)
     agent = agents.get(agent_cfg.algo)
     env_cfg = env.cfg
     length, obs_size, act_size = env_cfg.episode_length, env_cfg.observation_size, env_cfg.action_size
     low, high = jnp.asarray(env_cfg.action_low), jnp.asarray(env_cfg.action_high)
-    n_train, n_out = split_demos(demos, cfg.held_out)
-    flat = lambda x: jnp.asarray(x).reshape((-1,) + x.shape[2:])  # noqa: E731  (episodes, T, ...) -> (episodes * T, ...)
-    train_obs, train_act = flat(demos.obs[:n_train]), flat(demos.action[:n_train])
-    # Without a held-out episode the expert accuracy is measured on training demos (said in the docs).
-    out_obs = flat(demos.obs[n_train:]) if n_out else train_obs
-    out_act = flat(demos.action[n_train:]) if n_out else train_act
+    per_group = tuple(demos) if dynamic is not None else (demos,)
+    if dynamic is not None and len(per_group) != len(dynamic):
+        raise ValueError(f"{len(per_group)} demos for {len(dynamic)} groups: one each")
+    gd = group_demos(per_group, cfg.held_out)
+    flags = None if dynamic is None else jnp.asarray(dynamic, bool)
     disc_cfg = cfg.disc_config()
 
-    def init(key) -> GailState:
+    def demo_batch(g, k, n):
+        """n random training transitions of group g's demonstrations."""
+        idx = jax.random.randint(k, (n,), 0, gd.train_n[g])
+        return gd.train_obs[g][idx], gd.train_act[g][idx]
+
+    def init(key, group=0) -> GailState:
         k_disc, k_gen, k_bc, k_loop = jax.random.split(key, 4)
+        g_idx = jnp.asarray(group, jnp.int32)
         generator = agent.init(k_gen, obs_size, act_size, agent_cfg, low, high)
 
         def bc(g, k):
-            idx = jax.random.randint(k, (cfg.bc_batch_size,), 0, train_obs.shape[0])
-            return agent.behaviour_clone(g, train_obs[idx], train_act[idx], cfg.bc_lr)
+            return agent.behaviour_clone(g, *demo_batch(g_idx, k, cfg.bc_batch_size), cfg.bc_lr)
 
         generator, bc_losses = jax.lax.scan(bc, generator, jax.random.split(k_bc, cfg.bc_steps))
         obs = jnp.zeros(obs_size)
         example = Transition(obs, jnp.zeros(act_size), jnp.zeros(()), obs, jnp.zeros(()))
         positives = ring_buffer.init(cfg.positive_capacity, Positive(obs, jnp.zeros(act_size), jnp.zeros(())))
-        positives = ring_buffer.add(positives, Positive(train_obs, train_act, jnp.zeros(train_obs.shape[0])))
+        real = jnp.arange(gd.train_obs.shape[1]) < gd.train_n[g_idx]  # the group's own, not the padding
+        positives = ring_buffer.add_masked(positives, Positive(gd.train_obs[g_idx], gd.train_act[g_idx], jnp.zeros(real.shape)), real)
         z = jnp.zeros(())
         stats = {k: z for k in STATS}
         stats["bc_loss"] = bc_losses[-1] if cfg.bc_steps else z
@@ -215,12 +259,14 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
             rounds=jnp.zeros((), jnp.int32),
             admitted_total=jnp.zeros((), jnp.int32),
             stats=stats,
+            group=g_idx,
         )
 
     def generator_episode(gs: GailState, key):
         """One episode of the generator in ``num_envs`` envs, learning on D's reward as it goes."""
         k_reset, k_steps = jax.random.split(key)
-        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.num_envs))
+        reset = env.reset if flags is None else (lambda k: env.reset(k, flags[gs.group]))  # noqa: E731
+        env_state = jax.vmap(reset)(jax.random.split(k_reset, cfg.num_envs))
 
         def step(carry, k):
             gs, es = carry
@@ -238,8 +284,8 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
                 new = agent.update(g, batch)[0]
                 new_opt = anchor_opt
                 if cfg.generator_bc_lr > 0:
-                    idx = jax.random.randint(k_demo, (cfg.bc_batch_size,), 0, train_obs.shape[0])
-                    bc = lambda p: agent.bc_loss(new, p, train_obs[idx], train_act[idx])  # noqa: E731, B023
+                    d_obs, d_act = demo_batch(gs.group, k_demo, cfg.bc_batch_size)
+                    bc = lambda p: agent.bc_loss(new, p, d_obs, d_act)  # noqa: E731, B023
                     params, new_opt, _ = adam_step(new.actor_params, anchor_opt, bc, cfg.generator_bc_lr)
                     new = new.replace(actor_params=params)
                 hold = new.steps <= cfg.generator_actor_delay
@@ -265,7 +311,11 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
             admitted = admitted + n
             succ.append(jnp.mean(success.astype(jnp.float32)))
         fresh = (trs.obs.reshape(-1, obs_size), trs.action.reshape(-1, act_size))  # the last episode, unseen by D
-        acc_expert, acc_gen = gail.accuracy(gs.disc, (out_obs, out_act), fresh)
+        # D's accuracy as gail.accuracy has it, over the group's held-out demos only (not the padding).
+        real = jnp.arange(gd.out_obs.shape[1]) < gd.out_n[gs.group]
+        expert_right = gail.logit(gs.disc, gs.disc.params, gd.out_obs[gs.group], gd.out_act[gs.group]) > 0
+        acc_expert = jnp.sum(jnp.where(real, expert_right, False).astype(jnp.float32)) / jnp.maximum(jnp.sum(real), 1)
+        acc_gen = jnp.mean((gail.logit(gs.disc, gs.disc.params, *fresh) < 0).astype(jnp.float32))
 
         def disc_step(d, k):
             kp, kn, kg = jax.random.split(k, 3)

@@ -63,15 +63,25 @@ def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
     from netm_jax.validation import ConfigError
 
     g = config.gail
-    env = envs.from_config(config.env.replace(backend="mjx"))  # the generator's, and the expert's
+    # The generator's env, and the expert's: MJX whatever the learner's backend. A scenario sweep
+    # gets each scenario's demonstrations, and its generators play their group's scenario.
+    scenarios = config.scenario_sweep or (config.env.scenario,)
+    expert_envs = {sc: envs.from_config(config.env.replace(backend="mjx", scenario=sc)) for sc in dict.fromkeys(scenarios)}
     try:
-        demos = demos_lib.load(g.demos, env.cfg) if g.demos else demos_lib.generate(env.cfg, g.demo_episodes, config.seed, env)
+        if g.demos:
+            per_scenario = {sc: demos_lib.load(g.demos, e.cfg) for sc, e in expert_envs.items()}
+        else:
+            per_scenario = {sc: demos_lib.generate(e.cfg, g.demo_episodes, config.seed, e) for sc, e in expert_envs.items()}
     except ConfigError as err:
         if g.fallback != "ntm":
             raise
         print(f"netm: {err}; gail.fallback='ntm': training without GAIL, M_e stays empty (NTM)", file=sys.stderr)
         return None
-    return gail_pipeline.make(g, config.agent, env, demos, config.batch_size)
+    if not config.scenario_sweep:
+        return gail_pipeline.make(g, config.agent, expert_envs[config.env.scenario], per_scenario[config.env.scenario], config.batch_size)
+    groups = [label["scenario"] for label in config.group_labels()]
+    return gail_pipeline.make(g, config.agent, expert_envs[config.env.scenario], [per_scenario[sc] for sc in groups], config.batch_size,
+                              dynamic=[sc == "dynamic" for sc in groups])  # fmt: skip
 
 
 def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pipeline.Pipeline] = None) -> Learner:
@@ -91,7 +101,9 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         example = Transition(obs, jnp.zeros(3), jnp.zeros(()), obs, jnp.zeros(()))
         zero = jnp.zeros((), jnp.int32)
         # The pipeline's key is derived from the seed's, apart from the learner's own stream.
-        g = None if pipeline is None else pipeline.init(jax.random.fold_in(key, 0x6A11))
+        # A scenario sweep's agent gets its group's demonstrations and scenario (group 0 otherwise).
+        group = seed_index // config.per_group() if config.scenario_sweep else 0
+        g = None if pipeline is None else pipeline.init(jax.random.fold_in(key, 0x6A11), group)
         return TrainState(agent=agent_state, replay=mech.init(example, seed_index), key=k_loop, env_steps=zero, episode=zero,
                           seed_index=jnp.asarray(seed_index, jnp.int32), gail=g)  # fmt: skip
 

@@ -39,7 +39,8 @@ class TrainConfig:
     debug_nan_episode: int = -1
     # Both scenarios in one program: the seeds split into len(scenario_sweep) equal groups (outer;
     # PER's alpha sweep nests inside), group g running scenario_sweep[g] in place of env.scenario,
-    # each group meeting the same seeds. Not for NETM (its demonstrations and generator are per scenario).
+    # each group meeting the same seeds. NETM's groups each get their scenario's demonstrations and
+    # generator (rolled at start-up: no gail.demos file, which holds one scenario's).
     scenario_sweep: Tuple[str, ...] = ()
 
     def __post_init__(self):
@@ -58,8 +59,11 @@ class TrainConfig:
         object.__setattr__(self, "scenario_sweep", tuple(self.scenario_sweep))  # JSON gives a list
         for i, sc in enumerate(self.scenario_sweep):
             validation.choice(f"scenario_sweep[{i}]", sc, SCENARIOS)
-        if self.scenario_sweep and self.replay.name == "netm":
-            raise validation.ConfigError("scenario_sweep is not for replay 'netm' (its demonstrations and generator are per scenario); leave it empty")
+        if self.scenario_sweep and self.replay.name == "netm" and self.gail.demos:
+            raise validation.ConfigError(
+                f"gail.demos={self.gail.demos!r} holds one scenario's demonstrations; with scenario_sweep leave it empty "
+                "(each scenario's are rolled at start-up)"
+            )
         if self.seeds % self.groups():
             raise validation.ConfigError(
                 f"seeds={self.seeds} must be a multiple of the {self.groups()} groups of scenario_sweep x replay.alpha_per_sweep (one group of seeds each)"

@@ -7,6 +7,7 @@ import pytest
 
 from netm_jax import envs, runner
 from netm_jax.agents.config import AgentConfig
+from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
@@ -117,7 +118,7 @@ def test_a_sweep_run_equals_one_run_per_group(tmp_path):
         sweep.replace(seeds=6)
     with pytest.raises(ConfigError, match="replay.alpha_per_sweep is for per"):
         ReplayConfig(name="ntm", alpha_per_sweep=(0.5,))
-    with pytest.raises(ConfigError, match="scenario_sweep is not for replay 'netm'"):
-        TrainConfig(replay=ReplayConfig(name="netm", capacity=100), scenario_sweep=("static", "dynamic"), seeds=2)
+    with pytest.raises(ConfigError, match="gail.demos='d.npz' holds one scenario's demonstrations; with scenario_sweep leave it empty"):
+        TrainConfig(replay=ReplayConfig(name="netm", capacity=100), gail=GailConfig(demos="d.npz", prefill=16), scenario_sweep=("static", "dynamic"), seeds=2)
     with pytest.raises(ConfigError, match="scenario_sweep\\[1\\]"):
         _cfg(2).replace(scenario_sweep=("static", "dynamc"), seeds=2)

@@ -43,8 +43,8 @@ def test_a_failing_run_is_recorded_and_the_next_runs_then_retried(tmp_path, monk
 def test_table2_names_a_failed_run_and_exits_non_zero(tmp_path, monkeypatch):
     from experiments import table2
 
-    monkeypatch.setattr(runner, "train", _fake_train({"sac-netm-osr-static"}, []))
-    with pytest.raises(SystemExit, match="sac-netm-osr-static"):
-        table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", "sac-netm-osr-static", "--quiet"])
+    monkeypatch.setattr(runner, "train", _fake_train({"sac-netm-osr-both"}, []))
+    with pytest.raises(SystemExit, match="sac-netm-osr-both"):
+        table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", "sac-netm-osr-both", "--quiet"])
     md = (tmp_path / "table2.md").read_text()
-    assert "- `sac-netm-osr-static` failed on" in md and "| NETM-SAC | not run" in md
+    assert "- `sac-netm-osr-both` failed on" in md and "| NETM-SAC | not run" in md

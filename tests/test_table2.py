@@ -7,11 +7,13 @@ from experiments import table2
 
 def test_grid_has_every_method_scenario_and_per_alpha():
     names = [name for name, _, _ in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])]
-    assert len(names) == 2 * (3 + 2)  # algos x (ntm, uniform, PER's sweep: both scenarios a run; netm per scenario)
+    assert len(names) == 2 * 4  # algos x (uniform, PER's sweep, ntm, netm), both scenarios a run
+    assert names[-2:] == ["ddpg-netm-osr-both", "sac-netm-osr-both"]  # the longest last
     cfgs = {name: cfg for name, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])}
-    c = cfgs["sac-netm-osr-dynamic"]
+    c = cfgs["sac-netm-osr-both"]
     assert cfgs["sac-uniform-osr-both"].scenario_sweep == ("static", "dynamic") and cfgs["sac-uniform-osr-both"].seeds == 6
-    assert (c.episodes, c.seeds, c.num_envs, c.updates_per_step, c.env.reward.name, c.replay.capacity) == (1000, 3, 1, 1, "osr", 1_000_000)
+    assert (c.episodes, c.seeds, c.num_envs, c.updates_per_step, c.env.reward.name, c.replay.capacity) == (1000, 6, 1, 1, "osr", 1_000_000)
+    assert c.scenario_sweep == ("static", "dynamic") and c.gail.demos == ""
     per = cfgs["ddpg-per-sweep-osr-both"]
     assert per.replay.alpha_per_sweep == (0.4, 0.6, 0.8) and per.seeds == 18 and per.groups() == 6
 

@@ -1,0 +1,101 @@
+"""NETM in a scenario sweep: each group's pipeline clones, anchors to and judges against its own
+scenario's demonstrations (padded to the longest group's, the padding never used) and its
+generator plays its own scenario; equal to the same group's pipeline made alone. On a pure-jnp
+stand-in env (compiles in seconds)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from test_gail import OBS
+from test_gail_schedule import LENGTH, _TaskEnv
+
+from netm_jax import demos as demos_lib
+from netm_jax import envs, gail_pipeline, train
+from netm_jax.agents.config import AgentConfig
+from netm_jax.gail_pipeline import GailConfig
+from netm_jax.replay import ReplayConfig, ring_buffer
+from netm_jax.train_config import TrainConfig
+
+
+class _FlagEnv(_TaskEnv):
+    """The stand-in whose reset shows the scenario flag: dynamic episodes start 1 higher."""
+
+    def reset(self, key, dynamic=None):
+        s = super().reset(key)
+        return s.replace(obs=s.obs + (0.0 if dynamic is None else jnp.where(dynamic, 1.0, 0.0)))
+
+
+def _demos(n, seed):
+    """n demonstration episodes of numbers of their own (each group's differ)."""
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(n, LENGTH, OBS)).astype(np.float32)
+    return demos_lib.Demos(obs, rng.uniform(-0.1, 0.1, (n, LENGTH, 3)).astype(np.float32), np.zeros((n, LENGTH), np.float32), obs, {}, n, seed)
+
+
+CFG = GailConfig(num_envs=2, bc_steps=3, disc_hidden=(8, 8), disc_steps=2, batch_size=8, generator_capacity=32, positive_capacity=64, held_out=0.25)
+
+
+def _expert_pool():
+    example = gail_pipeline.Transition(jnp.zeros(OBS), jnp.zeros(3), jnp.zeros(()), jnp.zeros(OBS), jnp.zeros(()))
+    return ring_buffer.init(64, example)
+
+
+def test_a_sweep_group_equals_its_pipeline_made_alone():
+    env = _FlagEnv(envs.make_config("static", "osr", "mjx", episode_length=LENGTH, success_window=2))
+    d_static, d_dynamic = _demos(8, 0), _demos(4, 1)  # different counts: group 1 is padded
+    sweep = gail_pipeline.make(CFG, AgentConfig(hidden=(8,)), env, [d_static, d_dynamic], batch_size=4, dynamic=[False, True])
+    alone = gail_pipeline.make(CFG, AgentConfig(hidden=(8,)), _Dynamic(env), d_dynamic, batch_size=4)
+    key = jax.random.PRNGKey(3)
+    gs_sweep, gs_alone = sweep.init(key, 1), alone.init(key)
+    assert int(gs_sweep.group) == 1 and int(gs_alone.group) == 0
+    assert int(gs_sweep.positives.size) == int(gs_alone.positives.size) == 3 * LENGTH  # 4 episodes, 1 held out
+    round_sweep, round_alone = jax.jit(sweep.round), jax.jit(alone.round)
+    pool_s, pool_a = _expert_pool(), _expert_pool()
+    for _ in range(2):
+        gs_sweep, pool_s = round_sweep(gs_sweep, pool_s)
+        gs_alone, pool_a = round_alone(gs_alone, pool_a)
+    same = lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)  # noqa: E731
+    jax.tree.map(same, gs_sweep.replace(group=gs_alone.group), gs_alone)
+    jax.tree.map(same, pool_s, pool_a)
+    assert float(gs_sweep.gen_buffer.data.obs[0, 0]) > 0.5  # its generator started in the dynamic scenario's states
+
+
+class _Dynamic:
+    """The same stand-in, always in the dynamic scenario (what a run of that scenario alone plays)."""
+
+    def __init__(self, env):
+        self.cfg, self.observation_size, self._env = env.cfg, env.observation_size, env
+
+    def reset(self, key, dynamic=None):
+        return self._env.reset(key, True)
+
+    def step(self, state, action):
+        return self._env.step(state, action)
+
+
+def test_the_learner_gives_each_seed_its_groups_pipeline():
+    env_cfg = envs.make_config("static", "osr", "mjx", episode_length=LENGTH, success_window=2)
+    cfg = TrainConfig(env=env_cfg, agent=AgentConfig(hidden=(8,)), replay=ReplayConfig(name="netm", capacity=64, expert_capacity=64),
+                      gail=CFG.__class__(**{**CFG.__dict__, "prefill": 16}), seeds=4, episodes=2, scenario_sweep=("static", "dynamic"))  # fmt: skip
+    pipe = gail_pipeline.make(cfg.gail, cfg.agent, _FlagEnv(env_cfg), [_demos(8, 0), _demos(4, 1)], batch_size=4, dynamic=[False, True])
+    init = train.make_learner(cfg, OBS, pipe).init
+    ts = jax.jit(jax.vmap(init))(jax.random.split(jax.random.PRNGKey(0), 4), jnp.arange(4))
+    assert ts.gail.group.tolist() == [0, 0, 1, 1]
+    assert ts.gail.positives.size.tolist() == [6 * LENGTH, 6 * LENGTH, 3 * LENGTH, 3 * LENGTH]
+
+
+def test_make_pipeline_rolls_each_scenarios_demos(monkeypatch):
+    rolled, made = [], {}
+
+    def generate(env_cfg, episodes, seed, env):
+        rolled.append((env_cfg.scenario, env.cfg.scenario, seed))
+        return _demos(4, len(rolled))
+
+    monkeypatch.setattr(demos_lib, "generate", generate)
+    monkeypatch.setattr(gail_pipeline, "make", lambda g, a, env, demos, batch, dynamic=None: made.update(demos=demos, dynamic=dynamic))
+    env_cfg = envs.make_config("static", "osr", "mjx")
+    cfg = TrainConfig(env=env_cfg, replay=ReplayConfig(name="netm", capacity=100, expert_capacity=100), gail=GailConfig(prefill=16),
+                      seeds=4, seed=7, scenario_sweep=("static", "dynamic"))  # fmt: skip
+    train.make_pipeline(cfg)
+    assert rolled == [("static", "static", 7), ("dynamic", "dynamic", 7)]
+    assert made["dynamic"] == [False, True] and len(made["demos"]) == 2
