@@ -47,14 +47,34 @@ class Demos:
         return self.obs.shape[0] * self.obs.shape[1]
 
 
+# generate's results in this process, newest last: (MJX env config, episodes, seed) -> Demos.
+_MEMO: dict = {}
+_MEMO_SIZE = 8
+
+
 def generate(env_cfg: EnvConfig, episodes: int = 20, seed: int = 0, env=None) -> Demos:
     """Roll the scripted expert for ``episodes`` episodes in the MJX env; keep the successful ones.
 
-    Raises :class:`ConfigError` when none succeeds (nothing to imitate)."""
-    from netm_jax import envs, expert
-
+    Raises :class:`ConfigError` when none succeeds (nothing to imitate). Memoised in this process
+    per (environment config, episodes, seed), its arrays read-only: the expert and its keys are
+    deterministic, and a study or notebook training several NETM runs would otherwise roll and
+    compile the same demonstrations again for each (about 30 s a run on a CPU)."""
     if episodes < 1:
         raise ConfigError(f"demo episodes={episodes} must be at least 1")
+    key = (env_cfg.replace(backend="mjx"), episodes, seed)
+    if key not in _MEMO:
+        d = _roll(env_cfg, episodes, seed, env)
+        for a in (d.obs, d.action, d.reward, d.next_obs):
+            a.setflags(write=False)
+        _MEMO[key] = d
+        while len(_MEMO) > _MEMO_SIZE:
+            _MEMO.pop(next(iter(_MEMO)))
+    return _MEMO[key]
+
+
+def _roll(env_cfg: EnvConfig, episodes: int, seed: int, env=None) -> Demos:
+    from netm_jax import envs, expert
+
     env = envs.from_config(env_cfg.replace(backend="mjx")) if env is None else env
     policy = expert.make_policy(env.cfg)
 

@@ -295,6 +295,30 @@ def test_demos_round_trip_and_validation(tmp_path):
         demos.load(str(tmp_path / "empty.npz"), cfg)
 
 
+def test_generated_demos_are_memoised_per_config_episodes_and_seed(monkeypatch):
+    rolls = []
+
+    def roll(env_cfg, episodes, seed, env=None):
+        rolls.append((env_cfg.scenario, episodes, seed))
+        d = _fake_demos(2)
+        return demos.Demos(d.obs.copy(), d.action.copy(), d.reward.copy(), d.next_obs.copy(), {}, episodes, seed)
+
+    monkeypatch.setattr(demos, "_roll", roll)
+    monkeypatch.setattr(demos, "_MEMO", {})
+    static, dynamic = envs.make_config("static", "osr", "mjx"), envs.make_config("dynamic", "osr", "mjx")
+    a = demos.generate(static, 20, 0)
+    assert demos.generate(static.replace(backend="cpu"), 20, 0) is a  # the same rollout whatever the learner's backend
+    demos.generate(static, 20, 1)
+    demos.generate(dynamic, 20, 0)
+    demos.generate(static, 21, 0)
+    assert rolls == [("static", 20, 0), ("static", 20, 1), ("dynamic", 20, 0), ("static", 21, 0)]
+    with pytest.raises(ValueError, match="read-only"):
+        a.obs[0, 0, 0] = 1.0
+    for seed in range(2, 12):  # at most _MEMO_SIZE kept, oldest out first
+        demos.generate(static, 20, seed)
+    assert len(demos._MEMO) == demos._MEMO_SIZE and demos.generate(static, 20, 11) is demos._MEMO[(static, 20, 11)]
+
+
 # -- end to end: demos file from the CLI, then NETM training with pre-fill and GAIL rounds -------
 
 
