@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
@@ -30,6 +29,7 @@ from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.train import make_learner  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
+from timing import cpu_machine  # noqa: E402  (benchmarks/timing.py)
 
 
 def time_learn(seeds: int, calls: int) -> dict:
@@ -59,7 +59,7 @@ def main(argv=None):
     p.add_argument("--out", default="cpu_update.json")
     args = p.parse_args(argv)
     rows = [time_learn(s, args.calls) for s in args.seeds]
-    result = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores", "jax": jax.__version__,
+    result = {"machine": cpu_machine(), "jax": jax.__version__,
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": rows}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)

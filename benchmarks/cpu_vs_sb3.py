@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
@@ -30,7 +28,7 @@ from netm_jax import envs, runner, sharding  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
-from timing import first_and_steady  # noqa: E402  (benchmarks/timing.py)
+from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timing.py)
 
 WARMUP = 1000
 
@@ -104,7 +102,7 @@ def main(argv=None):
     base = rows[0]["env_steps_per_s"]
     for r in rows:
         r["ratio_over_sb3"] = r["env_steps_per_s"] / base
-    result = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores", "jax": jax.__version__,
+    result = {"machine": cpu_machine(), "jax": jax.__version__,
               "dynamics": args.dynamics, "rows": rows}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)

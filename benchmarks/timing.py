@@ -4,9 +4,16 @@ included) and a second, steady call of the same shape. Imported by the scripts b
 
 from __future__ import annotations
 
+import os
+import platform
 import time
 
 import jax
+
+
+def cpu_machine() -> str:
+    """The CPU a figure was measured on, as the results files name it: "x86_64, 2 cores"."""
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
 
 
 def first_and_steady(chunk, ts, episodes: int):

@@ -127,7 +127,7 @@ def run_study(study: str, preset_name: str = "smoke", out="experiments/results/a
                     f"Made by `python -m experiments.ablations {study} --preset {preset_name}` (or notebooks/{study}.ipynb); "
                     "final-100-episode means ± std over seeds; collision episodes are counted over training, mean over seeds.", "",
                     table(named, results, out), "", grid.wall_clock_line({"runs": {n: results["runs"][n] for _, n in named if n in results["runs"]}})]
-                   + ["", *grid.failure_lines({"failed": {n: f for n, f in grid.failures(results).items() if n in dict(named).values()}})])  # fmt: skip
+                   + grid.failure_section(results, {n for _, n in named}))  # fmt: skip
     (out / f"{study}.md").write_text(md + "\n")
     done = [(label, name) for label, name in named if (out / name / "metrics.jsonl").is_file()]
     png = out / f"{study}.png"
@@ -158,9 +158,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     for study in STUDIES if args.study == "all" else (args.study,):
         show(run_study(study, args.preset, args.out, not args.quiet, args.only))
-    failed = grid.failures(json.loads((pathlib.Path(args.out) / RESULTS).read_text()))
-    if failed:
-        raise SystemExit(f"failed runs (tried again by the next call): {', '.join(failed)}")
+    grid.exit_if_failed(json.loads((pathlib.Path(args.out) / RESULTS).read_text()))
 
 
 if __name__ == "__main__":

@@ -171,7 +171,7 @@ def report(results: dict, counts: dict, pairs: list, preset: str) -> str:
     for p in pairs:
         lines.append(f"- OSR seed {p['osr']['seed']} ep {p['osr']['episode']} {100 * p['osr']['accuracy']:.0f} % | "
                      f"GSR seed {p['gsr']['seed']} ep {p['gsr']['episode']} {100 * p['gsr']['accuracy']:.0f} %")  # fmt: skip
-    lines += ["", grid.wall_clock_line(results)] + ([""] + grid.failure_lines(results) if grid.failures(results) else [])
+    lines += ["", grid.wall_clock_line(results)] + grid.failure_section(results)
     return "\n".join(lines) + "\n"
 
 
@@ -193,8 +193,7 @@ def main(argv=None):
         plot_fig8(out / FIG8, out / "figure8.png", smooth)
     if not all(run_name(r) in results["runs"] for r in REWARDS):
         print(f"Figures 9 and 10 wait for both runs; done: {sorted(results['runs'])}")
-        if grid.failures(results):
-            raise SystemExit("\n".join(grid.failure_lines(results)))
+        grid.exit_if_failed(results)
         return
     plotting.plot_runs([str(out / run_name(r)) for r in REWARDS], str(out / "figure9.png"), smooth=smooth, labels=["OSR-NETM-SAC", "GSR-NETM-SAC"])
     final, traj = {}, {}

@@ -117,9 +117,21 @@ def failures(results: dict) -> dict:
     return results.get("failed", {})
 
 
-def failure_lines(results: dict) -> list:
-    """Markdown lines naming each failed run and its error (none: no lines)."""
-    return [f"- `{name}` failed on {f['card']}: {f['error']}" for name, f in failures(results).items()]
+def failure_lines(results: dict, names=None) -> list:
+    """Markdown lines naming each failed run (of ``names``, when given) and its error (none: no lines)."""
+    return [f"- `{name}` failed on {f['card']}: {f['error']}" for name, f in failures(results).items() if names is None or name in names]
+
+
+def failure_section(results: dict, names=None) -> list:
+    """:func:`failure_lines` after a blank line, for the end of a report; [] when none failed."""
+    lines = failure_lines(results, names)
+    return [""] + lines if lines else []
+
+
+def exit_if_failed(results: dict) -> None:
+    """End the script with a non-zero status naming the failed runs, if any (the study's outputs are written first)."""
+    if failures(results):
+        raise SystemExit(f"failed runs (tried again by the next call): {', '.join(failures(results))}")
 
 
 def final(entry: dict, metric: str) -> Tuple[float, float]:

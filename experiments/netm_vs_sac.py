@@ -72,8 +72,7 @@ def main(argv=None):
     md = f"# NETM-SAC vs SAC, dynamic scenario, OSR\n\nMade by `python -m experiments.netm_vs_sac`.\n\n{table(results)}\n"
     (out / "README.md").write_text(md)
     print(md)
-    if grid.failures(results):
-        raise SystemExit(f"failed runs (tried again by the next call): {', '.join(grid.failures(results))}")
+    grid.exit_if_failed(results)
 
 
 def table(results: dict) -> str:
@@ -94,9 +93,7 @@ def table(results: dict) -> str:
             f"GAIL pre-fill: {pre['rounds']} rounds, {pre['wall_s_incl_compile']:.1f} s (compile included) to "
             f"{min(pre['expert_pool_size']):,} transitions in M_e; generator success {100 * pre['generator_success_mean']:.1f} %."
         )
-    if grid.failures(results):
-        lines += [""] + grid.failure_lines(results)
-    return "\n".join(lines)
+    return "\n".join(lines + grid.failure_section(results))
 
 
 if __name__ == "__main__":

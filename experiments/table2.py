@@ -113,7 +113,7 @@ def table(results: dict) -> str:
     for e in entries(results):
         if e["key"][1] == "per":
             sweep.append(f"| {method_name(e['key'][0], 'per')} | {e['key'][3]} | {e['key'][2]} | {100 * e['final_100']['accuracy']['mean']:.2f} % |")
-    foot = ["", grid.wall_clock_line(results)] + ([""] + grid.failure_lines(results) if grid.failures(results) else [])
+    foot = ["", grid.wall_clock_line(results)] + grid.failure_section(results)
     return "\n".join(lines + sweep + foot)
 
 
@@ -140,8 +140,7 @@ def main(argv=None):
             plotting.plot_runs([str(out / n) for n, _, _ in curves], str(out / fig), smooth=20, labels=[c[1] for c in curves],
                                seed_ranges=[c[2] for c in curves])  # fmt: skip
     print(md)
-    if grid.failures(results):
-        raise SystemExit(f"failed runs (tried again by the next call): {', '.join(grid.failures(results))}")
+    grid.exit_if_failed(results)
 
 
 if __name__ == "__main__":
