@@ -77,11 +77,11 @@ def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
             raise
         print(f"netm: {err}; gail.fallback='ntm': training without GAIL, M_e stays empty (NTM)", file=sys.stderr)
         return None
-    if not config.scenario_sweep:
-        return gail_pipeline.make(g, config.agent, expert_envs[config.env.scenario], per_scenario[config.env.scenario], config.batch_size)
-    groups = [label["scenario"] for label in config.group_labels()]
-    return gail_pipeline.make(g, config.agent, expert_envs[config.env.scenario], [per_scenario[sc] for sc in groups], config.batch_size,
-                              dynamic=[sc == "dynamic" for sc in groups])  # fmt: skip
+    groups = [label["scenario"] for label in config.group_labels()]  # one group, the env's scenario, without a sweep
+    demos = [per_scenario[sc] for sc in groups]
+    sweep = bool(config.scenario_sweep)
+    return gail_pipeline.make(g, config.agent, expert_envs[config.env.scenario], demos if sweep else demos[0], config.batch_size,
+                              dynamic=[sc == "dynamic" for sc in groups] if sweep else None)  # fmt: skip
 
 
 def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pipeline.Pipeline] = None) -> Learner:
