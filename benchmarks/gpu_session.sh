@@ -14,13 +14,25 @@ nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/card.txt"
 # Long studies run outside $OUT (their run folders hold more files than come back) and return as one
 # tarball <name>.tgz without checkpoints or agent states (one was over the 16 MiB a file may return); unpacked into experiments/results/<name> and committed, it is
 # where the next session's call continues (complete runs are kept, a cut one starts again).
+# SPLIT="ddpg sac" runs a study as one process per word (each with --only <word> and its share of the GPU's
+# memory), side by side on the one GPU: the protocol's programs are latency-bound, and two of them fill each other's
+# gaps. They share /tmp/<name> and its results file (experiments/grid.py locks it); logs are <name>-<word>.log.
 study() {  # name timeout command...: the command gets --out /tmp/<name>
-  local name=$1 limit=$2 rc
+  local name=$1 limit=$2 rc=0 w pids=() frac
   shift 2
   mkdir -p "/tmp/$name" && cp -r "experiments/results/$name/." "/tmp/$name/" 2>/dev/null
-  timeout "$limit" "$@" --out "/tmp/$name" > "$OUT/$name.log" 2>&1
-  rc=$?
-  tar czf "$OUT/$name.tgz" --exclude=checkpoints --exclude='events.out*' --exclude='*.msgpack' -C /tmp "$name"
+  if [ -n "${SPLIT:-}" ]; then
+    frac=$(python3 -c "print(round(0.9 / len('$SPLIT'.split()), 2))")
+    for w in $SPLIT; do
+      XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout "$limit" "$@" --only "$w" --out "/tmp/$name" > "$OUT/$name-$w.log" 2>&1 &
+      pids+=($!)
+    done
+    for w in "${pids[@]}"; do wait "$w" || rc=$?; done
+  else
+    timeout "$limit" "$@" --out "/tmp/$name" > "$OUT/$name.log" 2>&1
+    rc=$?
+  fi
+  tar czf "$OUT/$name.tgz" --exclude=checkpoints --exclude='events.out*' --exclude='*.msgpack' --exclude='.*.lock' -C /tmp "$name"
   return $rc
 }
 for part in "$@"; do

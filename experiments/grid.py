@@ -10,7 +10,9 @@ session) is resumed from its checkpoint, so a long study can be run across sever
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import pathlib
 import sys
@@ -76,23 +78,46 @@ def card() -> str:
     return getattr(device, "device_kind", device.platform)
 
 
+@contextlib.contextmanager
+def _locked_results(path: pathlib.Path):
+    """The results file, read under an exclusive lock and written back when the block ends: several
+    processes (one per GPU share, see ``gpu_session.sh``'s ``TABLE2_SPLIT``) may run disjoint names
+    of one study into the same folder, and none may drop another's entries."""
+    with open(path.with_name(f".{path.name}.lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            results = json.loads(path.read_text()) if path.is_file() else {"runs": {}}
+            yield results
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_text(json.dumps(results, indent=2))
+            tmp.replace(path)  # a reader never sees half a file
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def read_results(out: pathlib.Path, results_name: str) -> dict:
+    """The study's results file as it is now (every process's runs); {"runs": {}} when none yet."""
+    with _locked_results(out / results_name) as results:
+        return results
+
+
 def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,
             only: Optional[Sequence[str]] = None) -> dict:  # fmt: skip
     """Train each ``(name, key, config)`` into ``out/name``; the results file ``out/results_name``
-    holds, per name, its key, summary, wall-clock, card and config, and is rewritten after every
-    run. ``only``: run just the names containing one of these substrings.
+    holds, per name, its key, summary, wall-clock, card and config, and is updated after every
+    run. ``only``: run just the names containing one of these substrings. Returns the results
+    file as it stands at the end, runs of other processes sharing ``out`` included.
 
     A run that raises (a GAIL pre-fill short of its target, say) is recorded under ``failed`` with
     its error, and the grid goes on with the next run: one device session should not be lost to
     one run. It is tried again by the next call; :func:`failures` lists what is still failed."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / results_name
-    results = json.loads(path.read_text()) if path.is_file() else {"runs": {}}
     for name, key, cfg in named:
         if only and not any(o in name for o in only):
             continue
         run_dir = out / name
-        if name in results["runs"] and (run_dir / "summary.json").is_file():
+        if name in read_results(out, results_name)["runs"] and (run_dir / "summary.json").is_file():
             continue  # complete in an earlier call
         t0 = time.perf_counter()
         partial = (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
@@ -101,15 +126,15 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
         except Exception as e:  # noqa: BLE001  (recorded and reported; the next run still gets its turn)
             traceback.print_exc()
             print(f"{name}: failed ({type(e).__name__}: {e}); going on with the next run", file=sys.stderr)
-            results.setdefault("failed", {})[name] = {"error": f"{type(e).__name__}: {e}", "card": card(),
-                                                      "wall_s": time.perf_counter() - t0}  # fmt: skip
-            path.write_text(json.dumps(results, indent=2))
+            with _locked_results(path) as results:
+                results.setdefault("failed", {})[name] = {"error": f"{type(e).__name__}: {e}", "card": card(),
+                                                          "wall_s": time.perf_counter() - t0}  # fmt: skip
             continue
-        results.get("failed", {}).pop(name, None)
-        results["runs"][name] = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0, "card": card(),
-                                 "config": config_io.to_dict(cfg)}  # fmt: skip
-        path.write_text(json.dumps(results, indent=2))
-    return results
+        with _locked_results(path) as results:
+            results.get("failed", {}).pop(name, None)
+            results["runs"][name] = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0, "card": card(),
+                                     "config": config_io.to_dict(cfg)}  # fmt: skip
+    return read_results(out, results_name)
 
 
 def failures(results: dict) -> dict:

@@ -48,3 +48,21 @@ def test_table2_names_a_failed_run_and_exits_non_zero(tmp_path, monkeypatch):
         table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", "sac-netm-osr-both", "--quiet"])
     md = (tmp_path / "table2.md").read_text()
     assert "- `sac-netm-osr-both` failed on" in md and "| NETM-SAC | not run" in md
+
+
+def test_runs_of_another_process_sharing_the_folder_are_kept(tmp_path, monkeypatch):
+    """Two processes run disjoint names into one folder (gpu_session's TABLE2_SPLIT): an entry the
+    other one records while this one trains must survive this one's write, and be returned."""
+    cfg = grid.PRESETS["smoke"].config()
+    inner = _fake_train(set(), [])
+
+    def train(cfg, run_dir, **kw):  # the other process finishes "other" while "mine" trains
+        with grid._locked_results(tmp_path / "r.json") as results:
+            results["runs"]["other"] = {"key": ["other"], "summary": {}, "wall_s": 1.0, "card": "x", "config": {}}
+        return inner(cfg, run_dir, **kw)
+
+    monkeypatch.setattr(runner, "train", train)
+    results = grid.run_all([("mine", ["mine"], cfg)], tmp_path, "r.json", progress=False)
+    assert sorted(results["runs"]) == ["mine", "other"]
+    assert sorted(json.loads((tmp_path / "r.json").read_text())["runs"]) == ["mine", "other"]
+    assert not list(tmp_path.glob(".r.json.tmp"))
