@@ -49,7 +49,11 @@ def time_learn(seeds: int, calls: int) -> dict:
         ts, info = learn(ts, tr, keys)
     jax.block_until_ready(ts)
     ms = (time.perf_counter() - t0) / calls * 1e3
-    return {"seeds": seeds, "calls": calls, "ms_per_call": ms, "ms_per_agent_update": ms / seeds}
+    # XLA's own count of the call's floating-point work: how far the update is from the CPU's arithmetic ceiling.
+    cost = learn.lower(ts, tr, keys).compile().cost_analysis()
+    flops = float((cost[0] if isinstance(cost, (list, tuple)) else cost).get("flops", float("nan")))
+    return {"seeds": seeds, "calls": calls, "ms_per_call": ms, "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6,
+            "gflop_per_s": flops / ms / 1e6}  # fmt: skip
 
 
 def main(argv=None):
@@ -64,9 +68,9 @@ def main(argv=None):
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
     print(f"# The learner's per-step call on the CPU ({result['machine']}, jax {result['jax']})\n")
-    print("| agents | ms per call | ms per agent's update |\n|---|---|---|")
+    print("| agents | ms per call | ms per agent's update | MFLOP per call (XLA) | GFLOP/s |\n|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['seeds']} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} |")
+        print(f"| {r['seeds']} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} | {r['mflop_per_call']:.0f} | {r['gflop_per_s']:.1f} |")
 
 
 if __name__ == "__main__":
