@@ -8,7 +8,9 @@ For each batch size and dynamics mode it times ``steps`` environment steps insid
 ``mjx.step`` substeps of the same scene at the same batch, writing only ``ctrl`` (what physics
 alone costs). Ratio = env steps/s / ceiling env-equivalent steps/s, measured in the same run.
 The kinematic mode's ceiling is the same bare physics rollout, so a ratio above 1 there means
-the fast path beats physics. Prints a Markdown table and writes JSON.
+the fast path beats physics. Each env row is run with each ``--fk`` (the IK's forward kinematics:
+the unrolled hinge chain, ``envs/chain_fk.py``, or ``mjx.kinematics``), same run. Prints a
+Markdown table and writes JSON.
 """
 
 from __future__ import annotations
@@ -44,8 +46,8 @@ def _time(fn, *args, repeats: int):
     return compile_s, float(np.median(runs)), out
 
 
-def bench_env(dynamics: str, batch: int, steps: int, repeats: int):
-    env = envs.make("dynamic", "gsr", "mjx", dynamics=dynamics)
+def bench_env(dynamics: str, batch: int, steps: int, repeats: int, fk: str = "chain"):
+    env = envs.make("dynamic", "gsr", "mjx", dynamics=dynamics, fk=fk)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     state = jax.jit(jax.vmap(env.reset))(keys)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (steps, batch, 3), minval=-0.1, maxval=0.1)
@@ -102,6 +104,8 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=20, help="env steps per timed scan")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--cpu-steps", type=int, default=200, help="steps for the CPU backend (0 skips it)")
+    p.add_argument("--fk", nargs="+", default=["chain", "mjx"], choices=["chain", "mjx"])
+    p.add_argument("--dynamics", nargs="+", default=["physics", "kinematic"], choices=["physics", "kinematic"])
     p.add_argument("--out", default="benchmarks/results/env_throughput.json")
     args = p.parse_args(argv)
 
@@ -129,20 +133,21 @@ def main(argv=None):
     for batch in args.batches:
         ceiling = bench_ceiling(batch, args.steps, args.repeats)
         rows.append({"backend": "mjx-bare-step", "dynamics": "physics", "batch": batch, **ceiling})
-        for dyn in ("physics", "kinematic"):
-            r = bench_env(dyn, batch, args.steps, args.repeats)
-            r["ratio_to_ceiling"] = r["env_steps_per_s"] / ceiling["env_steps_per_s"]
-            rows.append({"backend": "mjx", "dynamics": dyn, "batch": batch, **r})
-            save()
-            print(f"batch {batch} {dyn}: {r['env_steps_per_s']:.0f}/s ratio {r['ratio_to_ceiling']:.2f}", file=sys.stderr)
+        for dyn in args.dynamics:
+            for fk in args.fk:
+                r = bench_env(dyn, batch, args.steps, args.repeats, fk)
+                r["ratio_to_ceiling"] = r["env_steps_per_s"] / ceiling["env_steps_per_s"]
+                rows.append({"backend": "mjx", "dynamics": dyn, "fk": fk, "batch": batch, **r})
+                save()
+                print(f"batch {batch} {dyn} fk={fk}: {r['env_steps_per_s']:.0f}/s ratio {r['ratio_to_ceiling']:.2f}", file=sys.stderr)
 
     print(f"\nEnvironment throughput on {meta['device']} ({meta['platform']}), jax {meta['jax']}\n")
-    print("| backend | dynamics | batch | env steps/s | ratio to bare mjx.step | compile (s) |")
-    print("|---|---|---|---|---|---|")
+    print("| backend | dynamics | fk | batch | env steps/s | ratio to bare mjx.step | compile (s) |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         ratio = f"{r['ratio_to_ceiling']:.2f}" if "ratio_to_ceiling" in r else "-"
         comp = f"{r['compile_s']:.1f}" if "compile_s" in r else "-"
-        print(f"| {r['backend']} | {r['dynamics']} | {r['batch']} | {r['env_steps_per_s']:,.0f} | {ratio} | {comp} |")
+        print(f"| {r['backend']} | {r['dynamics']} | {r.get('fk', '-')} | {r['batch']} | {r['env_steps_per_s']:,.0f} | {ratio} | {comp} |")
     save()
 
 

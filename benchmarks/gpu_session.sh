@@ -3,7 +3,7 @@
 # project root on the device (see ../shared/gpu/README.md for the wheels), results under $OUT:
 #   bash benchmarks/gpu_session.sh env train learn replay    # any subset, in this order
 # Parts: env learn train replay netm determinism table2 figures ablations scaling expert solve.
-# TRAIN_ARGS / REPLAY_ARGS pass extra flags (e.g. REPLAY_ARGS="--algos sac" to finish a cut-short run); TRAIN_TIMEOUT
+# ENV_ARGS (e.g. "--batches 48 1 --dynamics kinematic": fk chain vs mjx in two minutes) / TRAIN_ARGS / REPLAY_ARGS pass extra flags (e.g. REPLAY_ARGS="--algos sac" to finish a cut-short run); TRAIN_TIMEOUT
 # (330 s) gives train longer: brax's SAC alone took 229 s with its compile on an H100.
 set -u
 OUT=${OUT:-/tmp/out}
@@ -37,7 +37,7 @@ study() {  # name timeout command...: the command gets --out /tmp/<name>
 }
 for part in "$@"; do
   case "$part" in
-    env)    timeout 300 python3 benchmarks/env_throughput.py --cpu-steps 0 --steps 20 --out "$OUT/env_throughput.json" > "$OUT/env_throughput.md" 2> "$OUT/env_throughput.log" ;;
+    env)    timeout ${ENV_TIMEOUT:-300} python3 benchmarks/env_throughput.py --cpu-steps 0 --steps 20 ${ENV_ARGS:-} --out "$OUT/env_throughput.json" > "$OUT/env_throughput.md" 2> "$OUT/env_throughput.log" ;;
     learn)  timeout 420 python3 -m netm_jax.cli train --algo sac --replay uniform --reward osr --scenario static --seeds 3 \
               --episodes 1000 --backend mjx --dynamics kinematic --chunk-episodes 50 --out "$OUT/sac-uniform-osr-static" > "$OUT/learn.log" 2>&1 ;;
     train)  timeout ${TRAIN_TIMEOUT:-330} python3 benchmarks/train_throughput.py ${TRAIN_ARGS:-} --out "$OUT/train_throughput.json" > "$OUT/train_throughput.md" 2> "$OUT/train_throughput.log" ;;

@@ -17,6 +17,7 @@ from netm_jax.validation import ConfigError
         ({"backend": "gpu"}, "backend='gpu' is not one of 'mjx', 'cpu'"),
         ({"dynamics": "kin"}, "dynamics='kin'"),
         ({"obstacle_obs": "first"}, "obstacle_obs='first'"),
+        ({"fk": "fast"}, "fk='fast'"),
         ({"eps": -0.05}, r"reward.eps=-0.05 is out of range: allowed in \(0.0, inf\]"),
         ({"episode_length": 0}, "episode_length=0 is out of range"),
         ({"episode_length": 2.5}, "episode_length=2.5 must be an integer"),

@@ -10,7 +10,17 @@ from netm_jax.envs.rollout import rollout
 
 def test_mjx_matches_cpu_for_100_steps(mjx_dynamic, cpu_env_factory):
     env, reset, step = mjx_dynamic
-    cpu = cpu_env_factory("dynamic", "gsr")
+    _matches_cpu_for_100_steps(reset, step, cpu_env_factory("dynamic", "gsr"))
+
+
+def test_chain_fk_kinematic_step_matches_cpu_for_100_steps(cpu_env_factory):
+    """fk="chain" in kinematic dynamics: the IK and the step's frames from envs/chain_fk.py, not
+    mjx.kinematics; the episode still equals MuJoCo C's (the CPU backend, kinematic too)."""
+    env = envs.make("dynamic", "gsr", "mjx", dynamics="kinematic", fk="chain")
+    _matches_cpu_for_100_steps(jax.jit(env.reset), jax.jit(env.step), cpu_env_factory("dynamic", "gsr", dynamics="kinematic"))
+
+
+def _matches_cpu_for_100_steps(reset, step, cpu):
     key = jax.random.PRNGKey(11)
     actions = np.random.default_rng(0).uniform(-0.1, 0.1, (100, 3))
     s_m, s_c = reset(key), cpu.reset(key)

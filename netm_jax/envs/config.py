@@ -16,6 +16,7 @@ SCENARIOS = ("static", "dynamic")
 BACKENDS = ("mjx", "cpu")
 DYNAMICS = ("physics", "kinematic")
 OBSTACLE_OBS = ("all", "nearest")
+FK = ("chain", "mjx")
 
 Vec3 = Tuple[float, float, float]
 
@@ -52,6 +53,11 @@ class EnvConfig:
     ik_rest_gain: float = 0.05
     ik_orientation_gain: float = 0.3
     ik_max_step: float = 0.5  # rad per iteration
+    # MJX backend's forward kinematics in the IK (and, in kinematic dynamics, the step's frames):
+    # "mjx" is mjx.kinematics; "chain" unrolls the arm's hinge chain (envs/chain_fk.py): half the
+    # step's compile time on CPU, its GPU speed not yet measured (benchmarks/NOTES.md), so not yet
+    # the default.
+    fk: str = "mjx"
     contacts: bool = False
     scene_path: Optional[str] = None
 
@@ -60,6 +66,7 @@ class EnvConfig:
         validation.choice("backend", self.backend, BACKENDS)
         validation.choice("dynamics", self.dynamics, DYNAMICS)
         validation.choice("obstacle_obs", self.obstacle_obs, OBSTACLE_OBS)
+        validation.choice("fk", self.fk, FK)
         if not isinstance(self.reward, RewardConfig):
             raise validation.ConfigError(f"reward must be a RewardConfig, got {type(self.reward).__name__}")
         validation.number("episode_length", self.episode_length, 1, 100000, integer=True)

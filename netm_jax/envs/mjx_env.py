@@ -14,13 +14,19 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
-from netm_jax.envs import ik, motion, task
+from netm_jax.envs import chain_fk, ik, motion, task
 from netm_jax.envs.config import EnvConfig
 from netm_jax.envs.scene import load_scene
 
 
 @struct.dataclass
 class PandaState:
+    """``data``: in ``physics`` dynamics the whole mjx.Data after the step's kinematics. In
+    ``kinematic`` dynamics with ``fk="chain"`` only its qpos, qvel, ctrl and mocap_pos advance:
+    the step's frames come from ``chain_fk`` (the task state holds what the task uses), and the
+    derived fields (xpos, geom_xpos, ...) are those of the reset; call ``mjx.kinematics`` on it
+    to get them at the current joints."""
+
     data: mjx.Data
     task: task.TaskState
 
@@ -34,6 +40,7 @@ class PandaMjxEnv(Env):
         self.mx = mjx.put_model(self.scene.model)
         self._caps = jnp.asarray(self.scene.capsule_geoms)
         self._jnt_body = jnp.asarray(self.scene.model.jnt_bodyid)
+        self._chain = chain_fk.chain(self.scene.model, self.scene.ee_site, self.scene.capsule_geoms) if cfg.fk == "chain" else None
 
     # -- brax Env interface ------------------------------------------------------------------
     @property
@@ -78,14 +85,22 @@ class PandaMjxEnv(Env):
         else:
             d = d.replace(ctrl=q)
             d = jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.mx, x), d)
-        d = mjx.kinematics(self.mx, d)
-        ee, _, cx, cm = self._frames(d)
+        if self._chain is not None and cfg.dynamics == "kinematic":
+            f = chain_fk.forward(self._chain, q)  # the frames alone, not the whole mjx.Data (see PandaState)
+            ee, cx, cm = f.site_pos, f.geom_pos, f.geom_mat
+        else:
+            d = mjx.kinematics(self.mx, d)
+            ee, _, cx, cm = self._frames(d)
         t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
         return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
 
     # -- backend pieces ----------------------------------------------------------------------
     def kinematics(self, d: mjx.Data, q):
         """End-effector position, orientation and (position, rotation) Jacobians at joints ``q``."""
+        if self._chain is not None:
+            f = chain_fk.forward(self._chain, q)
+            jacp, jacr = ik.hinge_jacobian(f.xaxis, f.xanchor, f.site_pos)
+            return f.site_pos, f.site_mat, jacp, jacr
         d = mjx.kinematics(self.mx, d.replace(qpos=q))
         s = self.scene.ee_site
         jacp, jacr = ik.hinge_jacobian(d.xaxis, d.xanchor, d.site_xpos[s])
