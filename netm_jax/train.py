@@ -139,17 +139,21 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
 
         def one(carry, k):
             agent_state, r = carry
-            r, batch, weights, sample_info = mech.sample(r, k, config.batch_size)
-            new_agent, info = agent.update(agent_state, batch, weights)
-            agent_state = jax.tree.map(lambda n, o: jnp.where(do, n, o), new_agent, agent_state)
-            r = mech.after_update(r, sample_info, info, do)
+            with jax.named_scope("replay_sample"):  # labels for benchmarks/kernel_census.py
+                r, batch, weights, sample_info = mech.sample(r, k, config.batch_size)
+            with jax.named_scope("agent_update"):
+                new_agent, info = agent.update(agent_state, batch, weights)
+                agent_state = jax.tree.map(lambda n, o: jnp.where(do, n, o), new_agent, agent_state)
+            with jax.named_scope("replay_after_update"):
+                r = mech.after_update(r, sample_info, info, do)
             return (agent_state, r), {k2: info[k2] for k2 in ("critic_loss", "actor_loss", "temperature")}
 
         # Known cost (CPU, jaxlib 0.10): with one seed and one update per step, XLA copies the
         # buffer each call (about 55 ms instead of 5 ms at capacity 1e6); two or more seeds, or
         # two or more updates per step, run in place. Sampling before adding was worse (copies
         # in every case). See the note on issue 7.
-        rep = mech.add_step(ts.replay, transitions)
+        with jax.named_scope("replay_add"):
+            rep = mech.add_step(ts.replay, transitions)
         # NTM/NETM hold the running episode in a cache, not in a pool: with a warm-up shorter
         # than the first episode their pools are still empty and a batch would be all zeros.
         do = do & (mech.stats(rep)["replay_size"] > 0)
@@ -248,10 +252,13 @@ def _episode_fn(config: TrainConfig, env, learner: Learner):
         def step(carry, key):
             ts, es = carry
             k_act, k_learn = jax.random.split(key)
-            action = learner.act(ts, es.obs, k_act)
-            nxt = jax.vmap(env.step)(es, action)
+            with jax.named_scope("agent_act"):  # labels for benchmarks/kernel_census.py
+                action = learner.act(ts, es.obs, k_act)
+            with jax.named_scope("env_step"):
+                nxt = jax.vmap(env.step)(es, action)
             tr = Transition(es.obs, action, nxt.reward, nxt.obs, jnp.zeros_like(nxt.reward))
-            ts, info = learner.learn(ts, tr, k_learn)
+            with jax.named_scope("learn"):
+                ts, info = learner.learn(ts, tr, k_learn)
             return (ts, nxt), info
 
         (ts, env_state), infos = jax.lax.scan(step, (ts, env_state), step_keys)

@@ -33,6 +33,24 @@ def test_hinge_jacobian_equals_mj_jac_site(cpu_env_factory):
         assert np.allclose(ours_p, jp, atol=1e-6) and np.allclose(ours_r, jr, atol=1e-6)
 
 
+def test_inverse3_equals_numpy_on_the_iks_matrices(cpu_env_factory):
+    """The IK's 3 x 3 inverse (adjugate) against numpy's, on J J^T + lambda^2 I at random joints."""
+    env = cpu_env_factory("static", "osr")
+    m, d, site = env.model, mujoco.MjData(env.model), env.scene.ee_site
+    rng = np.random.default_rng(3)
+    mats = []
+    for q in rng.uniform(env.scene.joint_low, env.scene.joint_high, size=(64, 7)):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        jacp = np.zeros((3, 7))
+        mujoco.mj_jacSite(m, d, jacp, None, site)
+        mats.append(jacp @ jacp.T + env.cfg.ik_damping**2 * np.eye(3))
+    mats = np.array(mats)
+    got = np.asarray(ik.inverse3(jnp.asarray(mats, jnp.float32)))
+    want = np.linalg.inv(mats)
+    assert np.max(np.abs(got - want) / np.max(np.abs(want), axis=(1, 2), keepdims=True)) < 1e-4
+
+
 def test_ik_reaches_reachable_targets_within_5mm(cpu_env_factory):
     """Kinematic model: from the current pose, any displacement in the action box is reached."""
     env = cpu_env_factory("static", "osr", dynamics="kinematic")

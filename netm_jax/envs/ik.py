@@ -28,11 +28,28 @@ def rotation_error(rot, rot_des):
     return 0.5 * jnp.sum(jnp.cross(rot.T, rot_des.T), axis=0)
 
 
+def inverse3(m):
+    """Inverse of a 3 x 3 matrix by its adjugate: element-wise arithmetic that XLA fuses with its
+    neighbours. ``jnp.linalg.solve`` is an LU factorisation, a pivot permutation and two
+    triangular solves: on CPU LAPACK calls and a while loop, on the GPU solver kernels, four times
+    a step. The IK's matrix J J^T + lambda^2 I is symmetric positive definite, eigenvalues
+    >= lambda^2, so the adjugate is as accurate as LU here (tests/test_env_cpu.py)."""
+    a, b, c = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    d, e, f = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    g, h, i = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    co = [[e * i - f * h, f * g - d * i, d * h - e * g],
+          [c * h - b * i, a * i - c * g, b * g - a * h],
+          [b * f - c * e, c * d - a * f, a * e - b * d]]  # fmt: skip  (cofactors; the adjugate is their transpose)
+    det = a * co[0][0] + b * co[0][1] + c * co[0][2]
+    adj = jnp.stack([jnp.stack([co[0][r], co[1][r], co[2][r]], axis=-1) for r in range(3)], axis=-2)
+    return adj / det[..., None, None]
+
+
 def dls_update(q, ee_pos, ee_rot, jacp, jacr, target, rot_des, q_rest, q_low, q_high, cfg):
     err = target - ee_pos
     eye3 = jnp.eye(3, dtype=q.dtype)
     jjt = jacp @ jacp.T + (cfg.ik_damping**2) * eye3
-    jpinv = jacp.T @ jnp.linalg.solve(jjt, eye3)  # 7 x 3
+    jpinv = jacp.T @ inverse3(jjt)  # 7 x 3
     dq = jpinv @ err
     secondary = cfg.ik_orientation_gain * (jacr.T @ rotation_error(ee_rot, rot_des)) + cfg.ik_rest_gain * (q_rest - q)
     null = jnp.eye(q.shape[-1], dtype=q.dtype) - jpinv @ jacp

@@ -75,23 +75,29 @@ class PandaMjxEnv(Env):
         action, invalid = task.clean_action(cfg, action)
         target = task.ik_target(cfg, t.ee_pos, action)
         q = d.qpos
-        for _ in range(cfg.ik_iterations):
-            ee, rot, jacp, jacr = self.kinematics(d, q)
-            q = ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
-        m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
-        d = d.replace(mocap_pos=self._mocap(d, m_new))
-        if cfg.dynamics == "kinematic":
-            d = d.replace(qpos=q, qvel=(q - d.qpos) / cfg.ctrl_dt, ctrl=q)
-        else:
-            d = d.replace(ctrl=q)
-            d = jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.mx, x), d)
-        if self._chain is not None and cfg.dynamics == "kinematic":
-            f = chain_fk.forward(self._chain, q)  # the frames alone, not the whole mjx.Data (see PandaState)
-            ee, cx, cm = f.site_pos, f.geom_pos, f.geom_mat
-        else:
-            d = mjx.kinematics(self.mx, d)
-            ee, _, cx, cm = self._frames(d)
-        t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
+        # Named scopes label the compiled kernels by part (benchmarks/kernel_census.py); they cost nothing.
+        with jax.named_scope("ik"):
+            for _ in range(cfg.ik_iterations):
+                ee, rot, jacp, jacr = self.kinematics(d, q)
+                q = ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
+        with jax.named_scope("motion"):
+            m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
+            d = d.replace(mocap_pos=self._mocap(d, m_new))
+        with jax.named_scope("physics"):
+            if cfg.dynamics == "kinematic":
+                d = d.replace(qpos=q, qvel=(q - d.qpos) / cfg.ctrl_dt, ctrl=q)
+            else:
+                d = d.replace(ctrl=q)
+                d = jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.mx, x), d)
+        with jax.named_scope("frames"):
+            if self._chain is not None and cfg.dynamics == "kinematic":
+                f = chain_fk.forward(self._chain, q)  # the frames alone, not the whole mjx.Data (see PandaState)
+                ee, cx, cm = f.site_pos, f.geom_pos, f.geom_mat
+            else:
+                d = mjx.kinematics(self.mx, d)
+                ee, _, cx, cm = self._frames(d)
+        with jax.named_scope("task"):
+            t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
         return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
 
     # -- backend pieces ----------------------------------------------------------------------

@@ -146,7 +146,8 @@ def finish_step(cfg: EnvConfig, c: Constants, task: TaskState, m_new: motion.Mot
     """Score the step the backend has just simulated: returns (task, obs, reward, done, metrics, info)."""
     ee_pos = jnp.asarray(ee_pos, jnp.float32)
     ee_vel = (ee_pos - task.ee_pos) / cfg.ctrl_dt
-    pair = arm_distances(c, m_new, capsule_xpos, capsule_xmat)
+    with jax.named_scope("distances"):  # named scopes label the compiled kernels (benchmarks/kernel_census.py)
+        pair = arm_distances(c, m_new, capsule_xpos, capsule_xmat)
     d_obstacle = jnp.min(pair)
     d_target = jnp.linalg.norm(m_new.target_pos - ee_pos)
     r, terms = rewards.reward(cfg.reward, d_target, task.d_target, d_obstacle, ee_vel, m_new.target_vel)

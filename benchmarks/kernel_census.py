@@ -1,0 +1,152 @@
+"""Where a training step's kernel launches go: the compiled chunk's kernels per environment step,
+by part of the step, read from the optimised HLO.
+
+    python benchmarks/kernel_census.py --out $OUT/kernel_census.json            # GPU: the figure that matters
+    python benchmarks/kernel_census.py --agents 2 --out /tmp/kc.json            # CPU (its fusions differ)
+
+At the paper's protocol the GPU is latency-bound (``../shared/gpu/ANCHORS.md``): a step costs
+about the number of kernels it launches times a few microseconds, so this count is what issue 7's
+targets 2 and 4 turn on. The script compiles one training chunk (one episode, ``make_chunk``,
+the seeds vmapped as in training) for each ``--fk``, and counts every instruction of the
+optimised module that launches work (fusions, library calls, copies; not tuples, bitcasts or
+parameters), weighted by how often it runs (the ``known_trip_count`` XLA writes on each loop),
+divided by the episode's steps. Parts come from the ``jax.named_scope`` labels in
+``envs/mjx_env.py``, ``envs/task.py`` and ``train.py`` (ik, physics, frames, motion, distances,
+task; agent_act; replay_add, replay_sample, agent_update, replay_after_update; "other": resets,
+episode ends, loop bookkeeping). Loop iterations per step are counted too: on the GPU each
+iteration of a loop XLA keeps as a loop costs a condition kernel and a device-to-host read.
+Prints a Markdown table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import re
+import sys
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+
+from netm_jax import envs, sharding  # noqa: E402
+from netm_jax.agents.config import AgentConfig  # noqa: E402
+from netm_jax.replay import ReplayConfig  # noqa: E402
+from netm_jax.runner import seed_keys  # noqa: E402
+from netm_jax.train import make_chunk  # noqa: E402
+from netm_jax.train_config import TrainConfig  # noqa: E402
+
+# Most specific first: a label's kernels are those whose op_name path holds it.
+PARTS = ("ik", "physics", "frames", "motion", "distances", "task", "agent_act", "replay_add", "replay_sample",
+         "agent_update", "replay_after_update")  # fmt: skip
+NOT_KERNELS = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while", "conditional", "call",
+               "after-all", "add-dependency", "opt-barrier", "partition-id", "replica-id"}  # fmt: skip
+_OPCODE = re.compile(r"=\s.*?\s([a-z][\w\-]*)\(")
+_HEADER = re.compile(r"^(?:ENTRY\s+)?%?([\w\.\-]+)\s")
+
+
+def computations(hlo: str) -> dict:
+    """name -> list of instruction lines, for every computation of an HLO module's text."""
+    comps, name, entry = {}, None, None
+    for line in hlo.splitlines():
+        if not line.startswith(" ") and line.rstrip().endswith("{") and _HEADER.match(line):
+            name = _HEADER.match(line).group(1)
+            comps[name] = []
+            if line.startswith("ENTRY"):
+                entry = name
+        elif name is not None and line.startswith("  ") and " = " in line:
+            comps[name].append(line.strip())
+    return comps, entry
+
+
+def _bare(segment: str) -> str:
+    """"vmap(jit(ik))" -> "ik": a name-stack segment without the transformations around it."""
+    while re.fullmatch(r"[\w\-]+\((.*)\)", segment):
+        segment = re.fullmatch(r"[\w\-]+\((.*)\)", segment).group(1)
+    return segment
+
+
+def part_of(line: str) -> str:
+    m = re.search(r'op_name="([^"]+)"', line)
+    segments = {_bare(s) for s in m.group(1).split("/")} if m else set()
+    return next((p for p in PARTS if p in segments), "other")
+
+
+def census(hlo: str) -> dict:
+    """Kernel executions and loop iterations of one call of the module, by part."""
+    comps, entry = computations(hlo)
+    kernels, loops = collections.Counter(), collections.Counter()
+    unknown_trips = []
+
+    def visit(name: str, mult: float):
+        for line in comps.get(name, []):
+            m = _OPCODE.search(line)
+            op = m.group(1) if m else "?"
+            if op == "while":
+                body = re.search(r"body=%?([\w\.\-]+)", line).group(1)
+                cond = re.search(r"condition=%?([\w\.\-]+)", line).group(1)
+                n = re.search(r'"known_trip_count":\{"n":"(\d+)"', line)
+                trips = int(n.group(1)) if n else 1
+                if not n:
+                    unknown_trips.append(body)
+                loops[part_of(line)] += mult * trips
+                visit(cond, mult * (trips + 1))
+                visit(body, mult * trips)
+            elif op in ("conditional", "call"):
+                for callee in re.findall(r"(?:branch_computations=\{|to_apply=|calls=|true_computation=|false_computation=)%?([\w\.\-]+)", line):
+                    visit(callee, mult)
+                for callee in re.findall(r"branch_computations=\{([^}]*)\}", line):
+                    for c in re.findall(r"%?([\w\.\-]+)", callee):
+                        visit(c, mult)
+            elif op not in NOT_KERNELS:
+                kernels[part_of(line)] += mult
+
+    visit(entry, 1.0)
+    return {"kernels": dict(kernels), "loop_iterations": dict(loops), "loops_without_trip_count": unknown_trips}
+
+
+def chunk_hlo(agents: int, fk: str, dynamics: str, algo: str, replay_name: str) -> str:
+    cfg = TrainConfig(env=envs.make_config("static", "osr", "mjx", dynamics=dynamics, fk=fk), agent=AgentConfig(algo=algo),
+                      replay=ReplayConfig(name=replay_name, capacity=10_000), seeds=agents, episodes=1, warmup_steps=0)  # fmt: skip
+    init, run = make_chunk(cfg)
+    ts = jax.eval_shape(jax.vmap(init), seed_keys(cfg), jax.numpy.arange(agents))
+    return sharding.jit_chunk(run).lower(ts, 1).compile().as_text(), cfg.env.episode_length
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--agents", type=int, default=6, help="vmapped agents (Table 2's runs: 6 a program)")
+    p.add_argument("--fk", nargs="+", default=["mjx", "chain"], choices=["mjx", "chain"])
+    p.add_argument("--dynamics", default="kinematic", choices=["kinematic", "physics"])
+    p.add_argument("--algo", default="sac", choices=["sac", "ddpg"])
+    p.add_argument("--replay", default="uniform", choices=["uniform", "per", "ntm"])
+    p.add_argument("--out", default="kernel_census.json")
+    args = p.parse_args(argv)
+    device = jax.devices()[0]
+    rows = []
+    for fk in args.fk:
+        hlo, length = chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay)
+        c = census(hlo)
+        per_step = {k: v / length for k, v in c["kernels"].items()}
+        rows.append({"fk": fk, "kernels_per_step": per_step, "total_per_step": sum(per_step.values()),
+                     "loop_iterations_per_step": sum(c["loop_iterations"].values()) / length,
+                     "loops_without_trip_count": c["loops_without_trip_count"]})  # fmt: skip
+        print(f"fk={fk}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
+    meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
+            "agents": args.agents, "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay}  # fmt: skip
+    with open(args.out, "w") as f:
+        json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    parts = [p for p in PARTS + ("other",) if any(p in r["kernels_per_step"] for r in rows)]
+    print(f"# Kernels per training step on {meta['device']} ({args.algo}, {args.replay}, {args.dynamics}, {args.agents} agents)\n")
+    print("| part | " + " | ".join(f"fk={r['fk']}" for r in rows) + " |\n|---|" + "---|" * len(rows))
+    for part in parts:
+        print(f"| {part} | " + " | ".join(f"{r['kernels_per_step'].get(part, 0):.1f}" for r in rows) + " |")
+    print("| **all** | " + " | ".join(f"**{r['total_per_step']:.1f}**" for r in rows) + " |")
+    print("| loop iterations | " + " | ".join(f"{r['loop_iterations_per_step']:.2f}" for r in rows) + " |")
+
+
+if __name__ == "__main__":
+    main()
