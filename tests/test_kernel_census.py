@@ -1,0 +1,30 @@
+"""benchmarks/kernel_census.py: kernels weighted by loop trip counts and attributed to named scopes."""
+
+import pathlib
+import sys
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
+import kernel_census  # noqa: E402
+
+
+def test_a_scanned_scope_counts_once_per_iteration():
+    def body(x, _):
+        with jax.named_scope("ik"):
+            y = jnp.sort(x)  # a sort: its own kernel, never fused away
+        with jax.named_scope("agent_update"):
+            z = jnp.sort(-y)
+        return z, None
+
+    hlo = jax.jit(lambda x: jax.lax.scan(body, x, None, length=7)[0]).lower(jnp.arange(5.0)).compile().as_text()
+    c = kernel_census.census(hlo)
+    assert c["loop_iterations"] and sum(c["loop_iterations"].values()) == 7
+    assert c["loops_without_trip_count"] == []
+    assert c["kernels"]["ik"] >= 7 and c["kernels"]["ik"] % 7 == 0
+    assert c["kernels"]["agent_update"] >= 7 and c["kernels"]["agent_update"] % 7 == 0
+
+
+def test_bare_strips_transformations():
+    assert kernel_census._bare("vmap(jit(ik))") == "ik" and kernel_census._bare("ik") == "ik"
