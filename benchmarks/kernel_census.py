@@ -96,11 +96,11 @@ def census(hlo: str) -> dict:
                 visit(cond, mult * (trips + 1))
                 visit(body, mult * trips)
             elif op in ("conditional", "call"):
-                for callee in re.findall(r"(?:branch_computations=\{|to_apply=|calls=|true_computation=|false_computation=)%?([\w\.\-]+)", line):
+                callees = re.findall(r"(?:to_apply=|calls=|true_computation=|false_computation=)%?([\w\.\-]+)", line)
+                for branches in re.findall(r"branch_computations=\{([^}]*)\}", line):
+                    callees += re.findall(r"%?([\w\.\-]+)", branches)
+                for callee in callees:  # each branch once: an upper bound on what one call runs
                     visit(callee, mult)
-                for callee in re.findall(r"branch_computations=\{([^}]*)\}", line):
-                    for c in re.findall(r"%?([\w\.\-]+)", callee):
-                        visit(c, mult)
             elif op not in NOT_KERNELS:
                 kernels[part_of(line)] += mult
 

@@ -79,26 +79,37 @@ def card() -> str:
 
 
 @contextlib.contextmanager
-def _locked_results(path: pathlib.Path):
-    """The results file, read under an exclusive lock and written back when the block ends: several
-    processes (one per GPU share, see ``gpu_session.sh``'s ``TABLE2_SPLIT``) may run disjoint names
-    of one study into the same folder, and none may drop another's entries."""
+def _lock(path: pathlib.Path):
+    """An exclusive lock on the results file ``path``: several processes (one per GPU share, see
+    ``gpu_session.sh``'s ``SPLIT``) may run disjoint names of one study into the same folder."""
     with open(path.with_name(f".{path.name}.lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            results = json.loads(path.read_text()) if path.is_file() else {"runs": {}}
-            yield results
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_text(json.dumps(results, indent=2))
-            tmp.replace(path)  # a reader never sees half a file
+            yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
+def _read(path: pathlib.Path) -> dict:
+    return json.loads(path.read_text()) if path.is_file() else {"runs": {}}
+
+
+@contextlib.contextmanager
+def _locked_results(path: pathlib.Path):
+    """The results file, read under the lock and written back when the block ends, so that no
+    process drops the entries another one recorded meanwhile."""
+    with _lock(path):
+        results = _read(path)
+        yield results
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(results, indent=2))
+        tmp.replace(path)  # a reader never sees half a file
+
+
 def read_results(out: pathlib.Path, results_name: str) -> dict:
     """The study's results file as it is now (every process's runs); {"runs": {}} when none yet."""
-    with _locked_results(out / results_name) as results:
-        return results
+    with _lock(out / results_name):
+        return _read(out / results_name)
 
 
 def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,

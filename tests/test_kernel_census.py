@@ -28,3 +28,22 @@ def test_a_scanned_scope_counts_once_per_iteration():
 
 def test_bare_strips_transformations():
     assert kernel_census._bare("vmap(jit(ik))") == "ik" and kernel_census._bare("ik") == "ik"
+
+
+def test_each_branch_of_a_conditional_counts_once():
+    hlo = "\n".join([
+        "ENTRY %main (p: f32[]) -> f32[] {",
+        "  %p = f32[] parameter(0)",
+        "  %i = s32[] parameter(1)",
+        '  ROOT %c = f32[] conditional(%i, %p, %p), branch_computations={%b0, %b1}, metadata={op_name="ik"}',
+        "}",
+        "%b0 (x: f32[]) -> f32[] {",
+        "  %x = f32[] parameter(0)",
+        '  ROOT %s = f32[] sine(%x), metadata={op_name="ik"}',
+        "}",
+        "%b1 (y: f32[]) -> f32[] {",
+        "  %y = f32[] parameter(0)",
+        '  ROOT %t = f32[] cosine(%y), metadata={op_name="ik"}',
+        "}",
+    ])  # fmt: skip
+    assert kernel_census.census(hlo)["kernels"] == {"ik": 2.0}
