@@ -12,7 +12,8 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=/tmp/site:$PWD
 nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/card.txt"
 # Long studies run outside $OUT (their run folders hold more files than come back) and return as one
-# tarball <name>.tgz without checkpoints or agent states (one was over the 16 MiB a file may return); unpacked into experiments/results/<name> and committed, it is
+# tarball <name>.tgz without checkpoints or agent states (one was over the 16 MiB a file may return); unpacked (tar xzf <name>.tgz -C /tmp) and merged
+# (python -m experiments.merge /tmp/<name> experiments/results/<name>; then python -m experiments.table2 --no-run) and committed, it is
 # where the next session's call continues (complete runs are kept, a cut one starts again).
 # SPLIT="ddpg sac" runs a study as one process per word (each with --only <word> and its share of the GPU's
 # memory), side by side on the one GPU: the protocol's programs are latency-bound, and two of them fill each other's

@@ -171,7 +171,7 @@ def report(results: dict, counts: dict, pairs: list, preset: str) -> str:
     for p in pairs:
         lines.append(f"- OSR seed {p['osr']['seed']} ep {p['osr']['episode']} {100 * p['osr']['accuracy']:.0f} % | "
                      f"GSR seed {p['gsr']['seed']} ep {p['gsr']['episode']} {100 * p['gsr']['accuracy']:.0f} %")  # fmt: skip
-    lines += ["", grid.wall_clock_line(results)] + grid.failure_section(results)
+    lines += ["", grid.wall_clock_line(results)] + grid.runs_section(results) + grid.failure_section(results)
     return "\n".join(lines) + "\n"
 
 

@@ -14,7 +14,9 @@ import contextlib
 import dataclasses
 import fcntl
 import json
+import os
 import pathlib
+import shutil
 import sys
 import time
 import traceback
@@ -73,8 +75,17 @@ PRESETS = {
 }
 
 
+def preset_of(results: dict) -> Optional[str]:
+    """The preset whose size (episodes, backend) the results' runs were made at; None if none or mixed."""
+    sizes = {(r["config"]["env"]["backend"], r["config"]["episodes"]) for r in results["runs"].values() if "env" in r.get("config", {})}
+    found = {name for name, p in PRESETS.items() if (p.backend, p.episodes) in sizes}
+    return found.pop() if len(found) == 1 else None
+
+
 def card() -> str:
     device = jax.devices()[0]
+    if device.platform == "cpu":  # XLA names a CPU "cpu"; the core count is what sizes its runs
+        return f"cpu ({os.cpu_count()} cores)"
     return getattr(device, "device_kind", device.platform)
 
 
@@ -110,6 +121,28 @@ def read_results(out: pathlib.Path, results_name: str) -> dict:
     """The study's results file as it is now (every process's runs); {"runs": {}} when none yet."""
     with _lock(out / results_name):
         return _read(out / results_name)
+
+
+# What a merge leaves behind: resumable state, not results (checkpoints were over the 16 MiB a device file may return).
+_NOT_MERGED = ("checkpoints", "events.out*", "*.msgpack", ".*.lock", ".*.tmp")
+
+
+def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
+    """Bring the complete runs of the study in ``src`` (another process's, machine's or session's
+    ``--out``) into ``dst``: each run's folder without its checkpoints, and its entry in the results
+    file, under ``dst``'s lock. Runs ``dst`` already holds are kept as they are. Returns the names
+    merged. A run ``src`` holds no folder for is refused, before anything is written."""
+    theirs = read_results(src, results_name)["runs"]
+    with _locked_results(dst / results_name) as results:
+        new = [n for n in theirs if n not in results["runs"]]
+        missing = [n for n in new if not (src / n).is_dir()]
+        if missing:
+            raise FileNotFoundError(f"{src}: {results_name} lists runs with no folder: {', '.join(missing)}")
+        for name in new:
+            shutil.copytree(src / name, dst / name, dirs_exist_ok=True, ignore=shutil.ignore_patterns(*_NOT_MERGED))
+            results["runs"][name] = theirs[name]
+            results.get("failed", {}).pop(name, None)
+    return new
 
 
 def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,
@@ -180,3 +213,15 @@ def wall_clock_line(results: dict) -> str:
     walls = [r["wall_s"] for r in results["runs"].values()]
     cards = sorted({r["card"] for r in results["runs"].values()})
     return f"{len(walls)} runs, {sum(walls):.0f} s of wall-clock in all (compile included), on {', '.join(cards) or 'nothing yet'}."
+
+
+def runs_section(results: dict) -> list:
+    """Markdown lines: each run's agents, wall-clock and card. Runs of one grid may come from
+    different sessions and devices (a grid run across sessions); this is where a reader sees which."""
+    if not results["runs"]:
+        return []
+    lines = ["", "| run | agents | wall-clock | card |", "|---|---|---|---|"]
+    for name, r in results["runs"].items():
+        agents = r.get("config", {}).get("seeds", "?")
+        lines.append(f"| `{name}` | {agents} | {r['wall_s']:.0f} s | {r['card']} |")
+    return lines

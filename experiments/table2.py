@@ -2,6 +2,7 @@
 
     python -m experiments.table2 --preset paper --out experiments/results/table2     # GPU, runs across sessions
     python -m experiments.table2 --preset smoke --out /tmp/table2                     # CPU, a few minutes
+    python -m experiments.table2 --no-run          # the table and figures again from table2.json (after experiments.merge)
 
 Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`` of the sweep
 (the paper's row is the best, by final accuracy; the sweep is shown too). Each (method, scenario)
@@ -113,7 +114,7 @@ def table(results: dict) -> str:
     for e in entries(results):
         if e["key"][1] == "per":
             sweep.append(f"| {method_name(e['key'][0], 'per')} | {e['key'][3]} | {e['key'][2]} | {100 * e['final_100']['accuracy']['mean']:.2f} % |")
-    foot = ["", grid.wall_clock_line(results)] + grid.failure_section(results)
+    foot = ["", grid.wall_clock_line(results)] + grid.runs_section(results) + grid.failure_section(results)
     return "\n".join(lines + sweep + foot)
 
 
@@ -123,9 +124,16 @@ def main(argv=None):
     p.add_argument("--out", default="experiments/results/table2")
     p.add_argument("--only", nargs="*", help="run only the runs whose name contains one of these (e.g. sac-netm dynamic)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-run", action="store_true", help="train nothing: rewrite table2.md and the figures from the results file")
     args = p.parse_args(argv)
     out = pathlib.Path(args.out)
-    results = run_grid(args.preset, out, progress=not args.quiet, only=args.only)
+    if args.no_run:
+        if not (out / "table2.json").is_file():
+            p.error(f"--no-run: {out / 'table2.json'} does not exist (nothing to write the table from)")
+        results = grid.read_results(out, "table2.json")
+        args.preset = grid.preset_of(results) or args.preset  # the header names the preset its runs were made at
+    else:
+        results = run_grid(args.preset, out, progress=not args.quiet, only=args.only)
     md = f"# Table 2, preset `{args.preset}`\n\nMade by `python -m experiments.table2 --preset {args.preset}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):

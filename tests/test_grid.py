@@ -51,7 +51,7 @@ def test_table2_names_a_failed_run_and_exits_non_zero(tmp_path, monkeypatch):
 
 
 def test_runs_of_another_process_sharing_the_folder_are_kept(tmp_path, monkeypatch):
-    """Two processes run disjoint names into one folder (gpu_session's TABLE2_SPLIT): an entry the
+    """Two processes run disjoint names into one folder (gpu_session.sh's SPLIT): an entry the
     other one records while this one trains must survive this one's write, and be returned."""
     cfg = grid.PRESETS["smoke"].config()
     inner = _fake_train(set(), [])
@@ -66,3 +66,53 @@ def test_runs_of_another_process_sharing_the_folder_are_kept(tmp_path, monkeypat
     assert sorted(results["runs"]) == ["mine", "other"]
     assert sorted(json.loads((tmp_path / "r.json").read_text())["runs"]) == ["mine", "other"]
     assert not list(tmp_path.glob(".r.json.tmp"))
+
+
+def test_the_runs_section_names_each_runs_agents_wall_clock_and_card():
+    """A grid run across sessions mixes devices: each run's own card is in the table, not only the set of them."""
+    results = {"runs": {"a": {"wall_s": 180.4, "card": "NVIDIA H100 80GB HBM3", "config": {"seeds": 6}},
+                        "b": {"wall_s": 1500.0, "card": "cpu", "config": {"seeds": 18}}}}  # fmt: skip
+    assert grid.runs_section(results) == ["", "| run | agents | wall-clock | card |", "|---|---|---|---|",
+                                          "| `a` | 6 | 180 s | NVIDIA H100 80GB HBM3 |", "| `b` | 18 | 1500 s | cpu |"]  # fmt: skip
+    assert grid.runs_section({"runs": {}}) == []
+
+
+def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(tmp_path, monkeypatch):
+    """experiments.merge: another machine's runs join the committed study; the table is then rewritten with --no-run."""
+    from experiments import merge, table2
+
+    src, dst = tmp_path / "src", tmp_path / "table2"
+    monkeypatch.setattr(runner, "train", _fake_train(set(), []))
+    grid.run_all([("new", ["sac", "uniform", None, "static"], grid.PRESETS["smoke"].config())], src, "table2.json", progress=False)
+    (src / "new" / "checkpoints").mkdir()
+    (src / "new" / "checkpoints" / "big").write_text("x")
+    dst.mkdir()
+    with grid._locked_results(dst / "table2.json") as results:
+        results["runs"]["old"] = {"key": ["x"], "summary": {}, "wall_s": 2.0, "card": "H", "config": {}}
+    merge.main([str(src), str(dst)])
+    runs = json.loads((dst / "table2.json").read_text())["runs"]
+    assert sorted(runs) == ["new", "old"] and runs["old"]["card"] == "H"
+    assert (dst / "new" / "summary.json").is_file() and not (dst / "new" / "checkpoints").exists()
+    assert merge.grid.merge(src, dst, "table2.json") == []  # a second merge changes nothing
+    with grid._locked_results(dst / "table2.json") as results:  # a summary the table can show
+        m = {"mean": 0.5, "std_over_seeds": 0.1}
+        results["runs"]["new"]["summary"] = {"final_100": {"reward": m, "accuracy": m, "safe_rate": m}}
+        del results["runs"]["old"]
+        results["runs"]["new"]["config"]["env"]["backend"], results["runs"]["new"]["config"]["episodes"] = "mjx", 1000
+    monkeypatch.setattr(table2.plotting, "plot_runs", lambda *a, **k: None)
+    table2.main(["--no-run", "--out", str(dst)])
+    md = (dst / "table2.md").read_text()
+    assert "--preset paper" in md and "| SAC | 0 ± 0 | 50.00 ± 10.00 % |" in md and "| `new` | 2 |" in md
+    with pytest.raises(SystemExit):  # a results file that is not there: one line, exit 2
+        merge.main([str(tmp_path / "nowhere"), str(dst)])
+    with pytest.raises(SystemExit):  # --no-run with nothing to write from
+        table2.main(["--no-run", "--out", str(tmp_path / "empty")])
+
+
+def test_a_run_listed_without_its_folder_is_refused_before_anything_is_written(tmp_path):
+    src, dst = tmp_path / "src", tmp_path / "dst"
+    src.mkdir(), dst.mkdir()
+    (src / "r.json").write_text(json.dumps({"runs": {"gone": {"key": [], "summary": {}, "wall_s": 1, "card": "c", "config": {}}}}))
+    with pytest.raises(FileNotFoundError, match="gone"):
+        grid.merge(src, dst, "r.json")
+    assert grid.read_results(dst, "r.json") == {"runs": {}} and not (dst / "r.json").exists()
