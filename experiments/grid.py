@@ -124,7 +124,7 @@ def read_results(out: pathlib.Path, results_name: str) -> dict:
 
 
 # What a merge leaves behind: resumable state, not results (checkpoints were over the 16 MiB a device file may return).
-_NOT_MERGED = ("checkpoints", "events.out*", "*.msgpack", ".*.lock", ".*.tmp")
+_NOT_MERGED = ("checkpoints", "tensorboard", "events.out*", "*.msgpack", ".*.lock", ".*.tmp")
 
 
 def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:

@@ -93,6 +93,7 @@ def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(
     runs = json.loads((dst / "table2.json").read_text())["runs"]
     assert sorted(runs) == ["new", "old"] and runs["old"]["card"] == "H"
     assert (dst / "new" / "summary.json").is_file() and not (dst / "new" / "checkpoints").exists()
+    assert not (dst / "new" / "tensorboard").exists()
     assert merge.grid.merge(src, dst, "table2.json") == []  # a second merge changes nothing
     with grid._locked_results(dst / "table2.json") as results:  # a summary the table can show
         m = {"mean": 0.5, "std_over_seeds": 0.1}
