@@ -86,6 +86,8 @@ def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(
     grid.run_all([("new", ["sac", "uniform", None, "static"], grid.PRESETS["smoke"].config())], src, "table2.json", progress=False)
     (src / "new" / "checkpoints").mkdir()
     (src / "new" / "checkpoints" / "big").write_text("x")
+    (src / "new" / "tensorboard").mkdir()
+    (src / "new" / "tensorboard" / "events.out.tfevents.1").write_text("x")
     dst.mkdir()
     with grid._locked_results(dst / "table2.json") as results:
         results["runs"]["old"] = {"key": ["x"], "summary": {}, "wall_s": 2.0, "card": "H", "config": {}}
