@@ -174,10 +174,13 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
                 results.setdefault("failed", {})[name] = {"error": f"{type(e).__name__}: {e}", "card": card(),
                                                           "wall_s": time.perf_counter() - t0}  # fmt: skip
             continue
+        entry = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0 + (summary.get("wall_s_earlier") or 0.0),
+                 "card": card(), "config": config_io.to_dict(cfg)}  # fmt: skip
+        if summary.get("wall_s_earlier", 0.0) is None:
+            entry["wall_note"] = "resumed from a checkpoint older than the wall-clock record: the last call's time only"
         with _locked_results(path) as results:
             results.get("failed", {}).pop(name, None)
-            results["runs"][name] = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0, "card": card(),
-                                     "config": config_io.to_dict(cfg)}  # fmt: skip
+            results["runs"][name] = entry
     return read_results(out, results_name)
 
 
@@ -221,7 +224,12 @@ def runs_section(results: dict) -> list:
     if not results["runs"]:
         return []
     lines = ["", "| run | agents | wall-clock | card |", "|---|---|---|---|"]
+    notes = []
     for name, r in results["runs"].items():
         agents = r.get("config", {}).get("seeds", "?")
-        lines.append(f"| `{name}` | {agents} | {r['wall_s']:.0f} s | {r['card']} |")
-    return lines
+        mark = ""
+        if "wall_note" in r:  # a run whose time was put together from more than one call
+            notes.append(f"[{len(notes) + 1}] `{name}`: {r['wall_note']}")
+            mark = f" [{len(notes)}]"
+        lines.append(f"| `{name}` | {agents} | {r['wall_s']:.0f} s{mark} | {r['card']} |")
+    return lines + [line for n in notes for line in ("", n)]

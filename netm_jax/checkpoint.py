@@ -14,6 +14,7 @@ import json
 import os
 import pathlib
 import shutil
+from typing import Optional
 
 import jax
 import orbax.checkpoint as ocp
@@ -64,6 +65,28 @@ def restore_latest(mngr: ocp.CheckpointManager, template):
     except Exception as err:  # noqa: BLE001 - any mismatch becomes one clear line
         raise ConfigError(f"checkpoint {mngr.directory}/{step} does not match this run's config (shapes or structure differ): {str(err).splitlines()[0][:300]}") from None
     return step, state
+
+
+WALL_FILE = "wall.json"
+
+
+def record_wall(run_dir: pathlib.Path, episode: int, elapsed_s: float) -> None:
+    """Note the run's wall-clock from its start to the checkpoint at ``episode``, across calls."""
+    path = run_dir / WALL_FILE
+    at = json.loads(path.read_text())["elapsed_s_at_episode"] if path.is_file() else {}
+    at[str(episode)] = elapsed_s
+    write_atomic(path, json.dumps({"elapsed_s_at_episode": at}, indent=2))
+
+
+def wall_at(run_dir: pathlib.Path, episode: int) -> Optional[float]:
+    """The wall-clock the run had spent when it wrote the checkpoint at ``episode``: 0 at episode 0
+    (a restart from scratch), None when no record of it exists (a run from before the record)."""
+    if episode == 0:
+        return 0.0
+    path = run_dir / WALL_FILE
+    if not path.is_file():
+        return None
+    return json.loads(path.read_text())["elapsed_s_at_episode"].get(str(episode))
 
 
 def truncate_metrics(run_dir: pathlib.Path, episode: int) -> None:

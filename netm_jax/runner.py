@@ -53,7 +53,7 @@ def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
     if run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS):
         if not overwrite:
             raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
-        for m in ("config.json", "metrics.jsonl", "agent.msgpack", "summary.json"):
+        for m in ("config.json", "metrics.jsonl", "agent.msgpack", "summary.json", checkpoint.WALL_FILE):
             (run_dir / m).unlink(missing_ok=True)
         for d in ("tensorboard", "checkpoints"):
             shutil.rmtree(run_dir / d, ignore_errors=True)
@@ -272,6 +272,7 @@ def train(
     finished run continues to it as if it had been started with that length (PER's beta anneal,
     the one schedule that depends on the length, then follows the new length from there).
     """
+    t_call = time.perf_counter()
     if resume:
         run_dir = pathlib.Path(out)
         if not (run_dir / "config.json").is_file():
@@ -295,6 +296,7 @@ def train(
             checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
             print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
         checkpoint.truncate_metrics(run_dir, done)
+        earlier = checkpoint.wall_at(run_dir, done)
     else:
         mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing
         run_dir = prepare_run_dir(out, overwrite)
@@ -302,6 +304,7 @@ def train(
         pipeline = make_pipeline(config)
         mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
         done, ts = 0, initial_state(config, pipeline, mesh)
+        earlier = 0.0
     checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
     log = RunLogger(run_dir, config.seeds)
     bar = Progress(config.episodes, enabled=progress)
@@ -338,6 +341,8 @@ def train(
         if stop or done - state["last_ckpt"] >= config.checkpoint_every or done == config.episodes:
             checkpoint.save(mngr, done, ts)
             state["last_ckpt"] = done
+            if earlier is not None:  # the run's wall-clock to this checkpoint, for the call that resumes it
+                checkpoint.record_wall(run_dir, done, earlier + time.perf_counter() - t_call)
         return stop
 
     def interrupt(signum, frame):
@@ -370,6 +375,9 @@ def train(
         "episodes": int(all_m["accuracy"].shape[1]),
         "seeds": config.seeds,
         "wall_s": wall,
+        # Earlier calls' wall-clock up to the checkpoint this call resumed from (0 for a fresh run;
+        # None when that checkpoint predates the record), so that a run cut across sessions reports its whole time.
+        "wall_s_earlier": earlier,
         "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
         "devices": 1 if mesh is None else mesh.size,
         "interrupted": state["interrupted"],

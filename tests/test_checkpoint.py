@@ -36,7 +36,13 @@ def test_straight_equals_stop_and_resume(tmp_path, replay):
     assert len(_rows(cut)) == 4  # 2 episodes x 2 seeds
     with open(cut / "metrics.jsonl", "a") as f:
         f.write('{"episode": 3, "seed": 0, "rew')  # a line cut short by a kill is dropped on resume
-    runner.train(None, str(cut), progress=False, resume=True, episodes=4 if replay == "ntm" else None)
+    before = json.loads((cut / "wall.json").read_text())["elapsed_s_at_episode"]
+    assert set(before) == {"2"} and before["2"] > 0
+    summary = runner.train(None, str(cut), progress=False, resume=True, episodes=4 if replay == "ntm" else None)
+    # The run's wall-clock goes on from where the resumed checkpoint left it.
+    assert summary["wall_s_earlier"] == before["2"]
+    after = json.loads((cut / "wall.json").read_text())["elapsed_s_at_episode"]
+    assert after["2"] == before["2"] < after["4"]
     assert json.loads((cut / "config.json").read_text())["episodes"] == 4
     assert _rows(cut) == _rows(tmp_path / "straight")
     assert (cut / "agent.msgpack").read_bytes() == (tmp_path / "straight" / "agent.msgpack").read_bytes()

@@ -75,6 +75,8 @@ def test_the_runs_section_names_each_runs_agents_wall_clock_and_card():
     assert grid.runs_section(results) == ["", "| run | agents | wall-clock | card |", "|---|---|---|---|",
                                           "| `a` | 6 | 180 s | NVIDIA H100 80GB HBM3 |", "| `b` | 18 | 1500 s | cpu |"]  # fmt: skip
     assert grid.runs_section({"runs": {}}) == []
+    results["runs"]["b"]["wall_note"] = "two calls"  # a run whose time is only partly known says so under the table
+    assert grid.runs_section(results)[-3:] == ["| `b` | 18 | 1500 s [1] | cpu |", "", "[1] `b`: two calls"]
 
 
 def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(tmp_path, monkeypatch):
@@ -119,3 +121,19 @@ def test_a_run_listed_without_its_folder_is_refused_before_anything_is_written(t
     with pytest.raises(FileNotFoundError, match="gone"):
         grid.merge(src, dst, "r.json")
     assert grid.read_results(dst, "r.json") == {"runs": {}} and not (dst / "r.json").exists()
+
+
+def test_a_resumed_run_counts_its_earlier_calls_wall_clock(tmp_path, monkeypatch):
+    """A run cut at a session's end and resumed in the next reports both calls' time, or says it cannot."""
+    cfg = grid.PRESETS["smoke"].config()
+    for name, earlier in (("known", 100.0), ("unknown", None)):
+        def train(c, run_dir, earlier=earlier, **kw):
+            pathlib.Path(run_dir).mkdir(parents=True, exist_ok=True)
+            (pathlib.Path(run_dir) / "summary.json").write_text("{}")
+            return {"final_100": {}, "wall_s_earlier": earlier}
+
+        monkeypatch.setattr(runner, "train", train)
+        grid.run_all([(name, [name], cfg)], tmp_path, "r.json", progress=False)
+    runs = grid.read_results(tmp_path, "r.json")["runs"]
+    assert 100.0 <= runs["known"]["wall_s"] < 110.0 and "wall_note" not in runs["known"]
+    assert runs["unknown"]["wall_s"] < 10.0 and "the last call's time only" in runs["unknown"]["wall_note"]
