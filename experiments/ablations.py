@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 
 from experiments import grid  # noqa: E402
 from netm_jax import plotting  # noqa: E402
-from netm_jax.logger import read_metrics  # noqa: E402
+from netm_jax.logger import has_metrics, read_metrics  # noqa: E402
 from netm_jax.rewards import RewardConfig  # noqa: E402
 
 RESULTS = "ablations.json"
@@ -94,7 +94,7 @@ def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: boo
     if study == "pool_ratios":  # the fixed-at-learned variant needs the learned run first
         first = study_configs(study, preset)[0][1]
         grid.run_all([first], out, RESULTS, progress, only)
-        if (out / first[0] / "metrics.jsonl").is_file():
+        if has_metrics(out / first[0]):
             learned = learned_mean_weights(out / first[0])
     named = study_configs(study, preset, learned)
     grid.run_all([r for _, r in named], out, RESULTS, progress, only)
@@ -129,7 +129,7 @@ def run_study(study: str, preset_name: str = "smoke", out="experiments/results/a
                     table(named, results, out), "", grid.wall_clock_line({"runs": {n: results["runs"][n] for _, n in named if n in results["runs"]}})]
                    + grid.failure_section(results, {n for _, n in named}))  # fmt: skip
     (out / f"{study}.md").write_text(md + "\n")
-    done = [(label, name) for label, name in named if (out / name / "metrics.jsonl").is_file()]
+    done = [(label, name) for label, name in named if has_metrics(out / name)]
     png = out / f"{study}.png"
     plotting.plot_runs([str(out / n) for _, n in done], str(png), smooth=max(1, min(20, preset.episodes // 5)), labels=[lab for lab, _ in done])
     return {"markdown": md, "png": str(png), "runs": dict((lab, n) for lab, n in named)}

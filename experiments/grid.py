@@ -24,7 +24,7 @@ from typing import Iterable, Optional, Sequence, Tuple
 
 import jax
 
-from netm_jax import config_io, envs, runner
+from netm_jax import config_io, envs, logger, runner
 from netm_jax.agents.config import AgentConfig
 from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
@@ -129,7 +129,7 @@ _NOT_MERGED = ("checkpoints", "tensorboard", "events.out*", "*.msgpack", ".*.loc
 
 def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
     """Bring the complete runs of the study in ``src`` (another process's, machine's or session's
-    ``--out``) into ``dst``: each run's folder without its checkpoints, and its entry in the results
+    ``--out``) into ``dst``: each run's folder without its checkpoints (its metrics gzipped), and its entry in the results
     file, under ``dst``'s lock. Runs ``dst`` already holds are kept as they are. Returns the names
     merged. A run ``src`` holds no folder for is refused, before anything is written."""
     theirs = read_results(src, results_name)["runs"]
@@ -140,6 +140,7 @@ def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
             raise FileNotFoundError(f"{src}: {results_name} lists runs with no folder: {', '.join(missing)}")
         for name in new:
             shutil.copytree(src / name, dst / name, dirs_exist_ok=True, ignore=shutil.ignore_patterns(*_NOT_MERGED))
+            logger.archive_metrics(dst / name)  # committed runs keep their metrics gzipped: 8x smaller
             results["runs"][name] = theirs[name]
             results.get("failed", {}).pop(name, None)
     return new

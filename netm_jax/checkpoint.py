@@ -19,6 +19,7 @@ from typing import Optional
 import jax
 import orbax.checkpoint as ocp
 
+from netm_jax import logger
 from netm_jax.validation import ConfigError
 
 
@@ -90,11 +91,12 @@ def wall_at(run_dir: pathlib.Path, episode: int) -> Optional[float]:
 
 
 def truncate_metrics(run_dir: pathlib.Path, episode: int) -> None:
-    """Keep only metrics.jsonl rows up to ``episode`` (those the checkpoint's state produced)."""
-    path = run_dir / "metrics.jsonl"
-    if not path.exists():
+    """Keep only metrics.jsonl rows up to ``episode`` (those the checkpoint's state produced). An
+    archived run (``metrics.jsonl.gz``) that is continued goes back to a plain ``metrics.jsonl``."""
+    path = run_dir / logger.METRICS
+    if not logger.has_metrics(run_dir):
         return
-    rows = [line for line in path.read_text().splitlines() if line.strip()]
+    rows = [line for line in logger.metrics_text(run_dir).splitlines() if line.strip()]
     keep = []
     for line in rows:
         try:
@@ -104,3 +106,4 @@ def truncate_metrics(run_dir: pathlib.Path, episode: int) -> None:
         if row["episode"] <= episode:
             keep.append(line)
     write_atomic(path, "".join(k + "\n" for k in keep))
+    (run_dir / logger.ARCHIVED).unlink(missing_ok=True)

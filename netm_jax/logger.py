@@ -1,16 +1,23 @@
-"""Run-folder logging: per-episode metrics for every seed as JSONL, and TensorBoard event files."""
+"""Run-folder logging: per-episode metrics for every seed as JSONL, and TensorBoard event files.
+
+A finished run's ``metrics.jsonl`` may be archived as ``metrics.jsonl.gz`` (a committed study's
+runs are, see ``experiments.merge``: 8x smaller); everything that reads metrics reads either."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import pathlib
 
 import numpy as np
 
+METRICS = "metrics.jsonl"
+ARCHIVED = METRICS + ".gz"
+
 
 class RunLogger:
     def __init__(self, run_dir: pathlib.Path, seeds: int, tensorboard: bool = True):
-        self.path = run_dir / "metrics.jsonl"
+        self.path = run_dir / METRICS
         self._file = self.path.open("a")
         self.seeds = seeds
         self._tb = None
@@ -45,9 +52,37 @@ class RunLogger:
             self._tb.close()
 
 
+def has_metrics(run_dir) -> bool:
+    run_dir = pathlib.Path(run_dir)
+    return (run_dir / METRICS).is_file() or (run_dir / ARCHIVED).is_file()
+
+
+def metrics_text(run_dir) -> str:
+    """The run's metrics rows as text, from ``metrics.jsonl`` or else its archive."""
+    run_dir = pathlib.Path(run_dir)
+    if (run_dir / METRICS).is_file():  # a run continued after archiving writes here: the newer record
+        return (run_dir / METRICS).read_text()
+    if (run_dir / ARCHIVED).is_file():
+        return gzip.decompress((run_dir / ARCHIVED).read_bytes()).decode()
+    raise FileNotFoundError(f"{run_dir}: no {METRICS} or {ARCHIVED}")
+
+
+def archive_metrics(run_dir) -> None:
+    """Replace a finished run's ``metrics.jsonl`` by ``metrics.jsonl.gz`` (byte-stable: no name or
+    time in the gzip header, so the same rows give the same file)."""
+    run_dir = pathlib.Path(run_dir)
+    src = run_dir / METRICS
+    if not src.is_file():
+        return
+    tmp = run_dir / f".{ARCHIVED}.tmp"
+    tmp.write_bytes(gzip.compress(src.read_bytes(), compresslevel=9, mtime=0))
+    tmp.replace(run_dir / ARCHIVED)
+    src.unlink()
+
+
 def read_metrics(run_dir) -> dict:
-    """metrics.jsonl -> name -> array (seeds, episodes)."""
-    rows = [json.loads(line) for line in (pathlib.Path(run_dir) / "metrics.jsonl").read_text().splitlines() if line]
+    """metrics.jsonl (or its archive) -> name -> array (seeds, episodes)."""
+    rows = [json.loads(line) for line in metrics_text(run_dir).splitlines() if line]
     if not rows:
         return {}
     seeds = max(r["seed"] for r in rows) + 1

@@ -7,7 +7,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from netm_jax.logger import read_metrics
+from netm_jax.logger import has_metrics, read_metrics
 from netm_jax.validation import ConfigError
 
 PANELS = (("reward", "episode reward", 1.0), ("accuracy", "accuracy (%)", 100.0), ("safe_rate", "safe rate (%)", 100.0))
@@ -39,7 +39,7 @@ def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for i, run in enumerate(run_dirs):
-        if not (pathlib.Path(run) / "metrics.jsonl").is_file():
+        if not has_metrics(run):
             raise ConfigError(f"{run!r} has no metrics.jsonl (not a run folder)")
         m = read_metrics(run)
         if seed_ranges and seed_ranges[i] is not None:

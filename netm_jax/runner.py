@@ -32,7 +32,7 @@ from netm_jax.train import EPISODE_METRICS, NONFINITE, dynamic_of, gail_every, g
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
-RUN_MARKERS = ("config.json", "metrics.jsonl", "checkpoints")
+RUN_MARKERS = ("config.json", "metrics.jsonl", "metrics.jsonl.gz", "checkpoints")
 
 
 class NonFiniteError(RuntimeError):
@@ -53,7 +53,7 @@ def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
     if run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS):
         if not overwrite:
             raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
-        for m in ("config.json", "metrics.jsonl", "agent.msgpack", "summary.json", checkpoint.WALL_FILE):
+        for m in ("config.json", "metrics.jsonl", "metrics.jsonl.gz", "agent.msgpack", "summary.json", checkpoint.WALL_FILE):
             (run_dir / m).unlink(missing_ok=True)
         for d in ("tensorboard", "checkpoints"):
             shutil.rmtree(run_dir / d, ignore_errors=True)

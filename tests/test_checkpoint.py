@@ -3,6 +3,7 @@
 import json
 import pathlib
 
+import numpy as np
 import pytest
 
 from netm_jax import envs, runner
@@ -128,3 +129,26 @@ def test_a_sweep_run_equals_one_run_per_group(tmp_path):
         TrainConfig(replay=ReplayConfig(name="netm", capacity=100), gail=GailConfig(demos="d.npz", prefill=16), scenario_sweep=("static", "dynamic"), seeds=2)
     with pytest.raises(ConfigError, match="scenario_sweep\\[1\\]"):
         _cfg(2).replace(scenario_sweep=("static", "dynamc"), seeds=2)
+
+
+def test_an_archived_run_reads_the_same_and_resumes(tmp_path):
+    """A committed run's metrics are gzipped (experiments.merge); reading, plotting and continuing it see the same rows."""
+    from netm_jax import checkpoint, logger
+
+    runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+    r = tmp_path / "r"
+    before, rows = logger.read_metrics(r), _rows(r)
+    logger.archive_metrics(r)
+    assert not (r / "metrics.jsonl").exists() and (r / "metrics.jsonl.gz").is_file()
+    gz = (r / "metrics.jsonl.gz").read_bytes()
+    after = logger.read_metrics(r)
+    assert before.keys() == after.keys()
+    for k in before:
+        np.testing.assert_array_equal(after[k], before[k])
+    (r / "metrics.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
+    logger.archive_metrics(r)
+    assert (r / "metrics.jsonl.gz").read_bytes() == gz  # byte-stable: committing it again changes nothing
+    checkpoint.truncate_metrics(r, 1)  # a resume from episode 1 goes back to plain JSONL, its rows cut
+    assert not (r / "metrics.jsonl.gz").exists() and _rows(r) == rows[:2]
+    with pytest.raises(FileNotFoundError, match="no metrics.jsonl or metrics.jsonl.gz"):
+        logger.read_metrics(tmp_path)

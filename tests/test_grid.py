@@ -6,7 +6,7 @@ import pathlib
 import pytest
 
 from experiments import grid
-from netm_jax import runner
+from netm_jax import logger, runner
 
 
 def _fake_train(fail: set, calls: list):
@@ -90,6 +90,7 @@ def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(
     (src / "new" / "checkpoints" / "big").write_text("x")
     (src / "new" / "tensorboard").mkdir()
     (src / "new" / "tensorboard" / "events.out.tfevents.1").write_text("x")
+    (src / "new" / "metrics.jsonl").write_text('{"episode": 1, "seed": 0, "accuracy": 0.5}\n')
     dst.mkdir()
     with grid._locked_results(dst / "table2.json") as results:
         results["runs"]["old"] = {"key": ["x"], "summary": {}, "wall_s": 2.0, "card": "H", "config": {}}
@@ -98,6 +99,7 @@ def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(
     assert sorted(runs) == ["new", "old"] and runs["old"]["card"] == "H"
     assert (dst / "new" / "summary.json").is_file() and not (dst / "new" / "checkpoints").exists()
     assert not (dst / "new" / "tensorboard").exists()
+    assert not (dst / "new" / "metrics.jsonl").exists() and logger.read_metrics(dst / "new")["accuracy"].tolist() == [[0.5]]  # gzipped
     assert merge.grid.merge(src, dst, "table2.json") == []  # a second merge changes nothing
     with grid._locked_results(dst / "table2.json") as results:  # a summary the table can show
         m = {"mean": 0.5, "std_over_seeds": 0.1}
