@@ -54,10 +54,13 @@ def save(mngr: ocp.CheckpointManager, episode: int, state) -> None:
     mngr.wait_until_finished()
 
 
-def restore_latest(mngr: ocp.CheckpointManager, template):
-    """(episode, state) of the latest complete checkpoint, or (0, None) when there is none (the
-    run was stopped before its first one); ``template`` gives shapes and dtypes."""
-    step = mngr.latest_step()
+def restore_latest(mngr: ocp.CheckpointManager, template, at: Optional[int] = None):
+    """(episode, state) of the latest complete checkpoint (or the one at episode ``at``, the latest
+    when None), or (0, None) when there is none (the run was stopped before its first one, or
+    ``at`` is 0); ``template`` gives shapes and dtypes."""
+    if at is not None and at not in mngr.all_steps() and at != 0:
+        raise ConfigError(f"{mngr.directory} holds no checkpoint at episode {at} (it holds {sorted(mngr.all_steps())})")
+    step = mngr.latest_step() if at is None else (at or None)
     if step is None:
         return 0, None
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
@@ -66,6 +69,13 @@ def restore_latest(mngr: ocp.CheckpointManager, template):
     except Exception as err:  # noqa: BLE001 - any mismatch becomes one clear line
         raise ConfigError(f"checkpoint {mngr.directory}/{step} does not match this run's config (shapes or structure differ): {str(err).splitlines()[0][:300]}") from None
     return step, state
+
+
+def steps(run_dir: pathlib.Path) -> list:
+    """The episodes a run folder holds complete checkpoints at, oldest first."""
+    if not (run_dir / "checkpoints").is_dir():
+        return []
+    return sorted(manager(run_dir, 1_000_000).all_steps())
 
 
 WALL_FILE = "wall.json"

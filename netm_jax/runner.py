@@ -11,13 +11,14 @@ the seeds, around it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import pathlib
 import shutil
 import signal
 import sys
 import time
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -250,6 +251,147 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     return ts
 
 
+class RunFolder:
+    """One run's folder through one training call: opened (fresh, or resumed from its latest
+    checkpoint, or the one at ``resume_at``), fed each chunk's state and metrics (the metrics log,
+    the numerical guard, progress, early stops, checkpoints), then finished (``agent.msgpack``,
+    ``summary.json``). :func:`train` drives one; :func:`train_lockstep` several at once."""
+
+    def __init__(self, config: Optional[TrainConfig], out: str, overwrite: bool = False, resume: bool = False,
+                 devices: Optional[int] = None, episodes: Optional[int] = None, progress: bool = True,
+                 stop_accuracy: Optional[float] = None, stop_after: Optional[int] = None, resume_at: Optional[int] = None):  # fmt: skip
+        self.t_call = time.perf_counter()
+        if resume:
+            run_dir = pathlib.Path(out)
+            if not (run_dir / "config.json").is_file():
+                raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
+            config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
+            mesh = sharding.seed_mesh(config.seeds, devices)
+            pipeline = make_pipeline(config)
+            mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+            fresh = initial_state(config, pipeline, mesh)
+            done, ts = checkpoint.restore_latest(mngr, fresh, resume_at)
+            ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
+            if ts is None:  # stopped before its first checkpoint: the same config and seed start again
+                ts = fresh
+                print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
+            else:
+                print(f"resuming {out} from episode {done}", file=sys.stderr)
+            if episodes is not None and episodes != config.episodes:
+                if episodes < done:
+                    raise ConfigError(f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}")
+                config = config.replace(episodes=episodes)
+                checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+                print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
+            checkpoint.truncate_metrics(run_dir, done)
+            earlier = checkpoint.wall_at(run_dir, done)
+        else:
+            mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing
+            run_dir = prepare_run_dir(out, overwrite)
+            checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+            pipeline = make_pipeline(config)
+            mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+            done, ts = 0, initial_state(config, pipeline, mesh)
+            earlier = 0.0
+        checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
+        self.config, self.run_dir, self.mesh, self.pipeline, self.mngr = config, run_dir, mesh, pipeline, mngr
+        self.done, self.ts, self.earlier = done, ts, earlier
+        self.stop_accuracy, self.stop_after = stop_accuracy, stop_after
+        self.log = RunLogger(run_dir, config.seeds)
+        self.bar = Progress(config.episodes, enabled=progress)
+        self.bar.last_steps = done * config.env.episode_length * config.num_envs * config.seeds
+        self.last_ckpt, self.interrupted, self.nonfinite = done, False, None
+        self.t0 = time.perf_counter()
+
+    def save(self, done: int, ts) -> None:
+        checkpoint.save(self.mngr, done, ts)
+        self.last_ckpt = done
+        if self.earlier is not None:  # the run's wall-clock to this checkpoint, for the call that resumes it
+            checkpoint.record_wall(self.run_dir, done, self.earlier + time.perf_counter() - self.t_call)
+
+    def on_chunk(self, done: int, n: int, ts, metrics) -> bool:
+        """Record the chunk that ended at episode ``done`` (``n`` episodes). True: stop here."""
+        config, run_dir = self.config, self.run_dir
+        metrics = {k: np.asarray(v) for k, v in metrics.items()}
+        self.log.write(done - n, metrics)
+        bad = np.stack([metrics[k] for k in NONFINITE]) > 0  # (quantity, seed, episode)
+        if bad.any():
+            # Keep the last good checkpoint and the state before this chunk; say where it broke.
+            first = min(zip(*np.nonzero(bad)), key=lambda t: (t[2], t[1], t[0]))  # earliest episode first
+            q, seed, ep = int(first[0]), int(first[1]), int(first[2])
+            diag = {"seed": seed, "episode": done - n + ep + 1, "quantity": NONFINITE[q].removeprefix("nonfinite_"),
+                    "all": {k: [[int(si), done - n + int(e) + 1] for si, e in np.argwhere(metrics[k] > 0)]
+                            for k in NONFINITE if (metrics[k] > 0).any()},
+                    "last_checkpoint_episode": self.last_ckpt}  # fmt: skip
+            (run_dir / "diagnostic.json").write_text(json.dumps(diag, indent=2))
+            self.nonfinite = diag
+            print(f"non-finite {diag['quantity']} in seed {seed} at episode {diag['episode']}; stopped, "
+                  f"last good checkpoint: episode {self.last_ckpt} (see diagnostic.json)", file=sys.stderr)  # fmt: skip
+            return True
+        self.ts, self.done = ts, done
+        self.bar.update(done, done * config.env.episode_length * config.num_envs * config.seeds, metrics)
+        stop = self.interrupted or (self.stop_after is not None and done >= self.stop_after)
+        if self.stop_accuracy is not None:
+            recent = read_metrics(run_dir)["accuracy"][:, :done][:, -100:]
+            if recent.mean() >= self.stop_accuracy:
+                print(f"stopping early: mean accuracy over the last {recent.shape[1]} episodes reached {recent.mean():.3f}", file=sys.stderr)
+                stop = True
+        if stop or done - self.last_ckpt >= config.checkpoint_every or done == config.episodes:
+            self.save(done, ts)
+        return stop
+
+    def close(self) -> None:
+        self.log.close()
+
+    def finish(self) -> dict:
+        """After the last chunk: the final agents and ``summary.json`` (raises the numerical guard's
+        :class:`NonFiniteError` instead when it stopped the run). Returns the summary."""
+        config, run_dir, mesh = self.config, self.run_dir, self.mesh
+        wall = time.perf_counter() - self.t0
+        if self.nonfinite is not None:
+            raise NonFiniteError(self.nonfinite)
+        (run_dir / "agent.msgpack").write_bytes(serialization.to_bytes(jax.device_get(self.ts.agent)))
+        all_m = read_metrics(run_dir)
+        tail = slice(-min(100, all_m["accuracy"].shape[1]), None)
+        summary = {
+            "episodes": int(all_m["accuracy"].shape[1]),
+            "seeds": config.seeds,
+            "wall_s": wall,
+            # Earlier calls' wall-clock up to the checkpoint this call resumed from (0 for a fresh run;
+            # None when that checkpoint predates the record), so that a run cut across sessions reports its whole time.
+            "wall_s_earlier": self.earlier,
+            "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
+            "devices": 1 if mesh is None else mesh.size,
+            "interrupted": self.interrupted,
+            "final_100": final_100(all_m, tail),
+        }
+        if config.groups() > 1:  # the sweeps: each group's own figures
+            n = config.per_group()
+            summary["groups"] = [{**label, "seeds": [g * n, (g + 1) * n],
+                                  "final_100": final_100({k: v[g * n:(g + 1) * n] for k, v in all_m.items()}, tail)}
+                                 for g, label in enumerate(config.group_labels())]  # fmt: skip
+        (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        return summary
+
+
+@contextlib.contextmanager
+def _ctrl_c_stops(folders):
+    """Ctrl-C once: every run finishes its chunk and writes a checkpoint; twice: abort."""
+
+    def interrupt(signum, frame):
+        if folders[0].interrupted:
+            raise KeyboardInterrupt
+        for f in folders:
+            f.interrupted = True
+        print("interrupted: finishing this chunk, then writing a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
+
+    previous = signal.signal(signal.SIGINT, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def train(
     config: TrainConfig,
     out: str,
@@ -272,124 +414,100 @@ def train(
     finished run continues to it as if it had been started with that length (PER's beta anneal,
     the one schedule that depends on the length, then follows the new length from there).
     """
-    t_call = time.perf_counter()
-    if resume:
-        run_dir = pathlib.Path(out)
-        if not (run_dir / "config.json").is_file():
-            raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
-        config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
-        mesh = sharding.seed_mesh(config.seeds, devices)
-        pipeline = make_pipeline(config)
-        mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        fresh = initial_state(config, pipeline, mesh)
-        done, ts = checkpoint.restore_latest(mngr, fresh)
-        ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
-        if ts is None:  # stopped before its first checkpoint: the same config and seed start again
-            ts = fresh
-            print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
-        else:
-            print(f"resuming {out} from episode {done}", file=sys.stderr)
-        if episodes is not None and episodes != config.episodes:
-            if episodes < done:
-                raise ConfigError(f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}")
-            config = config.replace(episodes=episodes)
-            checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
-            print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
-        checkpoint.truncate_metrics(run_dir, done)
-        earlier = checkpoint.wall_at(run_dir, done)
-    else:
-        mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing
-        run_dir = prepare_run_dir(out, overwrite)
-        checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
-        pipeline = make_pipeline(config)
-        mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        done, ts = 0, initial_state(config, pipeline, mesh)
-        earlier = 0.0
-    checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
-    log = RunLogger(run_dir, config.seeds)
-    bar = Progress(config.episodes, enabled=progress)
-    bar.last_steps = done * config.env.episode_length * config.num_envs * config.seeds
-    steps_per_episode = config.env.episode_length * config.num_envs
-    state = {"last_ckpt": done, "interrupted": False, "ts": ts, "nonfinite": None}
-    t0 = time.perf_counter()
+    folder = RunFolder(config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after)
+    config, mesh, pipeline = folder.config, folder.mesh, folder.pipeline
+    with _ctrl_c_stops([folder]):
+        run = _run_mjx if config.env.backend == "mjx" else _run_cpu
+        # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
+        learner = make_learner(config, config.env.observation_size, pipeline)
+        rounds = sharding.jit_chunk(gail_rounds(learner), mesh) if pipeline is not None else None
+        try:
+            if pipeline is not None and folder.done == 0:
+                folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
+            if folder.done < config.episodes:
+                run(config, folder.on_chunk, folder.ts, folder.done, pipeline, mesh, learner, rounds)
+        finally:
+            folder.close()
+    return folder.finish()
 
-    def on_chunk(done, n, ts, metrics):
-        metrics = {k: np.asarray(v) for k, v in metrics.items()}
-        log.write(done - n, metrics)
-        bad = np.stack([metrics[k] for k in NONFINITE]) > 0  # (quantity, seed, episode)
-        if bad.any():
-            # Keep the last good checkpoint and the state before this chunk; say where it broke.
-            first = min(zip(*np.nonzero(bad)), key=lambda t: (t[2], t[1], t[0]))  # earliest episode first
-            q, seed, ep = int(first[0]), int(first[1]), int(first[2])
-            diag = {"seed": seed, "episode": done - n + ep + 1, "quantity": NONFINITE[q].removeprefix("nonfinite_"),
-                    "all": {k: [[int(si), done - n + int(e) + 1] for si, e in np.argwhere(metrics[k] > 0)]
-                            for k in NONFINITE if (metrics[k] > 0).any()},
-                    "last_checkpoint_episode": state["last_ckpt"]}  # fmt: skip
-            (run_dir / "diagnostic.json").write_text(json.dumps(diag, indent=2))
-            state["nonfinite"] = diag
-            print(f"non-finite {diag['quantity']} in seed {seed} at episode {diag['episode']}; stopped, "
-                  f"last good checkpoint: episode {state['last_ckpt']} (see diagnostic.json)", file=sys.stderr)  # fmt: skip
-            return True
-        state["ts"] = ts
-        bar.update(done, done * steps_per_episode * config.seeds, metrics)
-        stop = state["interrupted"] or (stop_after is not None and done >= stop_after)
-        if stop_accuracy is not None:
-            recent = read_metrics(run_dir)["accuracy"][:, :done][:, -100:]
-            if recent.mean() >= stop_accuracy:
-                print(f"stopping early: mean accuracy over the last {recent.shape[1]} episodes reached {recent.mean():.3f}", file=sys.stderr)
-                stop = True
-        if stop or done - state["last_ckpt"] >= config.checkpoint_every or done == config.episodes:
-            checkpoint.save(mngr, done, ts)
-            state["last_ckpt"] = done
-            if earlier is not None:  # the run's wall-clock to this checkpoint, for the call that resumes it
-                checkpoint.record_wall(run_dir, done, earlier + time.perf_counter() - t_call)
-        return stop
 
-    def interrupt(signum, frame):
-        if state["interrupted"]:
-            raise KeyboardInterrupt
-        state["interrupted"] = True
-        print("interrupted: finishing this chunk, then writing a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
+def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str], resume: Sequence[bool], overwrite: bool = False,
+                   progress: bool = True, stop_after: Optional[int] = None) -> list:  # fmt: skip
+    """Train several runs with their agents in one program (:mod:`netm_jax.lockstep`: one shared
+    environment step), each into its own folder, as :func:`train` would one by one. Returns the
+    summaries, in order.
 
-    previous = signal.signal(signal.SIGINT, interrupt)
-    run = _run_mjx if config.env.backend == "mjx" else _run_cpu
-    # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
-    learner = make_learner(config, config.env.observation_size, pipeline)
-    rounds = sharding.jit_chunk(gail_rounds(learner), mesh) if pipeline is not None else None
+    ``resume[i]``: run i continues from its folder (``configs[i]`` is then ignored). The runs go on
+    from the latest episode they all hold a checkpoint at (a kill between two runs' saves leaves one
+    a checkpoint ahead: it steps back to the other's). They must share the env config, the
+    number of episodes and (NETM's) GAIL schedule. NETM runs fill M_e first, each alone. A run the
+    numerical guard stops raises :class:`NonFiniteError` after the others have been checkpointed.
+    """
+    from netm_jax import lockstep
+
+    if not (len(configs) == len(outs) == len(resume)) or not configs:
+        raise ConfigError(f"train_lockstep: {len(configs)} configs, {len(outs)} folders, {len(resume)} resume flags: expected as many of each, >= 1")
+    at = None
+    if any(resume):
+        held = [set(checkpoint.steps(pathlib.Path(o))) if r else {0} for o, r in zip(outs, resume)]
+        at = max(set.intersection(*[h | {0} for h in held]))  # 0: from the start (a fresh run, or none in common)
+    folders = []
     try:
-        if pipeline is not None and done == 0:
-            ts, _ = prefill_expert_pool(config, learner, ts, run_dir, progress, mesh=mesh, rounds=rounds)
-            state["ts"] = ts
-        if done < config.episodes:
-            run(config, on_chunk, ts, done, pipeline, mesh, learner, rounds)
+        for c, o, r in zip(configs, outs, resume):
+            folders.append(RunFolder(c, o, overwrite, r, devices=1, progress=False, stop_after=stop_after, resume_at=at if r else None))
+        cfgs = [f.config for f in folders]
+        lockstep.check_shared_env(cfgs)
+        lengths = {c.episodes for c in cfgs}
+        if len(lengths) > 1:
+            raise ConfigError(f"train_lockstep: the runs' episodes differ ({sorted(lengths)}); runs in one program end together")
+        learners = [make_learner(c, c.env.observation_size, f.pipeline) for c, f in zip(cfgs, folders)]
+        everys = {gail_every(c, f.pipeline) for c, f in zip(cfgs, folders)} - {0}
+        if len(everys) > 1:
+            raise ConfigError(f"train_lockstep: the NETM runs' gail.every differ ({sorted(everys)}); their GAIL rounds share one schedule")
+        every = everys.pop() if everys else 0
+        rounds = {i: sharding.jit_chunk(gail_rounds(lr)) for i, (lr, f) in enumerate(zip(learners, folders)) if f.pipeline is not None}
+        with _ctrl_c_stops(folders):
+            for i in rounds:
+                if folders[i].done == 0:
+                    folders[i].ts, _ = prefill_expert_pool(cfgs[i], learners[i], folders[i].ts, folders[i].run_dir, progress, rounds=rounds[i])
+            _, run = lockstep.make_lockstep(cfgs, learners=learners)
+            episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
+            tss, done, total = [f.ts for f in folders], folders[0].done, cfgs[0].episodes
+            agents = sum(c.seeds * c.num_envs for c in cfgs)
+            t_last = time.perf_counter()
+            while done < total:
+                n = min(chunk_length(cfgs[0], every), total - done)
+                ms, left = [], n
+                while left > 0:  # runner.run_blocks' schedule, every run's rounds after each full block
+                    k = min(every, left) if every else left
+                    tss, m = episodes(tuple(tss), k)
+                    tss = list(tss)
+                    ms.append(m)
+                    left -= k
+                    if every and k == every:
+                        for i, r in rounds.items():
+                            tss[i], _ = r(tss[i], 1)
+                per_run = [jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), *[m[i] for m in ms]) for i in range(len(cfgs))]
+                done += n
+                stops = [f.on_chunk(done, n, ts, m) for f, ts, m in zip(folders, tss, per_run)]
+                if progress:
+                    now = time.perf_counter()
+                    accs = " ".join(f"{100 * float(np.mean(m['accuracy'])):.0f}" for m in per_run)
+                    print(f"lockstep: episode {done}/{total} | {n * cfgs[0].env.episode_length * agents / (now - t_last):,.0f} steps/s "
+                          f"| {len(cfgs)} runs, {agents} agents | acc % by run: {accs}", file=sys.stderr)  # fmt: skip
+                    t_last = now
+                if any(stops):
+                    for f, ts in zip(folders, tss):  # the guard stopped one: the others keep this chunk
+                        if f.nonfinite is None and f.last_ckpt != done:
+                            f.save(done, ts)
+                    break
     finally:
-        signal.signal(signal.SIGINT, previous)
-        log.close()
-    wall = time.perf_counter() - t0
-    if state["nonfinite"] is not None:
-        raise NonFiniteError(state["nonfinite"])
-    (run_dir / "agent.msgpack").write_bytes(serialization.to_bytes(jax.device_get(state["ts"].agent)))
-    all_m = read_metrics(run_dir)
-    tail = slice(-min(100, all_m["accuracy"].shape[1]), None)
-    summary = {
-        "episodes": int(all_m["accuracy"].shape[1]),
-        "seeds": config.seeds,
-        "wall_s": wall,
-        # Earlier calls' wall-clock up to the checkpoint this call resumed from (0 for a fresh run;
-        # None when that checkpoint predates the record), so that a run cut across sessions reports its whole time.
-        "wall_s_earlier": earlier,
-        "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
-        "devices": 1 if mesh is None else mesh.size,
-        "interrupted": state["interrupted"],
-        "final_100": final_100(all_m, tail),
-    }
-    if config.groups() > 1:  # the sweeps: each group's own figures
-        n = config.per_group()
-        summary["groups"] = [{**label, "seeds": [g * n, (g + 1) * n],
-                              "final_100": final_100({k: v[g * n:(g + 1) * n] for k, v in all_m.items()}, tail)}
-                             for g, label in enumerate(config.group_labels())]  # fmt: skip
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    return summary
+        for f in folders:
+            f.close()
+    bad = [f for f in folders if f.nonfinite is not None]
+    if bad:
+        raise NonFiniteError(bad[0].nonfinite)
+    return [f.finish() for f in folders]
 
 
-__all__ = ["train", "prepare_run_dir", "EPISODE_METRICS"]
+__all__ = ["train", "train_lockstep", "prepare_run_dir", "EPISODE_METRICS"]
