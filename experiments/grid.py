@@ -24,11 +24,12 @@ from typing import Iterable, Optional, Sequence, Tuple
 
 import jax
 
-from netm_jax import config_io, envs, logger, runner
+from netm_jax import config_io, envs, lockstep, logger, runner
 from netm_jax.agents.config import AgentConfig
 from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.train_config import TrainConfig
+from netm_jax.validation import ConfigError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,7 +148,7 @@ def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
 
 
 def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,
-            only: Optional[Sequence[str]] = None) -> dict:  # fmt: skip
+            only: Optional[Sequence[str]] = None, lockstep: bool = False) -> dict:  # fmt: skip
     """Train each ``(name, key, config)`` into ``out/name``; the results file ``out/results_name``
     holds, per name, its key, summary, wall-clock, card and config, and is updated after every
     run. ``only``: run just the names containing one of these substrings. Returns the results
@@ -155,17 +156,26 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
 
     A run that raises (a GAIL pre-fill short of its target, say) is recorded under ``failed`` with
     its error, and the grid goes on with the next run: one device session should not be lost to
-    one run. It is tried again by the next call; :func:`failures` lists what is still failed."""
+    one run. It is tried again by the next call; :func:`failures` lists what is still failed.
+
+    ``lockstep``: the runs still to do train together, their agents in one program
+    (``runner.train_lockstep``: one environment step for all), then any left (a failed one, one
+    that cannot share the program) one by one. A group's entries share its wall-clock
+    (``shared_with``), which :func:`wall_clock_line` counts once."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / results_name
-    for name, key, cfg in named:
-        if only and not any(o in name for o in only):
-            continue
+    todo = [(n, k, c) for n, k, c in named if not (only and not any(o in n for o in only)) and not _complete(out, results_name, n)]
+    if lockstep:
+        failed_before = failures(read_results(out, results_name))
+        group = [(n, k, c) for n, k, c in todo if n not in failed_before]
+        if len(group) > 1 and _run_lockstep(group, out, path, progress):
+            todo = [t for t in todo if t not in group]
+    for name, key, cfg in todo:
         run_dir = out / name
-        if name in read_results(out, results_name)["runs"] and (run_dir / "summary.json").is_file():
+        if _complete(out, results_name, name):
             continue  # complete in an earlier call
         t0 = time.perf_counter()
-        partial = (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
+        partial = _partial(run_dir)
         try:
             summary = runner.train(None if partial else cfg, str(run_dir), overwrite=not partial, progress=progress, resume=partial)
         except Exception as e:  # noqa: BLE001  (recorded and reported; the next run still gets its turn)
@@ -183,6 +193,52 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
             results.get("failed", {}).pop(name, None)
             results["runs"][name] = entry
     return read_results(out, results_name)
+
+
+def _complete(out: pathlib.Path, results_name: str, name: str) -> bool:
+    return name in read_results(out, results_name)["runs"] and (out / name / "summary.json").is_file()
+
+
+def _partial(run_dir: pathlib.Path) -> bool:
+    return (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
+
+
+def _run_lockstep(group, out: pathlib.Path, path: pathlib.Path, progress: bool) -> bool:
+    """Train ``group``'s runs in one program; record each. False when they cannot share one (the
+    caller then runs them one by one); a run that raises marks every run of the group failed, so
+    the next call runs them alone, where each error is its own."""
+    names = [n for n, _, _ in group]
+    dirs = [out / n for n in names]
+    resume = [_partial(d) for d in dirs]
+    configs = [None if r else c for (_, _, c), r in zip(group, resume)]
+    try:
+        lockstep.check_shared_env([c for _, _, c in group])
+        if len({c.episodes for _, _, c in group}) > 1:
+            raise ConfigError("their episodes differ")
+    except ConfigError as e:
+        print(f"lockstep: these runs cannot share one program ({e}); running them one by one", file=sys.stderr)
+        return False
+    t0 = time.perf_counter()
+    print(f"lockstep: {len(names)} runs in one program: {', '.join(names)}", file=sys.stderr)
+    try:
+        summaries = runner.train_lockstep(configs, [str(d) for d in dirs], resume, overwrite=True, progress=progress)
+    except Exception as e:  # noqa: BLE001  (recorded; the next call runs them alone)
+        traceback.print_exc()
+        with _locked_results(path) as results:
+            for n in names:
+                results.setdefault("failed", {})[n] = {"error": f"{type(e).__name__} (in lockstep with {len(names) - 1} others): {e}",
+                                                       "card": card(), "wall_s": time.perf_counter() - t0}  # fmt: skip
+        return True
+    wall = time.perf_counter() - t0
+    with _locked_results(path) as results:
+        for (name, key, cfg), summary in zip(group, summaries):
+            entry = {"key": list(key), "summary": summary, "wall_s": wall + (summary.get("wall_s_earlier") or 0.0), "card": card(),
+                     "config": config_io.to_dict(cfg), "shared_with": names}  # fmt: skip
+            if summary.get("wall_s_earlier", 0.0) is None:
+                entry["wall_note"] = "resumed from a checkpoint older than the wall-clock record: the last call's time only"
+            results.get("failed", {}).pop(name, None)
+            results["runs"][name] = entry
+    return True
 
 
 def failures(results: dict) -> dict:
@@ -214,9 +270,12 @@ def final(entry: dict, metric: str) -> Tuple[float, float]:
 
 
 def wall_clock_line(results: dict) -> str:
-    walls = [r["wall_s"] for r in results["runs"].values()]
+    groups = {}  # runs trained in one program share one wall-clock: count it once
+    for name, r in results["runs"].items():
+        groups.setdefault(tuple(r.get("shared_with", [name])), r["wall_s"])
     cards = sorted({r["card"] for r in results["runs"].values()})
-    return f"{len(walls)} runs, {sum(walls):.0f} s of wall-clock in all (compile included), on {', '.join(cards) or 'nothing yet'}."
+    return (f"{len(results['runs'])} runs, {sum(groups.values()):.0f} s of wall-clock in all (compile included), "
+            f"on {', '.join(cards) or 'nothing yet'}.")
 
 
 def runs_section(results: dict) -> list:
@@ -232,5 +291,6 @@ def runs_section(results: dict) -> list:
         if "wall_note" in r:  # a run whose time was put together from more than one call
             notes.append(f"[{len(notes) + 1}] `{name}`: {r['wall_note']}")
             mark = f" [{len(notes)}]"
-        lines.append(f"| `{name}` | {agents} | {r['wall_s']:.0f} s{mark} | {r['card']} |")
+        shared = f", one program of {len(r['shared_with'])} runs" if len(r.get("shared_with", [])) > 1 else ""
+        lines.append(f"| `{name}` | {agents} | {r['wall_s']:.0f} s{mark}{shared} | {r['card']} |")
     return lines + [line for n in notes for line in ("", n)]

@@ -73,9 +73,9 @@ def runs(preset: grid.Preset, alphas=ALPHAS["paper"]):
             yield f"{algo}-{replay}{'-sweep' if sweep else ''}-osr-both", (algo, replay, "sweep" if sweep else None, "both"), cfg
 
 
-def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None) -> dict:
+def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False) -> dict:
     named = runs(PRESETS[preset_name], ALPHAS[preset_name])
-    return grid.run_all(named, out, "table2.json", progress, only)
+    return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep)
 
 
 def entries(results: dict):
@@ -125,6 +125,8 @@ def main(argv=None):
     p.add_argument("--only", nargs="*", help="run only the runs whose name contains one of these (e.g. sac-netm dynamic)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--no-run", action="store_true", help="train nothing: rewrite table2.md and the figures from the results file")
+    p.add_argument("--lockstep", action="store_true",
+                   help="the runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only)")
     args = p.parse_args(argv)
     out = pathlib.Path(args.out)
     if args.no_run:
@@ -133,7 +135,9 @@ def main(argv=None):
         results = grid.read_results(out, "table2.json")
         args.preset = grid.preset_of(results) or args.preset  # the header names the preset its runs were made at
     else:
-        results = run_grid(args.preset, out, progress=not args.quiet, only=args.only)
+        if args.lockstep and PRESETS[args.preset].backend != "mjx":
+            p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {PRESETS[args.preset].backend!r} (use --preset paper)")
+        results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep)
     md = f"# Table 2, preset `{args.preset}`\n\nMade by `python -m experiments.table2 --preset {args.preset}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):

@@ -139,3 +139,46 @@ def test_a_resumed_run_counts_its_earlier_calls_wall_clock(tmp_path, monkeypatch
     runs = grid.read_results(tmp_path, "r.json")["runs"]
     assert 100.0 <= runs["known"]["wall_s"] < 110.0 and "wall_note" not in runs["known"]
     assert runs["unknown"]["wall_s"] < 10.0 and "the last call's time only" in runs["unknown"]["wall_note"]
+
+
+def test_lockstep_trains_the_runs_left_in_one_program_and_counts_its_time_once(tmp_path, monkeypatch):
+    """--lockstep: the grid's runs still to do go to runner.train_lockstep together; a group that raises
+    is marked failed and the next call runs its runs one by one, each with its own error."""
+    cfg = grid.PRESETS["paper"].config()
+    named = [("a", ["a"], cfg), ("b", ["b"], cfg), ("c", ["c"], cfg)]
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "summary.json").write_text("{}")
+    with grid._locked_results(tmp_path / "r.json") as results:  # c is complete already
+        results["runs"]["c"] = {"key": ["c"], "summary": {}, "wall_s": 5.0, "card": "x", "config": {}}
+    groups = []
+
+    def train_lockstep(configs, outs, resume, **kw):
+        groups.append([pathlib.Path(o).name for o in outs])
+        if kw.get("fail"):
+            raise RuntimeError("boom")
+        for o in outs:
+            (pathlib.Path(o)).mkdir(parents=True, exist_ok=True)
+            (pathlib.Path(o) / "summary.json").write_text("{}")
+        return [{"final_100": {}, "wall_s_earlier": 0.0} for _ in outs]
+
+    monkeypatch.setattr(runner, "train_lockstep", lambda *a, **k: train_lockstep(*a, fail=True, **k))
+    calls = []
+    monkeypatch.setattr(runner, "train", _fake_train({"a"}, calls))
+    results = grid.run_all(named, tmp_path, "r.json", progress=False, lockstep=True)
+    assert groups == [["a", "b"]] and calls == [] and sorted(grid.failures(results)) == ["a", "b"]
+    assert "in lockstep with 1 others): boom" in grid.failures(results)["a"]["error"]
+    results = grid.run_all(named, tmp_path, "r.json", progress=False, lockstep=True)  # failed ones run alone now
+    assert [pathlib.Path(c).name for c in calls] == ["a", "b"] and list(grid.failures(results)) == ["a"]
+    monkeypatch.setattr(runner, "train_lockstep", train_lockstep)
+    monkeypatch.setattr(runner, "train", _fake_train(set(), calls))
+    for n in ("a", "b"):  # start the two again, together
+        (tmp_path / n / "summary.json").unlink(missing_ok=True)
+    with grid._locked_results(tmp_path / "r.json") as results:
+        results["runs"].pop("b")
+        results.pop("failed")
+    results = grid.run_all(named, tmp_path, "r.json", progress=False, lockstep=True)
+    assert groups[-1] == ["a", "b"] and results["runs"]["a"]["shared_with"] == ["a", "b"]
+    assert results["runs"]["a"]["wall_s"] == results["runs"]["b"]["wall_s"]
+    total = results["runs"]["a"]["wall_s"] + 5.0  # the group once, plus c
+    assert grid.wall_clock_line(results).startswith(f"3 runs, {total:.0f} s")
+    assert ", one program of 2 runs |" in "\n".join(grid.runs_section(results))
