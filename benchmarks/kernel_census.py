@@ -32,7 +32,7 @@ apply_cpu_flags()
 
 import jax  # noqa: E402
 
-from netm_jax import envs, sharding  # noqa: E402
+from netm_jax import envs, lockstep, sharding  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
@@ -108,12 +108,31 @@ def census(hlo: str) -> dict:
     return {"kernels": dict(kernels), "loop_iterations": dict(loops), "loops_without_trip_count": unknown_trips}
 
 
+def census_config(agents: int, fk: str, dynamics: str, algo: str, replay_name: str) -> TrainConfig:
+    return TrainConfig(env=envs.make_config("static", "osr", "mjx", dynamics=dynamics, fk=fk), agent=AgentConfig(algo=algo),
+                       replay=ReplayConfig(name=replay_name, capacity=10_000), seeds=agents, episodes=1, warmup_steps=0)  # fmt: skip
+
+
 def chunk_hlo(agents: int, fk: str, dynamics: str, algo: str, replay_name: str) -> str:
-    cfg = TrainConfig(env=envs.make_config("static", "osr", "mjx", dynamics=dynamics, fk=fk), agent=AgentConfig(algo=algo),
-                      replay=ReplayConfig(name=replay_name, capacity=10_000), seeds=agents, episodes=1, warmup_steps=0)  # fmt: skip
+    cfg = census_config(agents, fk, dynamics, algo, replay_name)
     init, run = make_chunk(cfg)
     ts = jax.eval_shape(jax.vmap(init), seed_keys(cfg), jax.numpy.arange(agents))
     return sharding.jit_chunk(run).lower(ts, 1).compile().as_text(), cfg.env.episode_length
+
+
+def lockstep_hlo(configs) -> str:
+    """One episode of ``configs``' runs in one program (netm_jax.lockstep: one shared env step)."""
+    init, run = lockstep.make_lockstep(configs)
+    return jax.jit(run, static_argnums=1).lower(jax.eval_shape(init), 1).compile().as_text(), configs[0].env.episode_length
+
+
+def row(label: str, hlo_and_length) -> dict:
+    hlo, length = hlo_and_length
+    c = census(hlo)
+    per_step = {k: v / length for k, v in c["kernels"].items()}
+    return {"label": label, "kernels_per_step": per_step, "total_per_step": sum(per_step.values()),
+            "loop_iterations_per_step": sum(c["loop_iterations"].values()) / length,
+            "loops_without_trip_count": c["loops_without_trip_count"]}  # fmt: skip
 
 
 def main(argv=None):
@@ -123,25 +142,39 @@ def main(argv=None):
     p.add_argument("--dynamics", default="kinematic", choices=["kinematic", "physics"])
     p.add_argument("--algo", default="sac", choices=["sac", "ddpg"])
     p.add_argument("--replay", default="uniform", choices=["uniform", "per", "ntm"])
+    p.add_argument("--lockstep", nargs="+", metavar="ALGO:REPLAY",
+                   help="instead: these runs (e.g. sac:uniform ddpg:per), each alone and all in one program sharing the env step "
+                        "(netm_jax.lockstep), at the first --fk")  # fmt: skip
     p.add_argument("--out", default="kernel_census.json")
     args = p.parse_args(argv)
     device = jax.devices()[0]
     rows = []
-    for fk in args.fk:
-        hlo, length = chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay)
-        c = census(hlo)
-        per_step = {k: v / length for k, v in c["kernels"].items()}
-        rows.append({"fk": fk, "kernels_per_step": per_step, "total_per_step": sum(per_step.values()),
-                     "loop_iterations_per_step": sum(c["loop_iterations"].values()) / length,
-                     "loops_without_trip_count": c["loops_without_trip_count"]})  # fmt: skip
+    if args.lockstep:
+        runs = [tuple(r.split(":")) for r in args.lockstep]
+        bad = [r for r in runs if len(r) != 2 or r[0] not in ("sac", "ddpg") or r[1] not in ("uniform", "per", "ntm")]
+        if bad:
+            p.error(f"--lockstep {' '.join(':'.join(b) for b in bad)}: expected ALGO:REPLAY, ALGO sac|ddpg, REPLAY uniform|per|ntm")
+        configs = [census_config(args.agents, args.fk[0], args.dynamics, a, r) for a, r in runs]
+        for a, r in runs:
+            rows.append(row(f"{a}:{r} alone", chunk_hlo(args.agents, args.fk[0], args.dynamics, a, r)))
+            print(f"{a}:{r} alone: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
+        alone = {k: sum(r["kernels_per_step"].get(k, 0.0) for r in rows) for k in set().union(*(r["kernels_per_step"] for r in rows))}
+        rows.append({"label": "sum alone", "kernels_per_step": alone, "total_per_step": sum(alone.values()),
+                     "loop_iterations_per_step": sum(r["loop_iterations_per_step"] for r in rows), "loops_without_trip_count": []})  # fmt: skip
+        rows.append(row("one program", lockstep_hlo(configs)))
+        print(f"one program: {rows[-1]['total_per_step']:.0f} kernels a step (alone, summed: {rows[-2]['total_per_step']:.0f})", file=sys.stderr)
+    for fk in [] if args.lockstep else args.fk:
+        rows.append({**row(f"fk={fk}", chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay)), "fk": fk})
         print(f"fk={fk}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
-            "agents": args.agents, "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay}  # fmt: skip
+            "agents": args.agents, "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay,
+            "lockstep": args.lockstep, "fk": args.fk[0] if args.lockstep else None}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump({"meta": meta, "rows": rows}, f, indent=2)
     parts = [p for p in PARTS + ("other",) if any(p in r["kernels_per_step"] for r in rows)]
-    print(f"# Kernels per training step on {meta['device']} ({args.algo}, {args.replay}, {args.dynamics}, {args.agents} agents)\n")
-    print("| part | " + " | ".join(f"fk={r['fk']}" for r in rows) + " |\n|---|" + "---|" * len(rows))
+    what = f"runs {', '.join(args.lockstep)}, fk={args.fk[0]}" if args.lockstep else f"{args.algo}, {args.replay}"
+    print(f"# Kernels per training step on {meta['device']} ({what}, {args.dynamics}, {args.agents} agents a run)\n")
+    print("| part | " + " | ".join(r["label"] for r in rows) + " |\n|---|" + "---|" * len(rows))
     for part in parts:
         print(f"| {part} | " + " | ".join(f"{r['kernels_per_step'].get(part, 0):.1f}" for r in rows) + " |")
     print("| **all** | " + " | ".join(f"**{r['total_per_step']:.1f}**" for r in rows) + " |")

@@ -1,0 +1,88 @@
+"""Runs in one program (netm_jax.lockstep) against the same runs one after another, same process.
+
+    python benchmarks/lockstep_throughput.py --out $OUT/lockstep.json                         # GPU: Table 2's 6 non-NETM programs
+    python benchmarks/lockstep_throughput.py --runs sac:uniform ddpg:uniform --seeds 1 --capacity 2000 --out /tmp/l.json  # CPU
+
+Each run is a Table 2 program (``experiments.table2.runs``, the paper preset: both scenarios in
+one run, PER's alpha sweep inside it) at ``--seeds`` seeds per group. Each is timed alone
+(``make_episodes``, a first compiling call then a steady one of ``--episodes`` episodes), then all
+of them in one ``make_lockstep`` program, timed the same way. The grid run one after another costs
+the sum of the alone times; the figure that matters for issue 7's target 4 is that sum over the
+lockstep time, at the protocol (one env and one update per agent per step). NETM runs are left
+out by default: their GAIL rounds run between episodes as calls of their own in both cases, and
+their pre-fill rolls the scripted expert first. Prints a Markdown table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+
+from experiments import grid, table2  # noqa: E402
+from netm_jax import lockstep, sharding  # noqa: E402
+from netm_jax.runner import initial_state  # noqa: E402
+from netm_jax.train import make_episodes  # noqa: E402
+from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timing.py)
+
+DEFAULT_RUNS = ("sac:uniform", "ddpg:uniform", "sac:per", "ddpg:per", "sac:ntm", "ddpg:ntm")
+
+
+def configs(runs, seeds: int, capacity: int):
+    preset = dataclasses.replace(grid.PRESETS["paper"], seeds=seeds, capacity=capacity)
+    by_key = {f"{algo}:{replay}": cfg for _, (algo, replay, _, _), cfg in table2.runs(preset, table2.ALPHAS["paper"])}
+    bad = [r for r in runs if r not in by_key]
+    if bad:
+        raise SystemExit(f"--runs {' '.join(bad)}: expected ALGO:REPLAY among {', '.join(sorted(by_key))}")
+    return [by_key[r] for r in runs]
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", nargs="+", default=list(DEFAULT_RUNS), metavar="ALGO:REPLAY")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per group (Table 2: 3; a run holds 2 scenarios x this, PER x3 alphas)")
+    p.add_argument("--capacity", type=int, default=grid.PRESETS["paper"].capacity, help="replay capacity per agent")
+    p.add_argument("--episodes", type=int, default=2, help="episodes per timed call (100 steps each)")
+    p.add_argument("--out", default="lockstep_throughput.json")
+    args = p.parse_args(argv)
+    if args.seeds < 1 or args.episodes < 1 or args.capacity < 64:
+        p.error("--seeds and --episodes must be >= 1, --capacity >= 64 (the batch)")
+    cfgs = configs(args.runs, args.seeds, args.capacity)
+    steps = cfgs[0].env.episode_length * args.episodes  # sequential env steps per timed call
+    rows = []
+    for name, cfg in zip(args.runs, cfgs):
+        _, run = make_episodes(cfg)
+        _, first, dt = first_and_steady(sharding.jit_chunk(run), initial_state(cfg), args.episodes)
+        rows.append({"run": name, "agents": cfg.seeds, "compile_and_first_s": first, "ms_per_step": 1000 * dt / steps})
+        print(f"{name} alone: {rows[-1]['ms_per_step']:.3f} ms a step ({cfg.seeds} agents), first call {first:.1f} s", file=sys.stderr)
+    _, run = lockstep.make_lockstep(cfgs)
+    states = tuple(initial_state(c) for c in cfgs)
+    _, first, dt = first_and_steady(jax.jit(run, static_argnums=1, donate_argnums=0), states, args.episodes)
+    together = {"run": "one program", "agents": sum(c.seeds for c in cfgs), "compile_and_first_s": first, "ms_per_step": 1000 * dt / steps}
+    alone = sum(r["ms_per_step"] for r in rows)
+    device = jax.devices()[0]
+    card = getattr(device, "device_kind", device.platform) if device.platform != "cpu" else f"cpu ({cpu_machine()})"
+    result = {"meta": {"card": card, "jax": jax.__version__, "episodes_per_call": args.episodes, "capacity": args.capacity,
+                       "seeds_per_group": args.seeds, "dynamics": cfgs[0].env.dynamics},
+              "alone": rows, "lockstep": together, "sum_alone_ms_per_step": alone,
+              "speedup_over_one_after_another": alone / together["ms_per_step"],
+              "compile_sum_alone_s": sum(r["compile_and_first_s"] for r in rows)}  # fmt: skip
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=2)
+    print(f"# Runs in one program vs one after another, on {card} ({cfgs[0].env.dynamics}, {args.episodes} episodes a call)\n")
+    print("| run | agents | ms per env step | first call (compile) s |\n|---|---|---|---|")
+    for r in rows + [together]:
+        print(f"| {r['run']} | {r['agents']} | {r['ms_per_step']:.3f} | {r['compile_and_first_s']:.1f} |")
+    print(f"| **one after another (sum)** | {sum(r['agents'] for r in rows)} | **{alone:.3f}** | {result['compile_sum_alone_s']:.1f} |")
+    print(f"\nOne program: {result['speedup_over_one_after_another']:.2f}x the steps/s of the runs one after another.")
+
+
+if __name__ == "__main__":
+    main()
