@@ -48,7 +48,7 @@ for part in "$@"; do
     netm)   study netm_vs_sac ${NETM_TIMEOUT:-570} python3 -m experiments.netm_vs_sac ${NETM_ARGS:-} ;;
     determinism) timeout 150 python3 -m experiments.determinism --episodes 20 --out "$OUT/determinism.json" > "$OUT/determinism.log" 2>&1 ;;
     table2) study table2 ${TABLE2_TIMEOUT:-570} python3 -m experiments.table2 --preset paper ${TABLE2_ARGS:-} ;;
-    lockstep) timeout ${LOCKSTEP_TIMEOUT:-400} python3 benchmarks/lockstep_throughput.py ${LOCKSTEP_ARGS:-} --out "$OUT/lockstep_throughput.json" > "$OUT/lockstep_throughput.md" 2> "$OUT/lockstep_throughput.log" ;;
+    lockstep) timeout ${LOCKSTEP_TIMEOUT:-560} python3 benchmarks/lockstep_throughput.py ${LOCKSTEP_ARGS:-} --out "$OUT/lockstep_throughput.json" > "$OUT/lockstep_throughput.md" 2> "$OUT/lockstep_throughput.log" ;;
     grid)   study table2_lockstep ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep ${GRID_ARGS:-} ;;
     figures) study figures ${FIGURES_TIMEOUT:-570} python3 -m experiments.figures --preset paper ${FIGURES_ARGS:-} ;;
     ablations) study ablations ${ABLATIONS_TIMEOUT:-570} python3 -m experiments.ablations ${ABLATIONS_ARGS:-all} --preset paper ;;
