@@ -29,6 +29,7 @@ import json
 import pathlib
 import shutil
 import time
+from typing import Optional
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
 
@@ -154,7 +155,32 @@ def plot_fig10(traj: dict, pairs: list, path: pathlib.Path):
     plt.close(fig)
 
 
-def report(results: dict, counts: dict, pairs: list, preset: str) -> str:
+FIG8_WINDOWS = (("0-500", 0, 500), ("500-2000", 500, 2000), ("2000+", 2000, None))
+
+
+def fig8_shares(run_dir: pathlib.Path) -> dict:
+    """Figure 8 in numbers: the mean share of high-reward batch slots (M_e + success pool) in the
+    paper's three stretches of training, per seed and over seeds."""
+    share = read_metrics(run_dir)["high_reward_share"]  # (seeds, episodes)
+    out = {}
+    for label, lo, hi in FIG8_WINDOWS:
+        w = share[:, lo:hi]
+        if w.shape[1]:
+            out[label] = {"per_seed": np.nanmean(w, axis=1).tolist(), "mean": float(np.nanmean(w)), "std_over_seeds": float(np.nanmean(w, axis=1).std())}
+    return out
+
+
+def fig8_lines(shares: dict) -> list:
+    lines = ["", "Figure 8: share of batch slots from M_e + the success pool (mean over episodes and seeds ± std over seeds):", "",
+             "| episodes | ours | paper (read off its Figure 8) |", "|---|---|---|"]  # fmt: skip
+    for label, v in shares.items():
+        paper = PAPER["figure8_share"][label]
+        paper = f"{100 * paper[0]:.0f}-{100 * paper[1]:.0f} %" if isinstance(paper, tuple) else f"about {100 * paper:.0f} %"
+        lines.append(f"| {label} | {100 * v['mean']:.1f} ± {100 * v['std_over_seeds']:.1f} % | {paper} |")
+    return lines
+
+
+def report(results: dict, counts: Optional[dict], pairs: Optional[list], preset: str) -> str:
     lines = [f"# Figures 8-10, preset `{preset}`", "", f"Made by `python -m experiments.figures --preset {preset}`.", "",
              "| run | episodes | accuracy (last 100) | safe rate | reward |", "|---|---|---|---|---|"]  # fmt: skip
     for name, r in results["runs"].items():
@@ -162,6 +188,13 @@ def report(results: dict, counts: dict, pairs: list, preset: str) -> str:
         safe, ssafe = grid.final(r, "safe_rate")
         rew, srew = grid.final(r, "reward")
         lines.append(f"| {name} | {r['summary']['episodes']} | {100 * acc:.2f} ± {100 * sacc:.2f} % | {100 * safe:.2f} ± {100 * ssafe:.2f} % | {rew:.0f} ± {srew:.0f} |")
+    if "figure8_share" in results:
+        lines += fig8_lines(results["figure8_share"])
+    if counts is None:  # Figure 9's GSR run is not in yet
+        done = sorted(results["runs"])
+        lines += ["", f"Figures 9 and 10 wait for both 2000-episode runs ({', '.join(map(run_name, REWARDS))}); done: {', '.join(done)}."]
+        lines += ["", grid.wall_clock_line(results)] + grid.runs_section(results) + grid.failure_section(results)
+        return "\n".join(lines) + "\n"
     lines += ["", "Episodes with any collision (per seed; paper, after 2000 episodes: GSR 3, OSR 170):", "",
               "| reward | over training | mean | over greedy episodes after training | mean |", "|---|---|---|---|---|"]  # fmt: skip
     for reward, c in counts.items():
@@ -182,17 +215,29 @@ def main(argv=None):
     p.add_argument("--eval-episodes", type=int, default=100, help="greedy episodes per seed for the counts and Figure 10")
     p.add_argument("--only", choices=REWARDS, help="train only this reward's runs (osr: Figure 9's OSR run and Figure 8's)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-run", action="store_true", help="train nothing: rewrite the figures and figures.md from figures.json")
     args = p.parse_args(argv)
     preset, out = grid.PRESETS[args.preset], pathlib.Path(args.out)
-    results = grid.run_all(fig9_runs(preset), out, "figures.json", progress=not args.quiet, only=[args.only] if args.only else None)
-    if args.only in (None, "osr"):
-        extend_fig8(preset, out, results, progress=not args.quiet)
-    (out / "figures.json").write_text(json.dumps(results, indent=2))
+    if args.no_run:
+        if not (out / "figures.json").is_file():
+            p.error(f"--no-run: {out / 'figures.json'} does not exist (nothing to draw from)")
+        results = grid.read_results(out, "figures.json")
+        sizes = {r["config"]["env"]["backend"] for r in results["runs"].values() if "env" in r.get("config", {})}
+        args.preset = "paper" if sizes == {"mjx"} else args.preset  # the header names the size its runs were made at
+        preset = grid.PRESETS[args.preset]
+    else:
+        results = grid.run_all(fig9_runs(preset), out, "figures.json", progress=not args.quiet, only=[args.only] if args.only else None)
+        if args.only in (None, "osr"):
+            extend_fig8(preset, out, results, progress=not args.quiet)
     smooth = max(1, min(20, preset.episodes // 5))
     if FIG8 in results["runs"]:
         plot_fig8(out / FIG8, out / "figure8.png", smooth)
+        results["figure8_share"] = fig8_shares(out / FIG8)
+    (out / "figures.json").write_text(json.dumps(results, indent=2))
     if not all(run_name(r) in results["runs"] for r in REWARDS):
-        print(f"Figures 9 and 10 wait for both runs; done: {sorted(results['runs'])}")
+        md = report(results, None, None, args.preset)
+        (out / "figures.md").write_text(md)
+        print(md)
         grid.exit_if_failed(results)
         return
     plotting.plot_runs([str(out / run_name(r)) for r in REWARDS], str(out / "figure9.png"), smooth=smooth, labels=["OSR-NETM-SAC", "GSR-NETM-SAC"])

@@ -61,6 +61,15 @@ def test_figures_smoke_writes_every_figure(tmp_path, monkeypatch):
     counts = results["collision_episodes"]
     assert counts["osr"]["training_episodes"] == 4 and counts["gsr"]["greedy_episodes"] == 3
     assert len(results["figure10_pairs"]) == 3
+    assert "Figure 8: share of batch slots" in (tmp_path / "figures.md").read_text()
+    assert results["figure8_share"]["0-500"]["mean"] == pytest.approx(float(fig8["high_reward_share"].mean()))
+    # --no-run with only the OSR side in (a study run across sessions): Figure 8's part, and what waits.
+    del results["runs"][figures.run_name("gsr")]
+    (tmp_path / "figures.json").write_text(json.dumps(results))
+    (tmp_path / "figure8.png").unlink()
+    figures.main(["--no-run", "--out", str(tmp_path), "--quiet"])
+    md = (tmp_path / "figures.md").read_text()
+    assert "Figures 9 and 10 wait for both" in md and "| 0-500 |" in md and (tmp_path / "figure8.png").is_file()
 
 
 def test_figure10_pairs_are_collision_free_distinct_and_closest():
