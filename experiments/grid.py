@@ -185,14 +185,19 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
                 results.setdefault("failed", {})[name] = {"error": f"{type(e).__name__}: {e}", "card": card(),
                                                           "wall_s": time.perf_counter() - t0}  # fmt: skip
             continue
-        entry = {"key": list(key), "summary": summary, "wall_s": time.perf_counter() - t0 + (summary.get("wall_s_earlier") or 0.0),
-                 "card": card(), "config": config_io.to_dict(cfg)}  # fmt: skip
-        if summary.get("wall_s_earlier", 0.0) is None:
-            entry["wall_note"] = "resumed from a checkpoint older than the wall-clock record: the last call's time only"
         with _locked_results(path) as results:
             results.get("failed", {}).pop(name, None)
-            results["runs"][name] = entry
+            results["runs"][name] = _entry(key, summary, time.perf_counter() - t0, cfg)
     return read_results(out, results_name)
+
+
+def _entry(key, summary: dict, wall: float, cfg: TrainConfig, **extra) -> dict:
+    """A run's line in the results file; its wall-clock includes earlier calls' (a resumed run)."""
+    entry = {"key": list(key), "summary": summary, "wall_s": wall + (summary.get("wall_s_earlier") or 0.0), "card": card(),
+             "config": config_io.to_dict(cfg), **extra}  # fmt: skip
+    if summary.get("wall_s_earlier", 0.0) is None:
+        entry["wall_note"] = "resumed from a checkpoint older than the wall-clock record: the last call's time only"
+    return entry
 
 
 def _complete(out: pathlib.Path, results_name: str, name: str) -> bool:
@@ -232,12 +237,8 @@ def _run_lockstep(group, out: pathlib.Path, path: pathlib.Path, progress: bool) 
     wall = time.perf_counter() - t0
     with _locked_results(path) as results:
         for (name, key, cfg), summary in zip(group, summaries):
-            entry = {"key": list(key), "summary": summary, "wall_s": wall + (summary.get("wall_s_earlier") or 0.0), "card": card(),
-                     "config": config_io.to_dict(cfg), "shared_with": names}  # fmt: skip
-            if summary.get("wall_s_earlier", 0.0) is None:
-                entry["wall_note"] = "resumed from a checkpoint older than the wall-clock record: the last call's time only"
             results.get("failed", {}).pop(name, None)
-            results["runs"][name] = entry
+            results["runs"][name] = _entry(key, summary, wall, cfg, shared_with=names)
     return True
 
 
