@@ -217,9 +217,7 @@ def _run_lockstep(group, out: pathlib.Path, path: pathlib.Path, progress: bool) 
     resume = [_partial(d) for d in dirs]
     configs = [None if r else c for (_, _, c), r in zip(group, resume)]
     try:
-        lockstep.check_shared_env([c for _, _, c in group])
-        if len({c.episodes for _, _, c in group}) > 1:
-            raise ConfigError("their episodes differ")
+        lockstep.check_trainable_together([c for _, _, c in group])
     except ConfigError as e:
         print(f"lockstep: these runs cannot share one program ({e}); running them one by one", file=sys.stderr)
         return False

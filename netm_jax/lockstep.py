@@ -51,6 +51,14 @@ def check_shared_env(configs: Sequence[TrainConfig]) -> None:
         raise ConfigError("make_lockstep runs the MJX backend (env.backend='mjx')")
 
 
+def check_trainable_together(configs: Sequence[TrainConfig]) -> None:
+    """What ``runner.train_lockstep`` needs beyond one environment: runs that also end together."""
+    check_shared_env(configs)
+    lengths = {c.episodes for c in configs}
+    if len(lengths) > 1:
+        raise ConfigError(f"train_lockstep: the runs' episodes differ ({sorted(lengths)}); runs in one program end together")
+
+
 def _concat(trees):
     return jax.tree.map(lambda *x: jnp.concatenate(x, axis=0), *trees)
 
@@ -115,4 +123,4 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     return init, run
 
 
-__all__ = ["make_lockstep", "check_shared_env"]
+__all__ = ["make_lockstep", "check_shared_env", "check_trainable_together"]

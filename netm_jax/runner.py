@@ -456,10 +456,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         for c, o, r in zip(configs, outs, resume):
             folders.append(RunFolder(c, o, overwrite, r, devices=1, progress=False, stop_after=stop_after, resume_at=at if r else None))
         cfgs = [f.config for f in folders]
-        lockstep.check_shared_env(cfgs)
-        lengths = {c.episodes for c in cfgs}
-        if len(lengths) > 1:
-            raise ConfigError(f"train_lockstep: the runs' episodes differ ({sorted(lengths)}); runs in one program end together")
+        lockstep.check_trainable_together(cfgs)
         learners = [make_learner(c, c.env.observation_size, f.pipeline) for c, f in zip(cfgs, folders)]
         everys = {gail_every(c, f.pipeline) for c, f in zip(cfgs, folders)} - {0}
         if len(everys) > 1:
