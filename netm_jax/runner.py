@@ -469,22 +469,16 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                     folders[i].ts, _ = prefill_expert_pool(cfgs[i], learners[i], folders[i].ts, folders[i].run_dir, progress, rounds=rounds[i])
             _, run = lockstep.make_lockstep(cfgs, learners=learners)
             episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
-            tss, done, total = [f.ts for f in folders], folders[0].done, cfgs[0].episodes
+            tss, done, total = tuple(f.ts for f in folders), folders[0].done, cfgs[0].episodes
+
+            def all_rounds(tss, k):  # each NETM run's GAIL round after a block, as run_blocks calls one run's
+                return tuple(rounds[i](ts, k)[0] if i in rounds else ts for i, ts in enumerate(tss)), None
+
             agents = sum(c.seeds * c.num_envs for c in cfgs)
             t_last = time.perf_counter()
             while done < total:
                 n = min(chunk_length(cfgs[0], every), total - done)
-                ms, left = [], n
-                while left > 0:  # runner.run_blocks' schedule, every run's rounds after each full block
-                    k = min(every, left) if every else left
-                    tss, m = episodes(tuple(tss), k)
-                    tss = list(tss)
-                    ms.append(m)
-                    left -= k
-                    if every and k == every:
-                        for i, r in rounds.items():
-                            tss[i], _ = r(tss[i], 1)
-                per_run = [jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), *[m[i] for m in ms]) for i in range(len(cfgs))]
+                tss, per_run = run_blocks(episodes, all_rounds, tss, n, every)
                 done += n
                 stops = [f.on_chunk(done, n, ts, m) for f, ts, m in zip(folders, tss, per_run)]
                 if progress:
