@@ -10,6 +10,8 @@ Studies (scenario 2, the dynamic one, where the paper says GSR and NETM matter m
   (delta = 0). SAC with uniform replay, so that the reward is the only thing that changes.
 - ``gsr_sensitivity``: GSR's repulsion exponent n and velocity weight c3 around the defaults
   (n = 35, c3 = 10), one at a time (same learner).
+  Both GSR studies' nine variants are the groups of one run (``TrainConfig.reward_sweep``: each
+  group of seeds with its own constants, one program), shared by the two tables.
 - ``netm_refresh``: NETM-SAC (OSR) with GAIL rounds during training (every 10 episodes, the
   default) against GAIL only for the pre-fill (``gail.every = 0``).
 - ``pool_ratios``: NETM-SAC (OSR) with the learned pool weights, with fixed equal weights
@@ -46,13 +48,21 @@ C3_VALUES = (3.0, 30.0)  # around the default 10
 STUDIES = ("gsr_terms", "gsr_sensitivity", "netm_refresh", "pool_ratios")
 
 
-def _slug(changes: dict) -> str:
-    return "-".join(f"{k}{v:g}" for k, v in sorted(changes.items())) or "default"
+def gsr_variants():
+    """[(label, changes to GSR's constants)] of both GSR studies, the default first: the groups of
+    the one swept run they share."""
+    d = RewardConfig()
+    named = [("GSR (all terms)", {})] + [(f"GSR without {term}", ch) for term, ch in GSR_DROPS.items()]
+    named += [(f"n = {n:g}", {"n": n}) for n in N_VALUES]
+    return named + [(f"c3 = {c3:g}", {"c3": c3}) for c3 in C3_VALUES]
 
 
-def gsr_run(preset: grid.Preset, changes: dict):
-    """SAC, uniform replay, dynamic scenario, GSR with ``changes`` to its constants."""
-    return f"sac-uniform-gsr-{_slug(changes)}-dynamic", ["gsr", changes], preset.config("dynamic", "gsr", "sac", "uniform", reward_changes=changes)
+def gsr_run(preset: grid.Preset):
+    """SAC, uniform replay, dynamic scenario, GSR: every variant of :func:`gsr_variants` a group of
+    ``preset.seeds`` seeds of one run (``TrainConfig.reward_sweep``): one program, not nine."""
+    variants = [ch for _, ch in gsr_variants()]
+    cfg = preset.config("dynamic", "gsr", "sac", "uniform", seeds=preset.seeds * len(variants))
+    return "sac-uniform-gsr-sweep-dynamic", ["gsr", "sweep"], cfg.replace(reward_sweep=tuple(variants))
 
 
 def netm_run(preset: grid.Preset, tag: str, replay_changes=None, gail_changes=None):
@@ -67,29 +77,34 @@ def learned_mean_weights(run_dir: pathlib.Path) -> tuple:
 
 
 def study_configs(study: str, preset: grid.Preset, learned_weights=None):
-    """[(label, (run name, key, TrainConfig))] of a study, in table order. ``pool_ratios``' last
-    variant needs the learned run's mean weights (``learned_weights``) and is left out without them."""
+    """[(label, (run name, key, TrainConfig), group)] of a study, in table order; ``group``: the
+    row's group of a swept run (its index in the run's groups), None for a whole run.
+    ``pool_ratios``' last variant needs the learned run's mean weights (``learned_weights``) and
+    is left out without them."""
     if study == "gsr_terms":
-        return [("GSR (all terms)", gsr_run(preset, {}))] + [(f"GSR without {term}", gsr_run(preset, ch)) for term, ch in GSR_DROPS.items()]
-    if study == "gsr_sensitivity":
+        rows = [0] + [1 + i for i in range(len(GSR_DROPS))]
+    elif study == "gsr_sensitivity":
+        rows = [0] + [1 + len(GSR_DROPS) + i for i in range(len(N_VALUES) + len(C3_VALUES))]
+    if study in ("gsr_terms", "gsr_sensitivity"):
+        labels, run = [label for label, _ in gsr_variants()], gsr_run(preset)
         d = RewardConfig()
-        named = [(f"n = {d.n:g}, c3 = {d.c3:g} (default)", gsr_run(preset, {}))]
-        named += [(f"n = {n:g}", gsr_run(preset, {"n": n})) for n in N_VALUES]
-        return named + [(f"c3 = {c3:g}", gsr_run(preset, {"c3": c3})) for c3 in C3_VALUES]
+        if study == "gsr_sensitivity":
+            labels[0] = f"n = {d.n:g}, c3 = {d.c3:g} (default)"
+        return [(labels[g], run, g) for g in rows]
     if study == "netm_refresh":
-        return [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned")),
-                ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}))]  # fmt: skip
+        return [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned"), None),
+                ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}), None)]  # fmt: skip
     if study == "pool_ratios":
-        named = [("learned weights (default)", netm_run(preset, "learned")),
-                 ("fixed 1/3 each", netm_run(preset, "fixed-equal", {"pool_weights": (1.0, 1.0, 1.0)}))]  # fmt: skip
+        named = [("learned weights (default)", netm_run(preset, "learned"), None),
+                 ("fixed 1/3 each", netm_run(preset, "fixed-equal", {"pool_weights": (1.0, 1.0, 1.0)}), None)]  # fmt: skip
         if learned_weights is not None:
-            named.append((f"fixed at the learned mean {learned_weights}", netm_run(preset, "fixed-learned", {"pool_weights": learned_weights})))
+            named.append((f"fixed at the learned mean {learned_weights}", netm_run(preset, "fixed-learned", {"pool_weights": learned_weights}), None))
         return named
     raise ValueError(f"unknown study {study!r}; allowed: {', '.join(STUDIES)}")
 
 
 def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: bool = True, only=None):
-    """Train the study's runs; returns [(label, run name)] in table order."""
+    """Train the study's runs; returns [(label, run name, group)] in table order."""
     learned = None
     if study == "pool_ratios":  # the fixed-at-learned variant needs the learned run first
         first = study_configs(study, preset)[0][1]
@@ -97,22 +112,31 @@ def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: boo
         if has_metrics(out / first[0]):
             learned = learned_mean_weights(out / first[0])
     named = study_configs(study, preset, learned)
-    grid.run_all([r for _, r in named], out, RESULTS, progress, only)
-    return [(label, r[0]) for label, r in named]
+    unique = list({r[0]: r for _, r, _ in named}.values())  # a swept run is trained once for all its rows
+    grid.run_all(unique, out, RESULTS, progress, only)
+    return [(label, r[0], g) for label, r, g in named]
 
 
-def table(labels_and_names, results: dict, out: pathlib.Path) -> str:
+def _seeds(r: dict, group):
+    """(first, end) of a row's seeds in its run: the group's, or all of them."""
+    return tuple(r["summary"]["groups"][group]["seeds"]) if group is not None else (0, r["summary"]["seeds"])
+
+
+def table(rows, results: dict, out: pathlib.Path) -> str:
+    """``rows``: [(label, run name, group)] (see :func:`study_configs`)."""
     lines = ["| variant | accuracy (last 100) | safe rate | success | reward | episodes with a collision |", "|---|---|---|---|---|---|"]
-    for label, name in labels_and_names:
+    for label, name, group in rows:
         r = results["runs"].get(name)
         if r is None:
             lines.append(f"| {label} | not run | | | | |")
             continue
+        f = r["summary"]["final_100"] if group is None else r["summary"]["groups"][group]["final_100"]
         cells = []
         for k, scale, fmt in (("accuracy", 100, ".2f"), ("safe_rate", 100, ".2f"), ("success", 100, ".1f"), ("reward", 1, ".0f")):
-            mean, std = grid.final(r, k)
+            mean, std = f[k]["mean"], f[k]["std_over_seeds"]
             cells.append(f"{scale * mean:{fmt}} ± {scale * std:{fmt}}{' %' if scale == 100 else ''}")
-        safe = read_metrics(out / name)["safe_rate"]
+        lo, hi = _seeds(r, group)
+        safe = read_metrics(out / name)["safe_rate"][lo:hi]
         cells.append(f"{(safe < 1).sum(axis=1).mean():.1f} of {safe.shape[1]}")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -121,18 +145,21 @@ def table(labels_and_names, results: dict, out: pathlib.Path) -> str:
 def run_study(study: str, preset_name: str = "smoke", out="experiments/results/ablations", progress: bool = True, only=None) -> dict:
     """Train (or continue) one study and write its table and curves; returns what it wrote."""
     preset, out = grid.PRESETS[preset_name], pathlib.Path(out)
-    named = study_runs(study, preset, out, progress, only)
+    rows = study_runs(study, preset, out, progress, only)
     results = json.loads((out / RESULTS).read_text())
+    names = {n for _, n, _ in rows}
     md = "\n".join([f"# Ablation `{study}`, preset `{preset_name}`", "",
                     f"Made by `python -m experiments.ablations {study} --preset {preset_name}` (or notebooks/{study}.ipynb); "
                     "final-100-episode means ± std over seeds; collision episodes are counted over training, mean over seeds.", "",
-                    table(named, results, out), "", grid.wall_clock_line({"runs": {n: results["runs"][n] for _, n in named if n in results["runs"]}})]
-                   + grid.failure_section(results, {n for _, n in named}))  # fmt: skip
+                    table(rows, results, out), "", grid.wall_clock_line({"runs": {n: results["runs"][n] for n in sorted(names) if n in results["runs"]}})]
+                   + grid.runs_section({"runs": {n: results["runs"][n] for n in sorted(names) if n in results["runs"]}})
+                   + grid.failure_section(results, names))  # fmt: skip
     (out / f"{study}.md").write_text(md + "\n")
-    done = [(label, name) for label, name in named if has_metrics(out / name)]
+    done = [(label, n, g) for label, n, g in rows if has_metrics(out / n) and n in results["runs"]]
     png = out / f"{study}.png"
-    plotting.plot_runs([str(out / n) for _, n in done], str(png), smooth=max(1, min(20, preset.episodes // 5)), labels=[lab for lab, _ in done])
-    return {"markdown": md, "png": str(png), "runs": dict((lab, n) for lab, n in named)}
+    plotting.plot_runs([str(out / n) for _, n, _ in done], str(png), smooth=max(1, min(20, preset.episodes // 5)), labels=[lab for lab, _, _ in done],
+                       seed_ranges=[_seeds(results["runs"][n], g) for _, n, g in done])  # fmt: skip
+    return {"markdown": md, "png": str(png), "runs": {lab: n if g is None else f"{n} (group {g})" for lab, n, g in rows}}
 
 
 def show(result: dict) -> None:

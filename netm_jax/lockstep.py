@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from netm_jax import config_io
 from netm_jax.agents.base import Transition
-from netm_jax.train import dynamic_of, make_env, make_learner, make_pipeline
+from netm_jax.train import make_env, make_learner, make_pipeline, reset_args_of
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -49,6 +49,11 @@ def check_shared_env(configs: Sequence[TrainConfig]) -> None:
             raise ConfigError(f"make_lockstep: config {i} has num_envs={c.num_envs}, config 0 {configs[0].num_envs}; they must be equal")
     if configs[0].env.backend != "mjx":
         raise ConfigError("make_lockstep runs the MJX backend (env.backend='mjx')")
+    # A reward sweep's envs carry their constants in their state: the runs' states concatenate
+    # only where every run carries the same ones (or none).
+    carried = [sorted(set().union(*c.reward_sweep)) for c in configs]
+    if any(k != carried[0] for k in carried):
+        raise ConfigError(f"make_lockstep: the runs' reward_sweep constants differ ({carried}); runs in one program carry the same ones")
 
 
 def check_trainable_together(configs: Sequence[TrainConfig]) -> None:
@@ -76,7 +81,7 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     if learners is None:
         pipelines = [make_pipeline(c) for c in configs] if pipelines is None else list(pipelines)
         learners = [make_learner(c, env.observation_size, p) for c, p in zip(configs, pipelines)]
-    dynamics = [dynamic_of(c) for c in configs]
+    resets = [reset_args_of(c) for c in configs]
     sizes = [c.seeds for c in configs]
     offsets = [sum(sizes[:i]) for i in range(len(sizes))]
 
@@ -86,13 +91,13 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     def init():
         return tuple(jax.vmap(lr.init)(seed_keys(c), jnp.arange(c.seeds)) for lr, c in zip(learners, configs))
 
-    def reset(ts, reset_keys, dynamic):  # one agent's envs
-        return jax.vmap(lambda k: env.reset(k, dynamic(ts.seed_index)))(reset_keys)
+    def reset(ts, reset_keys, reset_args):  # one agent's envs
+        return jax.vmap(lambda k: env.reset(k, *reset_args(ts.seed_index)))(reset_keys)
 
     def episode(tss, _):
         keyed = [jax.vmap(lr.episode_keys)(ts) for lr, ts in zip(learners, tss)]
         tss = [k[0] for k in keyed]
-        es = _concat([jax.vmap(lambda ts, rk, d=d: reset(ts, rk, d))(ts, k[1]) for ts, k, d in zip(tss, keyed, dynamics)])
+        es = _concat([jax.vmap(lambda ts, rk, a=a: reset(ts, rk, a))(ts, k[1]) for ts, k, a in zip(tss, keyed, resets)])
         step_keys = tuple(jnp.swapaxes(k[2], 0, 1) for k in keyed)  # (T, seeds_i, key): scanned over T
 
         def step(carry, keys):

@@ -13,12 +13,18 @@ term on its own (already signed as it enters the sum) so a user can plot them.
 from __future__ import annotations
 
 import dataclasses
+import types
 
 import jax.numpy as jnp
 
 from netm_jax import validation
 
 REWARDS = ("osr", "gsr")
+# The constants a sweep may set per group of seeds (TrainConfig.reward_sweep). They enter the
+# reward and nothing else, so groups that differ only in them can share one program, their values
+# carried in each env's state. eps (what "within" and accuracy mean) and phi / distance_floor
+# (OSR's range, tied by validation) stay per run.
+SWEEPABLE = ("c1", "c2", "c3", "n", "tau", "delta")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,6 +55,30 @@ class RewardConfig:
         validation.number("reward.eps", self.eps, 0.0, None, lo_open=True)
         validation.number("reward.phi", self.phi, 0.0, None, lo_open=True)
         validation.number("reward.distance_floor", self.distance_floor, 0.0, self.phi, lo_open=True)
+
+
+def with_values(cfg: RewardConfig, values=None):
+    """``cfg`` with some of its :data:`SWEEPABLE` constants replaced by ``values`` (floats or traced
+    arrays, one env's group's): what the reward functions read. None or empty: ``cfg`` itself, so
+    a run without a sweep compiles its constants in."""
+    if not values:
+        return cfg
+    return types.SimpleNamespace(**{**dataclasses.asdict(cfg), **values})
+
+
+def check_values(cfg: RewardConfig, values, where: str) -> dict:
+    """``values`` as a dict of floats after checking its keys (:data:`SWEEPABLE`) and that ``cfg``
+    with them is valid; errors name ``where`` (e.g. ``reward_sweep[2]``)."""
+    if not isinstance(values, dict):
+        raise validation.ConfigError(f"{where} must be a mapping of reward constants, got {type(values).__name__}")
+    for k in values:
+        if k not in SWEEPABLE:
+            raise validation.ConfigError(f"{where}: {k!r} cannot vary within a run; allowed: {', '.join(SWEEPABLE)}")
+    try:
+        dataclasses.replace(cfg, **values)
+    except validation.ConfigError as err:
+        raise validation.ConfigError(f"{where}: {err}") from None
+    return {k: float(v) for k, v in values.items()}
 
 
 def osr(cfg: RewardConfig, d_target, d_obstacle):

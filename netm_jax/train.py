@@ -217,6 +217,26 @@ def dynamic_of(config: TrainConfig):
     return lambda i: flags[i // n] if isinstance(i, int) else table[i // n]
 
 
+def reward_values_of(config: TrainConfig):
+    """Agent index -> its group's reward constants under ``reward_sweep`` (a dict of traced
+    scalars from a traced index, of floats from an int; every group the same keys, the config's
+    value where a group leaves one unset); None without the sweep (the config's, compiled in)."""
+    if not config.reward_sweep:
+        return lambda agent_index: None
+    keys = sorted(set().union(*config.reward_sweep))
+    base = config.env.reward
+    rows = [{k: g["reward"].get(k, getattr(base, k)) for k in keys} for g in config.group_labels()]
+    table, n = {k: jnp.asarray([r[k] for r in rows], jnp.float32) for k in keys}, config.per_group()
+    return lambda i: rows[i // n] if isinstance(i, int) else {k: v[i // n] for k, v in table.items()}
+
+
+def reset_args_of(config: TrainConfig):
+    """Agent index -> the extra arguments of its env's ``reset`` (``env.reset(key, *args)``): its
+    group's scenario flag and reward constants (None for each where no sweep sets it)."""
+    dynamic, reward_values = dynamic_of(config), reward_values_of(config)
+    return lambda i: (dynamic(i), reward_values(i))
+
+
 def make_env(config: TrainConfig):
     return envs.from_config(config.env)
 
@@ -243,11 +263,11 @@ def gail_rounds(learner: Learner):
 
 def _episode_fn(config: TrainConfig, env, learner: Learner):
     """One learner episode (the scan body of the chunks): reset, 100 steps of act / step / learn, end."""
-    dynamic = dynamic_of(config)
+    reset_args = reset_args_of(config)
 
     def episode(ts: TrainState, _):
         ts, reset_keys, step_keys = learner.episode_keys(ts)
-        env_state = jax.vmap(lambda k: env.reset(k, dynamic(ts.seed_index)))(reset_keys)
+        env_state = jax.vmap(lambda k: env.reset(k, *reset_args(ts.seed_index)))(reset_keys)
 
         def step(carry, key):
             ts, es = carry

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Tuple
 
-from netm_jax import validation
+from netm_jax import rewards, validation
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import SCENARIOS, EnvConfig
 from netm_jax.gail_pipeline import GailConfig
@@ -42,6 +42,10 @@ class TrainConfig:
     # each group meeting the same seeds. NETM's groups each get their scenario's demonstrations and
     # generator (rolled at start-up: no gail.demos file, which holds one scenario's).
     scenario_sweep: Tuple[str, ...] = ()
+    # Reward constants per group (innermost of the sweeps): each entry sets some of
+    # rewards.SWEEPABLE over env.reward's, e.g. ({}, {"c3": 0.0}) for GSR whole and without its
+    # velocity term. The groups share one program; each env carries its group's constants.
+    reward_sweep: Tuple[dict, ...] = ()
 
     def __post_init__(self):
         validation.number("episodes", self.episodes, 1, None, integer=True)
@@ -59,6 +63,15 @@ class TrainConfig:
         object.__setattr__(self, "scenario_sweep", tuple(self.scenario_sweep))  # JSON gives a list
         for i, sc in enumerate(self.scenario_sweep):
             validation.choice(f"scenario_sweep[{i}]", sc, SCENARIOS)
+        if not isinstance(self.reward_sweep, (list, tuple)):
+            raise validation.ConfigError(f"reward_sweep must be a list of mappings (one per group), got {type(self.reward_sweep).__name__}")
+        object.__setattr__(self, "reward_sweep", tuple(
+            rewards.check_values(self.env.reward, v, f"reward_sweep[{i}]") for i, v in enumerate(self.reward_sweep)))  # fmt: skip
+        if self.reward_sweep and self.replay.name == "netm":
+            raise validation.ConfigError(
+                "reward_sweep is not supported with replay 'netm' (its GAIL generator scores with one reward); "
+                "run each reward as its own run"
+            )
         if self.scenario_sweep and self.replay.name == "netm" and self.gail.demos:
             raise validation.ConfigError(
                 f"gail.demos={self.gail.demos!r} holds one scenario's demonstrations; with scenario_sweep leave it empty "
@@ -66,7 +79,8 @@ class TrainConfig:
             )
         if self.seeds % self.groups():
             raise validation.ConfigError(
-                f"seeds={self.seeds} must be a multiple of the {self.groups()} groups of scenario_sweep x replay.alpha_per_sweep (one group of seeds each)"
+                f"seeds={self.seeds} must be a multiple of the {self.groups()} groups of scenario_sweep x replay.alpha_per_sweep x reward_sweep "
+                "(one group of seeds each)"
             )
         if self.replay.name == "netm" and self.gail.prefill > self.replay.expert_capacity:
             raise validation.ConfigError(
@@ -91,17 +105,20 @@ class TrainConfig:
         return self.seeds * nbytes(n, example)
 
     def groups(self) -> int:
-        """Groups of seeds that differ in the scenario or PER's alpha (the sweeps); 1 otherwise."""
-        return max(1, len(self.scenario_sweep)) * max(1, len(self.replay.alpha_per_sweep))
+        """Groups of seeds that differ in the scenario, PER's alpha or reward constants (the sweeps); 1 otherwise."""
+        return max(1, len(self.scenario_sweep)) * max(1, len(self.replay.alpha_per_sweep)) * max(1, len(self.reward_sweep))
 
     def per_group(self) -> int:
         return self.seeds // self.groups()
 
     def group_labels(self) -> list:
-        """What each group of seeds runs, in seed order: [{"scenario": ..., "alpha_per": ...}]."""
+        """What each group of seeds runs, in seed order: [{"scenario": ..., "alpha_per": ..., "reward": {...}}]
+        (the last two only under their sweeps; "reward" holds the group's changes to env.reward)."""
         scenarios = self.scenario_sweep or (self.env.scenario,)
         alphas = self.replay.alpha_per_sweep or (None,)
-        return [{"scenario": sc, **({} if a is None else {"alpha_per": a})} for sc in scenarios for a in alphas]
+        changes = self.reward_sweep or (None,)
+        return [{"scenario": sc, **({} if a is None else {"alpha_per": a}), **({} if rw is None else {"reward": dict(rw)})}
+                for sc in scenarios for a in alphas for rw in changes]  # fmt: skip
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)

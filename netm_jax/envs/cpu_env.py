@@ -66,15 +66,16 @@ class PandaCpuEnv:
         action, invalid = task.clean_action(self.cfg, action)
         return task.ik_target(self.cfg, t.ee_pos, action), motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt), invalid
 
-    def reset(self, rng, dynamic=None) -> State:
-        """``dynamic``: None = the config's scenario; a bool chooses this episode's."""
+    def reset(self, rng, dynamic=None, reward_values=None) -> State:
+        """``dynamic``: None = the config's scenario; a bool chooses this episode's.
+        ``reward_values``: as the MJX backend's (a reward sweep's group's constants)."""
         c = self.consts
         m = self._init_motion(rng, self.cfg.scenario == "dynamic" if dynamic is None else bool(dynamic))
         q = np.asarray(c.q_rest, np.float64)
         self._load(q, np.zeros_like(q), q, m)
         mujoco.mj_kinematics(self.model, self.data)
         ee, _, cx, cm = self._frames()
-        t, obs, info = self._initial(m, c.q_rest, ee, cx, cm)
+        t, obs, info = self._initial(m, c.q_rest, ee, cx, cm, reward_values)
         zero = jnp.zeros(())
         return State(CpuPandaState(q.copy(), np.zeros_like(q), q.copy(), t), obs, zero, zero, task.zero_metrics(), info)
 

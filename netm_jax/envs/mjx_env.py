@@ -55,15 +55,17 @@ class PandaMjxEnv(Env):
     def backend(self) -> str:
         return "mjx"
 
-    def reset(self, rng: jax.Array, dynamic=None) -> State:
-        """``dynamic``: None = the config's scenario; a bool (traced or not) chooses this episode's."""
+    def reset(self, rng: jax.Array, dynamic=None, reward_values=None) -> State:
+        """``dynamic``: None = the config's scenario; a bool (traced or not) chooses this episode's.
+        ``reward_values``: None = the config's reward constants; a dict (rewards.SWEEPABLE keys,
+        traced or not) sets this env's, carried in its state (a reward sweep's group)."""
         c = self.consts
         m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand, dynamic)
         d = mjx.make_data(self.mx)
         d = d.replace(qpos=c.q_rest, ctrl=c.q_rest, mocap_pos=self._mocap(d, m))
         d = mjx.kinematics(self.mx, d)
         ee, _, cx, cm = self._frames(d)
-        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm)
+        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm, reward_values)
         zero = jnp.zeros(())
         return State(PandaState(d, t), obs, zero, zero, task.zero_metrics(), info)
 

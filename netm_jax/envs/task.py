@@ -8,7 +8,7 @@ backends can be held to each other.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +34,9 @@ class TaskState:
     collision_steps: jax.Array  # int32 steps with distance <= 0
     within_streak: jax.Array  # int32 consecutive steps within eps, ending now
     reward_sum: jax.Array
+    # This env's reward constants where its group of a reward sweep sets them (a dict of a few
+    # scalars, rewards.SWEEPABLE); None otherwise: the config's, compiled in.
+    reward_values: Optional[dict] = None
 
 
 class Constants(NamedTuple):
@@ -112,7 +115,7 @@ def observe(cfg: EnvConfig, m: motion.Motion, ee_pos, ee_vel, per_obstacle):
     return jnp.concatenate([ee_pos, ee_vel, m.target_pos - ee_pos, m.target_vel - ee_vel, rel_pos, rel_vel])
 
 
-def initial_task(cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, capsule_xpos, capsule_xmat):
+def initial_task(cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, capsule_xpos, capsule_xmat, reward_values=None):
     pair = arm_distances(c, m, capsule_xpos, capsule_xmat)
     zero_i = jnp.zeros((), jnp.int32)
     task = TaskState(
@@ -126,9 +129,11 @@ def initial_task(cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, caps
         collision_steps=zero_i,
         within_streak=zero_i,
         reward_sum=jnp.zeros(()),
+        reward_values=None if not reward_values else {k: jnp.asarray(v, jnp.float32) for k, v in reward_values.items()},
     )
     obs = observe(cfg, m, task.ee_pos, task.ee_vel, jnp.min(pair[:, :3], axis=0))
-    return task, obs, _info(pair, rewards.reward(cfg.reward, task.d_target, task.d_target, jnp.min(pair), task.ee_vel, m.target_vel)[1], False)
+    reward_cfg = rewards.with_values(cfg.reward, task.reward_values)
+    return task, obs, _info(pair, rewards.reward(reward_cfg, task.d_target, task.d_target, jnp.min(pair), task.ee_vel, m.target_vel)[1], False)
 
 
 def _info(pair, terms, invalid):
@@ -150,7 +155,7 @@ def finish_step(cfg: EnvConfig, c: Constants, task: TaskState, m_new: motion.Mot
         pair = arm_distances(c, m_new, capsule_xpos, capsule_xmat)
     d_obstacle = jnp.min(pair)
     d_target = jnp.linalg.norm(m_new.target_pos - ee_pos)
-    r, terms = rewards.reward(cfg.reward, d_target, task.d_target, d_obstacle, ee_vel, m_new.target_vel)
+    r, terms = rewards.reward(rewards.with_values(cfg.reward, task.reward_values), d_target, task.d_target, d_obstacle, ee_vel, m_new.target_vel)
     within = d_target <= cfg.reward.eps
     collision = d_obstacle <= 0.0
     one = jnp.ones((), jnp.int32)
@@ -165,6 +170,7 @@ def finish_step(cfg: EnvConfig, c: Constants, task: TaskState, m_new: motion.Mot
         collision_steps=task.collision_steps + collision.astype(jnp.int32),
         within_streak=jnp.where(within, task.within_streak + one, 0),
         reward_sum=task.reward_sum + r,
+        reward_values=task.reward_values,
     )
     obs = observe(cfg, m_new, ee_pos, ee_vel, jnp.min(pair[:, :3], axis=0))
     done = (task.step >= cfg.episode_length).astype(jnp.float32)
