@@ -103,17 +103,18 @@ def study_configs(study: str, preset: grid.Preset, learned_weights=None):
     raise ValueError(f"unknown study {study!r}; allowed: {', '.join(STUDIES)}")
 
 
-def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: bool = True, only=None):
-    """Train the study's runs; returns [(label, run name, group)] in table order."""
+def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False):
+    """Train the study's runs (``lockstep``: those still to do in one program, sharing one env
+    step; see experiments.grid.run_all); returns [(label, run name, group)] in table order."""
     learned = None
     if study == "pool_ratios":  # the fixed-at-learned variant needs the learned run first
         first = study_configs(study, preset)[0][1]
-        grid.run_all([first], out, RESULTS, progress, only)
+        grid.run_all([first], out, RESULTS, progress, only, lockstep=lockstep)
         if has_metrics(out / first[0]):
             learned = learned_mean_weights(out / first[0])
     named = study_configs(study, preset, learned)
     unique = list({r[0]: r for _, r, _ in named}.values())  # a swept run is trained once for all its rows
-    grid.run_all(unique, out, RESULTS, progress, only)
+    grid.run_all(unique, out, RESULTS, progress, only, lockstep=lockstep)
     return [(label, r[0], g) for label, r, g in named]
 
 
@@ -142,10 +143,11 @@ def table(rows, results: dict, out: pathlib.Path) -> str:
     return "\n".join(lines)
 
 
-def run_study(study: str, preset_name: str = "smoke", out="experiments/results/ablations", progress: bool = True, only=None) -> dict:
+def run_study(study: str, preset_name: str = "smoke", out="experiments/results/ablations", progress: bool = True, only=None,
+              lockstep: bool = False) -> dict:  # fmt: skip
     """Train (or continue) one study and write its table and curves; returns what it wrote."""
     preset, out = grid.PRESETS[preset_name], pathlib.Path(out)
-    rows = study_runs(study, preset, out, progress, only)
+    rows = study_runs(study, preset, out, progress, only, lockstep)
     results = json.loads((out / RESULTS).read_text())
     names = {n for _, n, _ in rows}
     md = "\n".join([f"# Ablation `{study}`, preset `{preset_name}`", "",
@@ -182,9 +184,14 @@ def main(argv=None):
     p.add_argument("--out", default="experiments/results/ablations")
     p.add_argument("--only", nargs="*", help="train only the runs whose name contains one of these")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--lockstep", action="store_true",
+                   help="a study's runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only): "
+                        "netm_refresh's two NETM runs, pool_ratios' two fixed-weight runs")  # fmt: skip
     args = p.parse_args(argv)
+    if args.lockstep and grid.PRESETS[args.preset].backend != "mjx":
+        p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {grid.PRESETS[args.preset].backend!r} (use --preset paper)")
     for study in STUDIES if args.study == "all" else (args.study,):
-        show(run_study(study, args.preset, args.out, not args.quiet, args.only))
+        show(run_study(study, args.preset, args.out, not args.quiet, args.only, args.lockstep))
     grid.exit_if_failed(json.loads((pathlib.Path(args.out) / RESULTS).read_text()))
 
 

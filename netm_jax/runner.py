@@ -471,8 +471,12 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
             episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
             tss, done, total = tuple(f.ts for f in folders), folders[0].done, cfgs[0].episodes
 
-            def all_rounds(tss, k):  # each NETM run's GAIL round after a block, as run_blocks calls one run's
-                return tuple(rounds[i](ts, k)[0] if i in rounds else ts for i, ts in enumerate(tss)), None
+            # Rounds between blocks only for the NETM runs that refresh (gail.every > 0); one with
+            # every = 0 had its pre-fill above and no more rounds, as in a program of its own.
+            refresh = {i for i in rounds if gail_every(cfgs[i], folders[i].pipeline) > 0}
+
+            def all_rounds(tss, k):  # each refreshing NETM run's GAIL round after a block, as run_blocks calls one run's
+                return tuple(rounds[i](ts, k)[0] if i in refresh else ts for i, ts in enumerate(tss)), None
 
             agents = sum(c.seeds * c.num_envs for c in cfgs)
             t_last = time.perf_counter()

@@ -98,3 +98,9 @@ def test_paper_size_configs_are_valid():
     assert len(set(names)) == 1 + 2 + 2  # both GSR studies are one swept run; the learned NETM run is shared
     gsr = ablations.gsr_run(paper)[2]
     assert gsr.seeds == 27 and gsr.groups() == 9 and [g["reward"] for g in gsr.group_labels()][:2] == [{}, {"c3": 0.0}]
+
+
+def test_ablations_lockstep_needs_the_mjx_preset(capsys):
+    with pytest.raises(SystemExit) as err:
+        ablations.main(["netm_refresh", "--lockstep", "--preset", "smoke"])
+    assert err.value.code == 2 and "--lockstep runs the MJX backend; preset 'smoke' uses 'cpu'" in capsys.readouterr().err
