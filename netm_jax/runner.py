@@ -431,6 +431,17 @@ def train(
     return folder.finish()
 
 
+def lockstep_gail_schedule(configs, pipelines):
+    """(every, refreshing runs) of runs in one program: the learner episodes between GAIL rounds
+    (0: none) and the indices of the runs that get a round after each block. NETM runs with
+    ``gail.every > 0`` must share it; one with ``every = 0`` has its pre-fill and no more rounds,
+    as in a program of its own; the other runs have none."""
+    everys = [gail_every(c, p) for c, p in zip(configs, pipelines)]
+    if len(set(everys) - {0}) > 1:
+        raise ConfigError(f"train_lockstep: the NETM runs' gail.every differ ({sorted(set(everys) - {0})}); their GAIL rounds share one schedule")
+    return max(everys, default=0), {i for i, e in enumerate(everys) if e > 0}
+
+
 def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str], resume: Sequence[bool], overwrite: bool = False,
                    progress: bool = True, stop_after: Optional[int] = None) -> list:  # fmt: skip
     """Train several runs with their agents in one program (:mod:`netm_jax.lockstep`: one shared
@@ -458,10 +469,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         cfgs = [f.config for f in folders]
         lockstep.check_trainable_together(cfgs)
         learners = [make_learner(c, c.env.observation_size, f.pipeline) for c, f in zip(cfgs, folders)]
-        everys = {gail_every(c, f.pipeline) for c, f in zip(cfgs, folders)} - {0}
-        if len(everys) > 1:
-            raise ConfigError(f"train_lockstep: the NETM runs' gail.every differ ({sorted(everys)}); their GAIL rounds share one schedule")
-        every = everys.pop() if everys else 0
+        every, refresh = lockstep_gail_schedule(cfgs, [f.pipeline for f in folders])
         rounds = {i: sharding.jit_chunk(gail_rounds(lr)) for i, (lr, f) in enumerate(zip(learners, folders)) if f.pipeline is not None}
         with _ctrl_c_stops(folders):
             for i in rounds:
@@ -470,10 +478,6 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
             _, run = lockstep.make_lockstep(cfgs, learners=learners)
             episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
             tss, done, total = tuple(f.ts for f in folders), folders[0].done, cfgs[0].episodes
-
-            # Rounds between blocks only for the NETM runs that refresh (gail.every > 0); one with
-            # every = 0 had its pre-fill above and no more rounds, as in a program of its own.
-            refresh = {i for i in rounds if gail_every(cfgs[i], folders[i].pipeline) > 0}
 
             def all_rounds(tss, k):  # each refreshing NETM run's GAIL round after a block, as run_blocks calls one run's
                 return tuple(rounds[i](ts, k)[0] if i in refresh else ts for i, ts in enumerate(tss)), None

@@ -70,3 +70,19 @@ def test_runs_that_do_not_share_an_environment_are_refused():
     with pytest.raises(ConfigError, match="at least one config"):
         lockstep.make_lockstep([])
 
+    with pytest.raises(ConfigError, match="reward_sweep constants differ"):
+        lockstep.make_lockstep([A, tiny(seeds=2, reward_sweep=({}, {"c3": 0.0}))])
+
+
+def test_the_gail_schedule_of_runs_in_one_program():
+    """Only NETM runs that refresh get GAIL rounds between blocks: one with gail.every = 0 (the
+    netm_refresh ablation) keeps to its pre-fill, as in a program of its own."""
+    from netm_jax.gail_pipeline import GailConfig
+    from netm_jax.runner import lockstep_gail_schedule
+
+    netm = lambda every: tiny(replay=ReplayConfig(name="netm", capacity=200), gail=GailConfig(every=every, prefill=16))  # noqa: E731
+    pipe = object()  # any pipeline: the schedule reads only whether a run has one
+    assert lockstep_gail_schedule([netm(10), netm(0), A], [pipe, pipe, None]) == (10, {0})
+    assert lockstep_gail_schedule([A, A], [None, None]) == (0, set())
+    with pytest.raises(ConfigError, match=r"gail.every differ \(\[5, 10\]\)"):
+        lockstep_gail_schedule([netm(10), netm(5)], [pipe, pipe])
