@@ -129,6 +129,22 @@ def plot_fig8(run_dir: pathlib.Path, path: pathlib.Path, smooth: int):
     plt.close(fig)
 
 
+PATHS = "figure10_paths.npz"  # the chosen episodes' paths, per reward: f"{reward}_{key}" (pair, T, ...)
+PATH_KEYS = ("ee_pos", "target_pos", "obstacle_pos")
+
+
+def saved_evaluation(out: pathlib.Path, results: dict):
+    """(traj, pairs) for :func:`plot_fig10` from a saved evaluation (figures.json's
+    ``figure10_pairs`` and ``figure10_paths.npz``), or None when there is none: pair j's paths sit
+    at "seed" 0, "episode" j of the arrays."""
+    if not ({"collision_episodes", "figure10_pairs"} <= results.keys() and (out / PATHS).is_file()):
+        return None
+    with np.load(out / PATHS) as z:
+        traj = {r: {k: z[f"{r}_{k}"][None] for k in PATH_KEYS} for r in REWARDS}
+    pairs = [{r: {**p[r], "seed": 0, "episode": j} for r in REWARDS} for j, p in enumerate(results["figure10_pairs"])]
+    return traj, pairs
+
+
 def plot_fig10(traj: dict, pairs: list, path: pathlib.Path):
     import matplotlib
 
@@ -241,14 +257,23 @@ def main(argv=None):
         grid.exit_if_failed(results)
         return
     plotting.plot_runs([str(out / run_name(r)) for r in REWARDS], str(out / "figure9.png"), smooth=smooth, labels=["OSR-NETM-SAC", "GSR-NETM-SAC"])
-    final, traj = {}, {}
-    for reward in REWARDS:
-        _, final[reward], traj[reward] = evaluate.rollouts(str(out / run_name(reward)), args.eval_episodes, keep_path=True)
-    counts = collision_counts(out, final)
-    pairs = choose_pairs(final)
-    plot_fig10(traj, pairs, out / "figure10.png")
-    np.savez_compressed(out / "figure10_paths.npz", **{f"{r}_{k}": np.stack([traj[r][k][q[r]["seed"], q[r]["episode"]] for q in pairs])
-                                                       for r in REWARDS for k in ("ee_pos", "target_pos", "obstacle_pos")})  # fmt: skip
+    saved = saved_evaluation(out, results) if args.no_run else None
+    if saved is not None:  # committed runs keep no agents: the greedy episodes' counts and paths as they were saved
+        counts, pairs = results["collision_episodes"], results["figure10_pairs"]
+        plot_fig10(*saved, out / "figure10.png")
+    else:
+        missing = [r for r in REWARDS if not (out / run_name(r) / "agent.msgpack").is_file()]
+        if missing:
+            raise SystemExit(f"figures: the greedy episodes of Figures 9-10 need the runs' agents, and {', '.join(run_name(r) for r in missing)} "
+                             f"has none in {out} (merged runs keep none); nor does figures.json hold a saved evaluation with figure10_paths.npz")  # fmt: skip
+        final, traj = {}, {}
+        for reward in REWARDS:
+            _, final[reward], traj[reward] = evaluate.rollouts(str(out / run_name(reward)), args.eval_episodes, keep_path=True)
+        counts = collision_counts(out, final)
+        pairs = choose_pairs(final)
+        plot_fig10(traj, pairs, out / "figure10.png")
+        np.savez_compressed(out / PATHS, **{f"{r}_{k}": np.stack([traj[r][k][q[r]["seed"], q[r]["episode"]] for q in pairs])
+                                            for r in REWARDS for k in PATH_KEYS})  # fmt: skip
     results.update(collision_episodes=counts, figure10_pairs=pairs, paper=PAPER)
     (out / "figures.json").write_text(json.dumps(results, indent=2))
     md = report(results, counts, pairs, args.preset)

@@ -132,8 +132,14 @@ def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
     """Bring the complete runs of the study in ``src`` (another process's, machine's or session's
     ``--out``) into ``dst``: each run's folder without its checkpoints (its metrics gzipped), and its entry in the results
     file, under ``dst``'s lock. Runs ``dst`` already holds are kept as they are. Returns the names
-    merged. A run ``src`` holds no folder for is refused, before anything is written."""
-    theirs = read_results(src, results_name)["runs"]
+    merged. A run ``src`` holds no folder for is refused, before anything is written.
+
+    When any run is new, what ``src``'s study derived from its runs comes too, as the newer: its
+    results file's other entries (Figures 8-10's counts and chosen episodes) and its top-level
+    ``.npz`` files (their saved paths), which need the runs' agents to make again, and agents are
+    not merged."""
+    src_results = read_results(src, results_name)
+    theirs = src_results["runs"]
     with _locked_results(dst / results_name) as results:
         new = [n for n in theirs if n not in results["runs"]]
         missing = [n for n in new if not (src / n).is_dir()]
@@ -144,6 +150,10 @@ def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
             logger.archive_metrics(dst / name)  # committed runs keep their metrics gzipped: 8x smaller
             results["runs"][name] = theirs[name]
             results.get("failed", {}).pop(name, None)
+        if new:
+            results.update({k: v for k, v in src_results.items() if k not in ("runs", "failed")})
+            for f in src.glob("*.npz"):
+                shutil.copy2(f, dst / f.name)
     return new
 
 

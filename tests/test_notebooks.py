@@ -63,6 +63,20 @@ def test_figures_smoke_writes_every_figure(tmp_path, monkeypatch):
     assert len(results["figure10_pairs"]) == 3
     assert "Figure 8: share of batch slots" in (tmp_path / "figures.md").read_text()
     assert results["figure8_share"]["0-500"]["mean"] == pytest.approx(float(fig8["high_reward_share"].mean()))
+    # Merged elsewhere (no agents come): --no-run draws Figure 10 and the counts from the saved evaluation.
+    from experiments import grid
+
+    merged = tmp_path / "merged"
+    merged.mkdir()
+    grid.merge(tmp_path, merged, "figures.json")
+    assert not list(merged.glob("*/agent.msgpack")) and (merged / "figure10_paths.npz").is_file()
+    figures.main(["--no-run", "--out", str(merged), "--quiet"])
+    assert (merged / "figure10.png").is_file()
+    assert json.loads((merged / "figures.json").read_text())["collision_episodes"] == counts
+    assert (merged / "figures.md").read_text().split("| reward | over training")[1] == (tmp_path / "figures.md").read_text().split("| reward | over training")[1]
+    (merged / "figure10_paths.npz").unlink()
+    with pytest.raises(SystemExit, match="need the runs' agents"):
+        figures.main(["--no-run", "--out", str(merged), "--quiet"])
     # --no-run with only the OSR side in (a study run across sessions): Figure 8's part, and what waits.
     del results["runs"][figures.run_name("gsr")]
     (tmp_path / "figures.json").write_text(json.dumps(results))
