@@ -14,7 +14,7 @@ from flax import serialization
 
 from netm_jax import agents, config_io, envs
 from netm_jax.envs.rollout import rollout
-from netm_jax.train import make_learner, reset_args_of
+from netm_jax.train import make_learner, reset_kwargs_of
 from netm_jax.validation import ConfigError
 
 
@@ -45,12 +45,12 @@ def _greedy(agent, agent_state):
     return lambda obs: agent.act(agent_state, obs, jax.random.PRNGKey(0), False)
 
 
-def _cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_args=(None, None)):
+def _cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_kwargs=None):
     """The CPU backend's counterpart of :func:`netm_jax.envs.rollout.rollout`: a host loop, one
     episode per key; returns (final metrics, trajectory) as NumPy arrays, leading axis = episode."""
     finals, trajs = [], []
     for k in keys:
-        st = env.reset(k, *reset_args)
+        st = env.reset(k, **(reset_kwargs or {}))
         traj = {"reward": [], "ee_pos": [], "target_pos": [], "obstacle_pos": []}
         for _ in range(length):
             st = env.step(st, np.asarray(act(st.obs), np.float64))
@@ -73,9 +73,9 @@ def rollouts(run_dir: str, episodes: int, backend: Optional[str] = None, seed: i
     config, env, states = load_run(run_dir, backend)
     agent = agents.get(config.agent.algo)
     key = jax.random.PRNGKey(seed)
-    reset_args = reset_args_of(config)  # a sweep's agents meet their own scenario and reward
+    reset_kwargs = reset_kwargs_of(config)  # a sweep's agents meet their own scenario and reward
     if config.env.backend == "mjx":
-        one = lambda s, i: rollout(env, _greedy(agent, s), key, episodes, keep_path, *reset_args(i))  # noqa: E731
+        one = lambda s, i: rollout(env, _greedy(agent, s), key, episodes, keep_path, **reset_kwargs(i))  # noqa: E731
         final, traj = jax.jit(jax.vmap(one))(states, jnp.arange(config.seeds))
         final, traj = jax.tree.map(np.asarray, (final, traj))
     else:
@@ -83,7 +83,7 @@ def rollouts(run_dir: str, episodes: int, backend: Optional[str] = None, seed: i
         per_seed = []
         for i in range(config.seeds):
             act = functools.partial(act_of, jax.tree.map(lambda x: x[i], states))
-            per_seed.append(_cpu_rollout(env, act, jax.random.split(key, episodes), config.env.episode_length, keep_path, reset_args(i)))
+            per_seed.append(_cpu_rollout(env, act, jax.random.split(key, episodes), config.env.episode_length, keep_path, reset_kwargs(i)))
         final, traj = jax.tree.map(lambda *xs: np.stack(xs), *per_seed)
     final = {k: final[k] for k in ("accuracy", "safe_rate", "episode_reward", "success")}
     return config, final, traj

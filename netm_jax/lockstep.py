@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from netm_jax import config_io
 from netm_jax.agents.base import Transition
-from netm_jax.train import make_env, make_learner, make_pipeline, reset_args_of
+from netm_jax.train import make_env, make_learner, make_pipeline, reset_kwargs_of
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -81,7 +81,7 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     if learners is None:
         pipelines = [make_pipeline(c) for c in configs] if pipelines is None else list(pipelines)
         learners = [make_learner(c, env.observation_size, p) for c, p in zip(configs, pipelines)]
-    resets = [reset_args_of(c) for c in configs]
+    resets = [reset_kwargs_of(c) for c in configs]
     sizes = [c.seeds for c in configs]
     offsets = [sum(sizes[:i]) for i in range(len(sizes))]
 
@@ -91,8 +91,8 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     def init():
         return tuple(jax.vmap(lr.init)(seed_keys(c), jnp.arange(c.seeds)) for lr, c in zip(learners, configs))
 
-    def reset(ts, reset_keys, reset_args):  # one agent's envs
-        return jax.vmap(lambda k: env.reset(k, *reset_args(ts.seed_index)))(reset_keys)
+    def reset(ts, reset_keys, reset_kwargs):  # one agent's envs
+        return jax.vmap(lambda k: env.reset(k, **reset_kwargs(ts.seed_index)))(reset_keys)
 
     def episode(tss, _):
         keyed = [jax.vmap(lr.episode_keys)(ts) for lr, ts in zip(learners, tss)]

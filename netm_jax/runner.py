@@ -29,7 +29,7 @@ from netm_jax import checkpoint, config_io, envs, sharding
 from netm_jax.agents.base import Transition
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
-from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, gail_rounds, make_episodes, make_learner, make_pipeline, reset_args_of
+from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -219,11 +219,11 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     act = jax.jit(vmap_seeds(act_one, mesh))
 
     seeds, length = config.seeds, config.env.episode_length
-    reset_args = reset_args_of(config)
+    reset_kwargs = reset_kwargs_of(config)
     pending = []
     while done < config.episodes:
         ts, reset_keys, step_keys = episode_keys(ts)
-        states = [env.reset(reset_keys[s, 0], *reset_args(s)) for s in range(seeds)]
+        states = [env.reset(reset_keys[s, 0], **reset_kwargs(s)) for s in range(seeds)]
         infos = []
         for t in range(length):
             obs = jnp.stack([s.obs for s in states])[:, None]

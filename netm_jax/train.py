@@ -230,11 +230,17 @@ def reward_values_of(config: TrainConfig):
     return lambda i: rows[i // n] if isinstance(i, int) else {k: v[i // n] for k, v in table.items()}
 
 
-def reset_args_of(config: TrainConfig):
-    """Agent index -> the extra arguments of its env's ``reset`` (``env.reset(key, *args)``): its
-    group's scenario flag and reward constants (None for each where no sweep sets it)."""
+def reset_kwargs_of(config: TrainConfig):
+    """Agent index -> the keyword arguments of its env's ``reset`` (``env.reset(key, **kw)``): its
+    group's scenario flag (``dynamic``) and reward constants (``reward_values``), each only where a
+    sweep sets it, so that an env of another kind without sweeps need take neither."""
     dynamic, reward_values = dynamic_of(config), reward_values_of(config)
-    return lambda i: (dynamic(i), reward_values(i))
+
+    def kwargs(i):
+        kw = {"dynamic": dynamic(i), "reward_values": reward_values(i)}
+        return {k: v for k, v in kw.items() if v is not None}
+
+    return kwargs
 
 
 def make_env(config: TrainConfig):
@@ -263,11 +269,11 @@ def gail_rounds(learner: Learner):
 
 def _episode_fn(config: TrainConfig, env, learner: Learner):
     """One learner episode (the scan body of the chunks): reset, 100 steps of act / step / learn, end."""
-    reset_args = reset_args_of(config)
+    reset_kwargs = reset_kwargs_of(config)
 
     def episode(ts: TrainState, _):
         ts, reset_keys, step_keys = learner.episode_keys(ts)
-        env_state = jax.vmap(lambda k: env.reset(k, *reset_args(ts.seed_index)))(reset_keys)
+        env_state = jax.vmap(lambda k: env.reset(k, **reset_kwargs(ts.seed_index)))(reset_keys)
 
         def step(carry, key):
             ts, es = carry
