@@ -48,19 +48,22 @@ C3_VALUES = (3.0, 30.0)  # around the default 10
 STUDIES = ("gsr_terms", "gsr_sensitivity", "netm_refresh", "pool_ratios")
 
 
+GSR_STUDIES = ("gsr_terms", "gsr_sensitivity")
+
+
 def gsr_variants():
-    """[(label, changes to GSR's constants)] of both GSR studies, the default first: the groups of
-    the one swept run they share."""
-    d = RewardConfig()
-    named = [("GSR (all terms)", {})] + [(f"GSR without {term}", ch) for term, ch in GSR_DROPS.items()]
-    named += [(f"n = {n:g}", {"n": n}) for n in N_VALUES]
-    return named + [(f"c3 = {c3:g}", {"c3": c3}) for c3 in C3_VALUES]
+    """[(studies, label, changes to GSR's constants)] of both GSR studies, the default (in both)
+    first: the groups of the one swept run they share, in group order."""
+    named = [(GSR_STUDIES, "GSR (all terms)", {})]
+    named += [(("gsr_terms",), f"GSR without {term}", ch) for term, ch in GSR_DROPS.items()]
+    named += [(("gsr_sensitivity",), f"n = {n:g}", {"n": n}) for n in N_VALUES]
+    return named + [(("gsr_sensitivity",), f"c3 = {c3:g}", {"c3": c3}) for c3 in C3_VALUES]
 
 
 def gsr_run(preset: grid.Preset):
     """SAC, uniform replay, dynamic scenario, GSR: every variant of :func:`gsr_variants` a group of
     ``preset.seeds`` seeds of one run (``TrainConfig.reward_sweep``): one program, not nine."""
-    variants = [ch for _, ch in gsr_variants()]
+    variants = [ch for _, _, ch in gsr_variants()]
     cfg = preset.config("dynamic", "gsr", "sac", "uniform", seeds=preset.seeds * len(variants))
     return "sac-uniform-gsr-sweep-dynamic", ["gsr", "sweep"], cfg.replace(reward_sweep=tuple(variants))
 
@@ -81,16 +84,12 @@ def study_configs(study: str, preset: grid.Preset, learned_weights=None):
     row's group of a swept run (its index in the run's groups), None for a whole run.
     ``pool_ratios``' last variant needs the learned run's mean weights (``learned_weights``) and
     is left out without them."""
-    if study == "gsr_terms":
-        rows = [0] + [1 + i for i in range(len(GSR_DROPS))]
-    elif study == "gsr_sensitivity":
-        rows = [0] + [1 + len(GSR_DROPS) + i for i in range(len(N_VALUES) + len(C3_VALUES))]
-    if study in ("gsr_terms", "gsr_sensitivity"):
-        labels, run = [label for label, _ in gsr_variants()], gsr_run(preset)
-        d = RewardConfig()
-        if study == "gsr_sensitivity":
-            labels[0] = f"n = {d.n:g}, c3 = {d.c3:g} (default)"
-        return [(labels[g], run, g) for g in rows]
+    if study in GSR_STUDIES:
+        run, d = gsr_run(preset), RewardConfig()
+        rows = [(label, run, g) for g, (studies, label, _) in enumerate(gsr_variants()) if study in studies]
+        if study == "gsr_sensitivity":  # the default row, named by the two knobs this study turns
+            rows[0] = (f"n = {d.n:g}, c3 = {d.c3:g} (default)", run, 0)
+        return rows
     if study == "netm_refresh":
         return [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned"), None),
                 ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}), None)]  # fmt: skip
@@ -150,12 +149,12 @@ def run_study(study: str, preset_name: str = "smoke", out="experiments/results/a
     rows = study_runs(study, preset, out, progress, only, lockstep)
     results = json.loads((out / RESULTS).read_text())
     names = {n for _, n, _ in rows}
+    made = {"runs": {n: results["runs"][n] for n in sorted(names) if n in results["runs"]}}  # this study's runs
     md = "\n".join([f"# Ablation `{study}`, preset `{preset_name}`", "",
                     f"Made by `python -m experiments.ablations {study} --preset {preset_name}` (or notebooks/{study}.ipynb); "
                     "final-100-episode means ± std over seeds; collision episodes are counted over training, mean over seeds.", "",
-                    table(rows, results, out), "", grid.wall_clock_line({"runs": {n: results["runs"][n] for n in sorted(names) if n in results["runs"]}})]
-                   + grid.runs_section({"runs": {n: results["runs"][n] for n in sorted(names) if n in results["runs"]}})
-                   + grid.failure_section(results, names))  # fmt: skip
+                    table(rows, results, out), "", grid.wall_clock_line(made)]
+                   + grid.runs_section(made) + grid.failure_section(results, names))  # fmt: skip
     (out / f"{study}.md").write_text(md + "\n")
     done = [(label, n, g) for label, n, g in rows if has_metrics(out / n) and n in results["runs"]]
     png = out / f"{study}.png"

@@ -5,12 +5,12 @@ from __future__ import annotations
 import jax
 
 
-def rollout(env, policy, key, n_episodes: int, keep_path: bool = False, dynamic=None, reward_values=None):
+def rollout(env, policy, key, n_episodes: int, keep_path: bool = False, **reset_kwargs):
     """Returns (final per-episode metrics, per-step trajectory dict), leading axis = episode.
 
-    ``policy(obs) -> action`` must be pure JAX. ``dynamic``: the scenario's flag for every episode
-    (None: the env's own scenario); ``reward_values``: its reward constants (a reward sweep's
-    group's; None: the env's config). The trajectory holds reward, within, collision,
+    ``policy(obs) -> action`` must be pure JAX. ``reset_kwargs`` go to every episode's
+    ``env.reset`` (a sweep's group: ``dynamic``, ``reward_values``; see
+    ``netm_jax.train.reset_kwargs_of``); none: the env's own scenario and reward. The trajectory holds reward, within, collision,
     and with ``keep_path`` the end-effector and target positions (for plots).
     """
     length = env.cfg.episode_length
@@ -24,8 +24,7 @@ def rollout(env, policy, key, n_episodes: int, keep_path: bool = False, dynamic=
                 out.update(ee_pos=t.ee_pos, target_pos=t.motion.target_pos, obstacle_pos=t.motion.obstacle_pos)
             return state, out
 
-        extra = {k2: v for k2, v in (("dynamic", dynamic), ("reward_values", reward_values)) if v is not None}
-        start = env.reset(k, **extra)  # only what is set: an env of another kind need not take them
+        start = env.reset(k, **reset_kwargs)
         final, traj = jax.lax.scan(body, start, None, length=length)
         return final.metrics, traj
 
