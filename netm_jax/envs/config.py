@@ -55,8 +55,8 @@ class EnvConfig:
     ik_max_step: float = 0.5  # rad per iteration
     # MJX backend's forward kinematics in the IK (and, in kinematic dynamics, the step's frames):
     # "mjx" is mjx.kinematics; "chain" unrolls the arm's hinge chain (envs/chain_fk.py): half the
-    # step's compile time on CPU, its GPU speed not yet measured (benchmarks/NOTES.md), so not yet
-    # the default.
+    # step's compile time on CPU, but 2.8x the kernels a step on an H100 (1,112 vs 394, launch-bound
+    # there: benchmarks/NOTES.md), so not the default.
     fk: str = "mjx"
     contacts: bool = False
     scene_path: Optional[str] = None
