@@ -22,6 +22,9 @@ def pairs():
     for _ in range(150):
         d.qpos[:] = rng.uniform(sc.joint_low, sc.joint_high)
         d.mocap_pos[sc.obstacle_mocap] = rng.uniform([0.0, -0.6, 0.0], [0.8, 0.6, 0.8], (3, 3))
+        # Turned cubes too (the scene's stay axis-aligned): the rotation into a box's frame is checked.
+        q = rng.normal(size=(3, 4))
+        d.mocap_quat[sc.obstacle_mocap] = q / np.linalg.norm(q, axis=1, keepdims=True)
         mujoco.mj_kinematics(m, d)
         caps = sc.capsule_geoms
         p0, p1 = distance.capsule_endpoints(d.geom_xpos[caps], d.geom_xmat[caps].reshape(-1, 3, 3), sc.capsule_half_length)
@@ -68,3 +71,36 @@ def test_closest_pair():
     pair = jnp.array([[0.3, 0.2, jnp.inf], [0.5, -0.1, 0.4]])
     d, cap, box = distance.closest(pair)
     assert np.isclose(d, -0.1) and int(cap) == 1 and int(box) == 1
+
+
+def test_search_finds_the_minimum_of_a_dense_scan():
+    """The golden-section search against numpy: the box's signed distance at 20,001 points along
+    each segment (turned boxes, segments up to 0.3 m, through and beside the boxes)."""
+    rng = np.random.default_rng(1)
+    n = 200
+    quats = rng.normal(size=(n, 4))
+    rots = np.stack([_quat_to_mat(q / np.linalg.norm(q)) for q in quats])
+    centre = rng.uniform(-0.2, 0.2, (n, 3))
+    half = rng.uniform(0.02, 0.1, (n, 3))
+    p0 = rng.uniform(-0.3, 0.3, (n, 3))
+    direction = rng.normal(size=(n, 3))
+    p1 = p0 + direction / np.linalg.norm(direction, axis=1, keepdims=True) * rng.uniform(0.01, 0.3, (n, 1))
+
+    t = np.linspace(0.0, 1.0, 20001)
+    pts = p0[:, None] + t[None, :, None] * (p1 - p0)[:, None]
+    local = np.einsum("nji,ntj->nti", rots, pts - centre[:, None])  # R^T (p - c)
+    q = np.abs(local) - half[:, None]
+    sdf = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(-1), 0.0)
+    ref = sdf.min(axis=1)
+
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    ours, _ = jax.jit(distance.segment_box_distance)(f32(p0), f32(p1), f32(centre), f32(rots), f32(half))
+    assert (ref < 0).sum() > 5 and (ref > 0).sum() > 100  # both sides of the surface are exercised
+    # The scan's spacing (1.5e-5 m at most) bounds its own error; the search may only be better.
+    np.testing.assert_allclose(np.asarray(ours), ref, atol=1e-5)
+
+
+def _quat_to_mat(q):
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, q)
+    return m.reshape(3, 3)

@@ -4,9 +4,11 @@ A capsule is a segment p(t) = p0 + t (p1 - p0), t in [0, 1], swept by a radius r
 distance to a box is min_t sdf_box(p(t)) - r. The signed distance function of a convex set is
 convex, and so is its restriction to a line, so the minimum over t is found by golden-section
 search. We unroll a fixed number of iterations (no while loop: on a GPU that would be one kernel
-launch per iteration; unrolled, XLA fuses the whole search into one elementwise kernel). With 40
-iterations the bracket shrinks to 0.618^40 ~ 4e-9 of the segment length, far below the 1 mm the
-tests ask for, so the result is exact for our purposes. Negative distances are penetration depths.
+launch per iteration). Each iteration is elementwise only (the segment is turned into each box's
+frame once, and the box's three axes are written out, not reduced over), so XLA fuses the
+search into few kernels. With 24 iterations the bracket shrinks to 0.618^24 ~ 1e-5 of the
+segment length, 3 um on the longest capsule (28 cm): a dense scan of the segment agrees to float32
+round-off (tests/test_distance.py), as it did with 40. Negative distances are penetration depths.
 
 Everything broadcasts over leading dimensions: capsules x obstacles x batch in one call.
 """
@@ -16,24 +18,40 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 GOLDEN = 0.6180339887498949
-SEARCH_ITERATIONS = 40
+SEARCH_ITERATIONS = 24
+
+
+def to_box_frame(vector, rot):
+    """R^T v for boxes' rotations ``rot`` (..., 3, 3), written out term by term. An einsum here
+    lowers to a dot, and a sum over the axis of 3 to a reduction: XLA fuses neither with the
+    arithmetic around it, so on the GPU each would be a kernel of its own, twice per search
+    iteration below. Everything on the search's path is elementwise instead."""
+    return rot[..., 0, :] * vector[..., 0, None] + rot[..., 1, :] * vector[..., 1, None] + rot[..., 2, :] * vector[..., 2, None]
+
+
+def local_box_sdf(local, half):
+    """Signed distance of points ``local`` (..., 3), in a box's own frame, to the box of half extents ``half``."""
+    q = jnp.abs(local) - half
+    qx, qy, qz = q[..., 0], q[..., 1], q[..., 2]  # three terms, not a reduction (see to_box_frame)
+    outside = jnp.sqrt(jnp.maximum(qx, 0.0) ** 2 + jnp.maximum(qy, 0.0) ** 2 + jnp.maximum(qz, 0.0) ** 2)
+    inside = jnp.minimum(jnp.maximum(jnp.maximum(qx, qy), qz), 0.0)
+    return outside + inside
 
 
 def box_sdf(point, centre, rot, half):
     """Signed distance from ``point`` (..., 3) to boxes (centre (..., 3), rot (..., 3, 3), half (..., 3))."""
-    local = jnp.einsum("...ji,...j->...i", rot, point - centre)  # R^T (p - c)
-    q = jnp.abs(local) - half
-    outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=-1))
-    inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
-    return outside + inside
+    return local_box_sdf(to_box_frame(point - centre, rot), half)
 
 
 def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITERATIONS):
     """min over t in [0, 1] of box_sdf(p0 + t (p1 - p0)); returns (distance, t)."""
-    seg = p1 - p0
+    # The segment goes into each box's frame once; the search is then elementwise only, which XLA
+    # fuses into a few kernels instead of a rotation per evaluation.
+    l0 = to_box_frame(p0 - centre, rot)
+    lseg = to_box_frame(p1 - p0, rot)
 
     def f(t):
-        return box_sdf(p0 + t[..., None] * seg, centre, rot, half)
+        return local_box_sdf(l0 + t[..., None] * lseg, half)
 
     shape = jnp.broadcast_shapes(p0.shape[:-1], centre.shape[:-1], half.shape[:-1])
     a = jnp.zeros(shape, p0.dtype)
