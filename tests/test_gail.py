@@ -394,7 +394,8 @@ def test_netm_trains_end_to_end_with_prefill_and_gail_rounds(tmp_path):
     assert rc == 0 and demo_path.is_file()
     # The file's demos were judged by the 10-step success window; the run's filter uses 2, which
     # the cloned tiny generator meets often enough for a short pre-fill.
-    env = envs.make_config("static", "osr", "mjx", dynamics="kinematic", episode_length=30, success_window=2)
+    # fk="chain": the same frames within 2e-6 (test_chain_fk), half the MJX compile on CI's CPU.
+    env = envs.make_config("static", "osr", "mjx", dynamics="kinematic", episode_length=30, success_window=2, fk="chain")
     cfg = TrainConfig(
         env=env, agent=AgentConfig(hidden=(32, 32)), replay=ReplayConfig(name="netm", capacity=500, expert_capacity=120),
         gail=GailConfig(demos=str(demo_path), num_envs=4, prefill=60, bc_steps=500, disc_hidden=(16, 16), disc_steps=2,
