@@ -38,13 +38,9 @@ def local_box_sdf(local, half):
     return outside + inside
 
 
-def box_sdf(point, centre, rot, half):
-    """Signed distance from ``point`` (..., 3) to boxes (centre (..., 3), rot (..., 3, 3), half (..., 3))."""
-    return local_box_sdf(to_box_frame(point - centre, rot), half)
-
-
 def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITERATIONS):
-    """min over t in [0, 1] of box_sdf(p0 + t (p1 - p0)); returns (distance, t)."""
+    """min over t in [0, 1] of the boxes' (centre (..., 3), rot (..., 3, 3), half (..., 3)) signed
+    distance at p0 + t (p1 - p0); returns (distance, t)."""
     # The segment goes into each box's frame once; the search is then elementwise only, which XLA
     # fuses into a few kernels instead of a rotation per evaluation.
     l0 = to_box_frame(p0 - centre, rot)
