@@ -43,6 +43,9 @@ class Preset:
     chunk_episodes: int = 50
     hidden: tuple = (256, 256)
     gail: GailConfig = GailConfig()
+    # The MJX kinematics for the parts that run in MJX whatever the backend (NETM's demonstrations and GAIL
+    # generator): "chain" halves their compile on a CPU, "mjx" launches fewer kernels on a GPU (envs/config.py).
+    fk: str = "mjx"
 
     def config(self, scenario: str = "dynamic", reward: str = "osr", algo: str = "sac", replay: str = "uniform",
                episodes: Optional[int] = None, reward_changes: Optional[dict] = None, replay_changes: Optional[dict] = None,
@@ -53,7 +56,7 @@ class Preset:
         seeds = self.seeds if seeds is None else seeds
         short = {"success_window": 2} if self.episode_length < 20 else {}
         env = envs.make_config(scenario, reward, self.backend, dynamics="kinematic", episode_length=self.episode_length,
-                               **short, **(reward_changes or {}))  # fmt: skip
+                               fk=self.fk, **short, **(reward_changes or {}))  # fmt: skip
         rc = ReplayConfig(name=replay, capacity=self.capacity, **(replay_changes or {}))
         gail = dataclasses.replace(self.gail, **(gail_changes or {}))
         return TrainConfig(env=env, agent=AgentConfig(algo=algo, hidden=self.hidden), replay=rc, gail=gail,
@@ -72,7 +75,8 @@ SMOKE_GAIL = GailConfig(demo_episodes=6, num_envs=2, prefill=16, bc_steps=20, di
 PRESETS = {
     "paper": Preset("mjx", 1000, 3),
     # The MJX backend compiles for a minute a run on CPU; the CPU backend runs the same learner.
-    "smoke": Preset("cpu", 2, 2, capacity=2000, episode_length=8, warmup_steps=8, chunk_episodes=2, hidden=(16,), gail=SMOKE_GAIL),
+    "smoke": Preset("cpu", 2, 2, capacity=2000, episode_length=8, warmup_steps=8, chunk_episodes=2, hidden=(16,), gail=SMOKE_GAIL,
+                    fk="chain"),
 }
 
 

@@ -73,9 +73,12 @@ def test_closest_pair():
     assert np.isclose(d, -0.1) and int(cap) == 1 and int(box) == 1
 
 
-def test_search_finds_the_minimum_of_a_dense_scan():
+@pytest.mark.parametrize("unrolled", [False, True], ids=["loop", "unrolled"])
+def test_search_finds_the_minimum_of_a_dense_scan(unrolled, monkeypatch):
     """The golden-section search against numpy: the box's signed distance at 20,001 points along
-    each segment (turned boxes, segments up to 0.3 m, through and beside the boxes)."""
+    each segment (turned boxes, segments up to 0.3 m, through and beside the boxes). Both forms of
+    the search: the loop the CPU runs and the unrolled one a GPU runs (distance.unrolled_loops)."""
+    monkeypatch.setattr(distance, "unrolled_loops", lambda: unrolled)
     rng = np.random.default_rng(1)
     n = 200
     quats = rng.normal(size=(n, 4))
@@ -94,7 +97,9 @@ def test_search_finds_the_minimum_of_a_dense_scan():
     ref = sdf.min(axis=1)
 
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    ours, _ = jax.jit(distance.segment_box_distance)(f32(p0), f32(p1), f32(centre), f32(rots), f32(half))
+    # A fresh function for each form: jit's cache is keyed by the function, not by what it reads when traced.
+    search = jax.jit(lambda *a: distance.segment_box_distance(*a))
+    ours, _ = search(f32(p0), f32(p1), f32(centre), f32(rots), f32(half))
     assert (ref < 0).sum() > 5 and (ref > 0).sum() > 100  # both sides of the surface are exercised
     # The scan's spacing (1.5e-5 m at most) bounds its own error; the search may only be better.
     np.testing.assert_allclose(np.asarray(ours), ref, atol=1e-5)

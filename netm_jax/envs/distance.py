@@ -3,10 +3,11 @@
 A capsule is a segment p(t) = p0 + t (p1 - p0), t in [0, 1], swept by a radius r. Its signed
 distance to a box is min_t sdf_box(p(t)) - r. The signed distance function of a convex set is
 convex, and so is its restriction to a line, so the minimum over t is found by golden-section
-search. We unroll a fixed number of iterations (no while loop: on a GPU that would be one kernel
-launch per iteration). Each iteration is elementwise only (the segment is turned into each box's
-frame once, and the box's three axes are written out, not reduced over), so XLA fuses the
-search into few kernels. With 24 iterations the bracket shrinks to 0.618^24 ~ 1e-5 of the
+search: a fixed number of iterations, one evaluation of the distance each. On a GPU they are
+unrolled (no while loop: that would be one kernel launch per iteration), and each is elementwise
+only (the segment is turned into each box's frame once, and the box's three axes are written out,
+not reduced over), so XLA fuses the search into few kernels. On a CPU they run as a loop, which
+compiles in a twentieth of the time (:func:`unrolled_loops`). With 24 iterations the bracket shrinks to 0.618^24 ~ 1e-5 of the
 segment length, 3 um on the longest capsule (28 cm): a dense scan of the segment agrees to float32
 round-off (tests/test_distance.py), as it did with 40. Negative distances are penetration depths.
 
@@ -15,10 +16,21 @@ Everything broadcasts over leading dimensions: capsules x obstacles x batch in o
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 GOLDEN = 0.6180339887498949
 SEARCH_ITERATIONS = 24
+
+
+def unrolled_loops() -> bool:
+    """Unroll the search (GPU and TPU) or run it as a loop (CPU), decided when it is traced.
+
+    On a GPU each iteration of a while loop is a kernel launch, and unrolled the search fuses into
+    a few kernels. On a CPU a loop costs nothing per iteration, while the unrolled search is a
+    long elementwise program that XLA's CPU backend takes about 10 s to compile (a quarter of a
+    small CPU training run's time, most of the test suite's). Both run the same arithmetic."""
+    return jax.default_backend() != "cpu"
 
 
 def to_box_frame(vector, rot):
@@ -52,12 +64,28 @@ def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITE
     shape = jnp.broadcast_shapes(p0.shape[:-1], centre.shape[:-1], half.shape[:-1])
     a = jnp.zeros(shape, p0.dtype)
     b = jnp.ones(shape, p0.dtype)
-    for _ in range(iterations):
-        c = b - GOLDEN * (b - a)
-        d = a + GOLDEN * (b - a)
-        left = f(c) < f(d)
-        b = jnp.where(left, d, b)
-        a = jnp.where(left, a, c)
+    c = b - GOLDEN * (b - a)
+    d = a + GOLDEN * (b - a)
+
+    # Golden-section search proper: of the two interior points, the one kept becomes the next
+    # bracket's other interior point (1 - GOLDEN = GOLDEN^2), so each iteration evaluates f once.
+    def iteration(_, carry):
+        a, b, c, d, fc, fd = carry
+        left = fc < fd  # the minimum is in [a, d]: d becomes b, c becomes d, a new c
+        a, b = jnp.where(left, a, c), jnp.where(left, d, b)
+        new = jnp.where(left, b - GOLDEN * (b - a), a + GOLDEN * (b - a))
+        f_new = f(new)
+        c, d = jnp.where(left, new, d), jnp.where(left, c, new)
+        fc, fd = jnp.where(left, f_new, fd), jnp.where(left, fc, f_new)
+        return a, b, c, d, fc, fd
+
+    carry = (a, b, c, d, f(c), f(d))
+    if unrolled_loops():
+        for i in range(iterations):
+            carry = iteration(i, carry)
+    else:
+        carry = jax.lax.fori_loop(0, iterations, iteration, carry)
+    a, b = carry[0], carry[1]
     t_mid = 0.5 * (a + b)
     # The ends are candidates too: the search converges to them only in the limit.
     ts = jnp.stack([jnp.zeros(shape, p0.dtype), t_mid, jnp.ones(shape, p0.dtype)], axis=-1)
