@@ -2,7 +2,7 @@
 by part of the step, read from the optimised HLO.
 
     python benchmarks/kernel_census.py --out $OUT/kernel_census.json            # GPU: the figure that matters
-    python benchmarks/kernel_census.py --agents 2 --out /tmp/kc.json            # CPU (its fusions differ)
+    python benchmarks/kernel_census.py --agents 2 --unroll --out /tmp/kc.json   # CPU (its fusions differ)
 
 At the paper's protocol the GPU is latency-bound (``../shared/gpu/ANCHORS.md``): a step costs
 about the number of kernels it launches times a few microseconds, so this count is what issue 7's
@@ -145,8 +145,15 @@ def main(argv=None):
     p.add_argument("--lockstep", nargs="+", metavar="ALGO:REPLAY",
                    help="instead: these runs (e.g. sac:uniform ddpg:per), each alone and all in one program sharing the env step "
                         "(netm_jax.lockstep), at the first --fk")  # fmt: skip
+    p.add_argument("--unroll", action="store_true",
+                   help="unroll the IK's and the distance search's loops as on a GPU (netm_jax/envs/loops.py), on any backend: "
+                        "a CPU's census of the GPU's program")  # fmt: skip
     p.add_argument("--out", default="kernel_census.json")
     args = p.parse_args(argv)
+    if args.unroll:
+        from netm_jax.envs import loops
+
+        loops.unrolled = lambda: True
     device = jax.devices()[0]
     rows = []
     if args.lockstep:
@@ -167,7 +174,8 @@ def main(argv=None):
         rows.append({**row(f"fk={fk}", chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay)), "fk": fk})
         print(f"fk={fk}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
-            "agents": args.agents, "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay,
+            "agents": args.agents,
+            "unrolled": args.unroll or device.platform != "cpu", "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay,
             "lockstep": args.lockstep, "fk": args.fk[0] if args.lockstep else None}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump({"meta": meta, "rows": rows}, f, indent=2)

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from netm_jax.envs import distance
+from netm_jax.envs import distance, loops
 from netm_jax.envs.scene import load_scene
 
 
@@ -77,8 +77,8 @@ def test_closest_pair():
 def test_search_finds_the_minimum_of_a_dense_scan(unrolled, monkeypatch):
     """The golden-section search against numpy: the box's signed distance at 20,001 points along
     each segment (turned boxes, segments up to 0.3 m, through and beside the boxes). Both forms of
-    the search: the loop the CPU runs and the unrolled one a GPU runs (distance.unrolled_loops)."""
-    monkeypatch.setattr(distance, "unrolled_loops", lambda: unrolled)
+    the search: the loop the CPU runs and the unrolled one a GPU runs (envs/loops.py)."""
+    monkeypatch.setattr(loops, "unrolled", lambda: unrolled)
     rng = np.random.default_rng(1)
     n = 200
     quats = rng.normal(size=(n, 4))

@@ -7,7 +7,7 @@ search: a fixed number of iterations, one evaluation of the distance each. On a 
 unrolled (no while loop: that would be one kernel launch per iteration), and each is elementwise
 only (the segment is turned into each box's frame once, and the box's three axes are written out,
 not reduced over), so XLA fuses the search into few kernels. On a CPU they run as a loop, which
-compiles in a twentieth of the time (:func:`unrolled_loops`). With 24 iterations the bracket shrinks to 0.618^24 ~ 1e-5 of the
+compiles in a twentieth of the time (:mod:`netm_jax.envs.loops`). With 24 iterations the bracket shrinks to 0.618^24 ~ 1e-5 of the
 segment length, 3 um on the longest capsule (28 cm): a dense scan of the segment agrees to float32
 round-off (tests/test_distance.py), as it did with 40. Negative distances are penetration depths.
 
@@ -16,21 +16,12 @@ Everything broadcasts over leading dimensions: capsules x obstacles x batch in o
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
+
+from netm_jax.envs import loops
 
 GOLDEN = 0.6180339887498949
 SEARCH_ITERATIONS = 24
-
-
-def unrolled_loops() -> bool:
-    """Unroll the search (GPU and TPU) or run it as a loop (CPU), decided when it is traced.
-
-    On a GPU each iteration of a while loop is a kernel launch, and unrolled the search fuses into
-    a few kernels. On a CPU a loop costs nothing per iteration, while the unrolled search is a
-    long elementwise program that XLA's CPU backend takes about 10 s to compile (a quarter of a
-    small CPU training run's time, most of the test suite's). Both run the same arithmetic."""
-    return jax.default_backend() != "cpu"
 
 
 def to_box_frame(vector, rot):
@@ -69,7 +60,7 @@ def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITE
 
     # Golden-section search proper: of the two interior points, the one kept becomes the next
     # bracket's other interior point (1 - GOLDEN = GOLDEN^2), so each iteration evaluates f once.
-    def iteration(_, carry):
+    def iteration(carry):
         a, b, c, d, fc, fd = carry
         left = fc < fd  # the minimum is in [a, d]: d becomes b, c becomes d, a new c
         a, b = jnp.where(left, a, c), jnp.where(left, d, b)
@@ -79,13 +70,7 @@ def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITE
         fc, fd = jnp.where(left, f_new, fd), jnp.where(left, fc, f_new)
         return a, b, c, d, fc, fd
 
-    carry = (a, b, c, d, f(c), f(d))
-    if unrolled_loops():
-        for i in range(iterations):
-            carry = iteration(i, carry)
-    else:
-        carry = jax.lax.fori_loop(0, iterations, iteration, carry)
-    a, b = carry[0], carry[1]
+    a, b, *_ = loops.repeat(iterations, iteration, (a, b, c, d, f(c), f(d)))
     t_mid = 0.5 * (a + b)
     # The ends are candidates too: the search converges to them only in the limit.
     ts = jnp.stack([jnp.zeros(shape, p0.dtype), t_mid, jnp.ones(shape, p0.dtype)], axis=-1)

@@ -14,7 +14,7 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
-from netm_jax.envs import chain_fk, ik, motion, task
+from netm_jax.envs import chain_fk, ik, loops, motion, task
 from netm_jax.envs.config import EnvConfig
 from netm_jax.envs.scene import load_scene
 
@@ -79,9 +79,12 @@ class PandaMjxEnv(Env):
         q = d.qpos
         # Named scopes label the compiled kernels by part (benchmarks/kernel_census.py); they cost nothing.
         with jax.named_scope("ik"):
-            for _ in range(cfg.ik_iterations):
+
+            def iteration(q):
                 ee, rot, jacp, jacr = self.kinematics(d, q)
-                q = ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
+                return ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
+
+            q = loops.repeat(cfg.ik_iterations, iteration, q)  # unrolled on a GPU, a loop on a CPU (envs/loops.py)
         with jax.named_scope("motion"):
             m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
             d = d.replace(mocap_pos=self._mocap(d, m_new))
