@@ -223,18 +223,21 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     pending = []
     while done < config.episodes:
         ts, reset_keys, step_keys = episode_keys(ts)
+        # The step's host-side assembly in numpy: as eager jax ops (stack, slice, zeros) it cost
+        # about 2.7 ms a step on a 2-core CPU, the environment step's own time (benchmarks/NOTES.md).
+        reset_keys, step_keys = np.asarray(reset_keys), np.asarray(step_keys)
         states = [env.reset(reset_keys[s, 0], **reset_kwargs(s)) for s in range(seeds)]
         infos = []
         for t in range(length):
-            obs = jnp.stack([s.obs for s in states])[:, None]
+            obs = np.stack([np.asarray(s.obs) for s in states])[:, None]
             action, k_learn = act(ts, obs, step_keys[:, t])
             # A non-finite action (the agent has gone NaN) steps as zero here, as the MJX env does;
             # the numerical guard reports it at the chunk boundary and stops the run.
             action_np = np.nan_to_num(np.asarray(action, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
             states = [env.step(s, action_np[i, 0]) for i, s in enumerate(states)]
-            nxt = jnp.stack([s.obs for s in states])[:, None]
-            reward = jnp.stack([s.reward for s in states])[:, None]
-            ts, info = learn(ts, Transition(obs, action, reward, nxt, jnp.zeros_like(reward)), k_learn)
+            nxt = np.stack([np.asarray(s.obs) for s in states])[:, None]
+            reward = np.stack([np.asarray(s.reward) for s in states])[:, None]
+            ts, info = learn(ts, Transition(obs, action, reward, nxt, np.zeros_like(reward)), k_learn)
             infos.append(info)
         final = {k: jnp.stack([s.metrics[k] for s in states])[:, None] for k in states[0].metrics}
         infos = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *infos)
