@@ -17,7 +17,7 @@ from netm_jax.validation import ConfigError
 
 def tiny(backend="mjx", **kw):
     # fk="chain": the same frames within 2e-6 (test_chain_fk), half the MJX compile on CI's CPU; the CPU backend
-    # ignores it (MuJoCo C's own kinematics). fk="mjx" in training stays covered by test_kill_resume and test_sharding.
+    # ignores it (MuJoCo C's own kinematics). fk="mjx" in training stays covered by test_gail_schedule's MJX runs.
     env = envs.make_config("static", "osr", backend, dynamics="kinematic", episode_length=6, success_window=2, fk="chain")
     base = dict(
         env=env,

@@ -7,9 +7,10 @@ search: a fixed number of iterations, one evaluation of the distance each. On a 
 unrolled (no while loop: that would be one kernel launch per iteration), and each is elementwise
 only (the segment is turned into each box's frame once, and the box's three axes are written out,
 not reduced over), so XLA fuses the search into few kernels. On a CPU they run as a loop, which
-compiles in a twentieth of the time (:mod:`netm_jax.envs.loops`). With 24 iterations the bracket shrinks to 0.618^24 ~ 1e-5 of the
-segment length, 3 um on the longest capsule (28 cm): a dense scan of the segment agrees to float32
-round-off (tests/test_distance.py), as it did with 40. Negative distances are penetration depths.
+compiles in a twentieth of the time (:mod:`netm_jax.envs.loops`). With 24 iterations the bracket
+shrinks to 0.618^24 ~ 1e-5 of the segment length, 3 um on the longest capsule (28 cm): a dense
+scan of the segment agrees to float32 round-off (tests/test_distance.py), as it did with 40.
+Negative distances are penetration depths.
 
 Everything broadcasts over leading dimensions: capsules x obstacles x batch in one call.
 """
