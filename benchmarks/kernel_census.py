@@ -33,6 +33,7 @@ apply_cpu_flags()
 import jax  # noqa: E402
 
 from netm_jax import envs, lockstep, sharding  # noqa: E402
+from netm_jax.envs import loops  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
@@ -151,8 +152,6 @@ def main(argv=None):
     p.add_argument("--out", default="kernel_census.json")
     args = p.parse_args(argv)
     if args.unroll:
-        from netm_jax.envs import loops
-
         loops.unrolled = lambda: True
     device = jax.devices()[0]
     rows = []
@@ -175,7 +174,7 @@ def main(argv=None):
         print(f"fk={fk}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
             "agents": args.agents,
-            "unrolled": args.unroll or device.platform != "cpu", "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay,
+            "unrolled": loops.unrolled(), "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay,
             "lockstep": args.lockstep, "fk": args.fk[0] if args.lockstep else None}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump({"meta": meta, "rows": rows}, f, indent=2)

@@ -3,21 +3,13 @@
 import numpy as np
 import pytest
 
-from netm_jax import envs, lockstep, sharding
+from netm_jax import lockstep, sharding
 from netm_jax.agents.config import AgentConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.runner import initial_state
 from netm_jax.train import make_episodes
-from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
-
-
-def tiny(**kw):  # test_train's tiny run, with the chain FK
-    # fk="chain": the same frames within 2e-6 (test_chain_fk), half the MJX compile on CI's CPU.
-    env = envs.make_config("static", "osr", "mjx", dynamics="kinematic", episode_length=6, success_window=2, fk="chain")
-    base = dict(env=env, agent=AgentConfig(algo="sac", hidden=(16,)), replay=ReplayConfig(capacity=200), episodes=3, seeds=2,
-                batch_size=8, warmup_steps=8, chunk_episodes=2)  # fmt: skip
-    return TrainConfig(**{**base, **kw})
+from test_train import tiny  # the same tiny run (chain FK, MJX backend by default)
 
 
 # Two runs that differ in everything but the environment: algorithm, replay mechanism, seeds, and
