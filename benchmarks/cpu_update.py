@@ -32,9 +32,9 @@ from netm_jax.train_config import TrainConfig  # noqa: E402
 from timing import cpu_machine  # noqa: E402  (benchmarks/timing.py)
 
 
-def time_learn(seeds: int, calls: int) -> dict:
+def time_learn(seeds: int, calls: int, capacity: int = 100_000) -> dict:
     cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu"), agent=AgentConfig(algo="sac"),
-                      replay=ReplayConfig(capacity=100_000), seeds=seeds, warmup_steps=0)  # fmt: skip
+                      replay=ReplayConfig(capacity=capacity), seeds=seeds, warmup_steps=0)  # fmt: skip
     learner = make_learner(cfg, cfg.env.observation_size, None)
     ts = runner.initial_state(cfg, None)
     learn = jax.jit(sharding.vmap_seeds(learner.learn, None), donate_argnums=0)
@@ -52,7 +52,7 @@ def time_learn(seeds: int, calls: int) -> dict:
     # XLA's own count of the call's floating-point work: how far the update is from the CPU's arithmetic ceiling.
     cost = learn.lower(ts, tr, keys).compile().cost_analysis()
     flops = float((cost[0] if isinstance(cost, (list, tuple)) else cost).get("flops", float("nan")))
-    return {"seeds": seeds, "calls": calls, "ms_per_call": ms, "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6,
+    return {"seeds": seeds, "capacity": capacity, "calls": calls, "ms_per_call": ms, "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6,
             "gflop_per_s": flops / ms / 1e6}  # fmt: skip
 
 
@@ -60,9 +60,10 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
     p.add_argument("--calls", type=int, default=200)
+    p.add_argument("--capacity", type=int, default=100_000, help="replay capacity (the call's time grows with it: benchmarks/NOTES.md)")
     p.add_argument("--out", default="cpu_update.json")
     args = p.parse_args(argv)
-    rows = [time_learn(s, args.calls) for s in args.seeds]
+    rows = [time_learn(s, args.calls, args.capacity) for s in args.seeds]
     result = {"machine": cpu_machine(), "jax": jax.__version__,
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": rows}  # fmt: skip
     with open(args.out, "w") as f:
