@@ -1,5 +1,6 @@
 """The learner's per-step call alone on the CPU: one transition into the replay and one SAC update
-(the jitted, seed-vmapped, donated ``learn`` the CPU backend's loop calls every step), without
+(the jitted, seed-vmapped, donated ``learn`` the CPU backend's loop calls every step; "programs 2":
+its ``store`` and ``update`` as two calls, as that loop runs them at one seed), without
 the environment or the host loop, so that the per-step breakdown in benchmarks/NOTES.md has a
 command behind it.
 
@@ -32,12 +33,21 @@ from netm_jax.train_config import TrainConfig  # noqa: E402
 from timing import cpu_machine  # noqa: E402  (benchmarks/timing.py)
 
 
-def time_learn(seeds: int, calls: int, capacity: int = 100_000) -> dict:
+def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = False) -> dict:
+    """split: the learner's store and update as two programs, as the CPU loop calls them at one seed."""
     cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu"), agent=AgentConfig(algo="sac"),
                       replay=ReplayConfig(capacity=capacity), seeds=seeds, warmup_steps=0)  # fmt: skip
     learner = make_learner(cfg, cfg.env.observation_size, None)
     ts = runner.initial_state(cfg, None)
-    learn = jax.jit(sharding.vmap_seeds(learner.learn, None), donate_argnums=0)
+    v = lambda f: jax.jit(sharding.vmap_seeds(f, None), donate_argnums=0)  # noqa: E731
+    one_program, store, update = v(learner.learn), v(learner.store), v(learner.update)
+
+    def learn(ts, tr, keys):
+        if not split:
+            return one_program(ts, tr, keys)
+        ts, guard = store(ts, tr)
+        return update(ts, guard, keys)
+
     obs = jnp.zeros((seeds, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((seeds, 1, 3)), jnp.zeros((seeds, 1)), obs, jnp.zeros((seeds, 1)))
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
@@ -50,10 +60,10 @@ def time_learn(seeds: int, calls: int, capacity: int = 100_000) -> dict:
     jax.block_until_ready(ts)
     ms = (time.perf_counter() - t0) / calls * 1e3
     # XLA's own count of the call's floating-point work: how far the update is from the CPU's arithmetic ceiling.
-    cost = learn.lower(ts, tr, keys).compile().cost_analysis()
+    cost = one_program.lower(ts, tr, keys).compile().cost_analysis()
     flops = float((cost[0] if isinstance(cost, (list, tuple)) else cost).get("flops", float("nan")))
-    return {"seeds": seeds, "capacity": capacity, "calls": calls, "ms_per_call": ms, "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6,
-            "gflop_per_s": flops / ms / 1e6}  # fmt: skip
+    return {"seeds": seeds, "capacity": capacity, "programs": 2 if split else 1, "calls": calls, "ms_per_call": ms,
+            "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6, "gflop_per_s": flops / ms / 1e6}  # fmt: skip
 
 
 def main(argv=None):
@@ -63,15 +73,15 @@ def main(argv=None):
     p.add_argument("--capacity", type=int, default=100_000, help="replay capacity (the call's time grows with it: benchmarks/NOTES.md)")
     p.add_argument("--out", default="cpu_update.json")
     args = p.parse_args(argv)
-    rows = [time_learn(s, args.calls, args.capacity) for s in args.seeds]
+    rows = [time_learn(s, args.calls, args.capacity, split) for s in args.seeds for split in (False, True)]
     result = {"machine": cpu_machine(), "jax": jax.__version__,
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": rows}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
     print(f"# The learner's per-step call on the CPU ({result['machine']}, jax {result['jax']})\n")
-    print("| agents | ms per call | ms per agent's update | MFLOP per call (XLA) | GFLOP/s |\n|---|---|---|---|---|")
+    print("| agents | programs | ms per call | ms per agent's update | MFLOP per call (XLA) | GFLOP/s |\n|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['seeds']} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} | {r['mflop_per_call']:.0f} | {r['gflop_per_s']:.1f} |")
+        print(f"| {r['seeds']} | {r['programs']} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} | {r['mflop_per_call']:.0f} | {r['gflop_per_s']:.1f} |")
 
 
 if __name__ == "__main__":

@@ -209,6 +209,16 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     # The training state is donated: without it every call would copy the whole replay buffer.
     v = lambda f: jax.jit(vmap_seeds(f, mesh), donate_argnums=0)  # noqa: E731
     episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
+    if config.seeds == 1:
+        # At one seed XLA's CPU fusion copies part of the replay buffer inside the one-program
+        # learn (its note in train.py); as two programs it writes in place: 16 -> 10 ms a step at
+        # capacity 1e5 on a 2-core CPU (benchmarks/NOTES.md, session 12).
+        store, update = v(learner.store), v(learner.update)
+
+        def learn(ts, transitions, key):
+            ts, guard = store(ts, transitions)
+            return update(ts, guard, key)
+
     every = gail_every(config, pipeline)
     chunk = chunk_length(config, every)
 

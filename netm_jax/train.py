@@ -52,6 +52,8 @@ class Learner(NamedTuple):
     learn: Any  # (TrainState, Transition (num_envs, ...), key) -> (TrainState, step info)
     end_episode: Any  # (TrainState, final env metrics, per-step infos) -> (TrainState, episode metrics)
     gail_round: Any = None  # NETM: TrainState -> TrainState, one GAIL round filling M_e; None otherwise
+    store: Any = None  # (TrainState, Transition) -> (TrainState, guard flags): learn's first half
+    update: Any = None  # (TrainState, guard flags, key) -> (TrainState, step info): learn's second half
 
 
 def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
@@ -117,8 +119,8 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         random = jax.random.uniform(k_rand, policy.shape, minval=low, maxval=high)
         return jnp.where(ts.env_steps < config.warmup_steps, random, policy)
 
-    def learn(ts: TrainState, transitions: Transition, key):
-        env_steps = ts.env_steps + n_envs
+    def store(ts: TrainState, transitions: Transition):
+        """One env step's transitions into the replay; the step's guard flags beside."""
         if config.debug_nan_seed >= 0:
             poison = (ts.seed_index == config.debug_nan_seed) & (ts.episode + 1 >= config.debug_nan_episode)
             transitions = transitions.replace(reward=jnp.where(poison, jnp.nan, transitions.reward))
@@ -127,6 +129,12 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
             "nonfinite_reward": ~jnp.all(jnp.isfinite(transitions.reward)),
             "nonfinite_obs": ~(jnp.all(jnp.isfinite(transitions.obs)) & jnp.all(jnp.isfinite(transitions.next_obs))),
         }
+        with jax.named_scope("replay_add"):
+            return ts.replace(replay=mech.add_step(ts.replay, transitions)), guard
+
+    def update(ts: TrainState, guard, key):
+        """The step's gradient updates from the replay as it stands (after :func:`store`)."""
+        env_steps = ts.env_steps + n_envs
         # No lax.cond around the updates: under vmap it becomes a select over its whole operand,
         # the replay buffer included (a full copy of up to 1e6 transitions every step). The
         # updates always run and their results are kept only past the warm-up; the waste is the
@@ -135,7 +143,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         z = jnp.zeros(())
         if config.updates_per_step == 0:
             info = {"critic_loss": z, "actor_loss": z, "temperature": z, "updated": z, **guard}
-            return ts.replace(replay=mech.add_step(ts.replay, transitions), env_steps=env_steps), info
+            return ts.replace(env_steps=env_steps), info
 
         def one(carry, k):
             agent_state, r = carry
@@ -148,20 +156,22 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
                 r = mech.after_update(r, sample_info, info, do)
             return (agent_state, r), {k2: info[k2] for k2 in ("critic_loss", "actor_loss", "temperature")}
 
-        # Known cost (CPU, jaxlib 0.10): with one seed and one update per step, XLA copies the
-        # buffer each call (about 55 ms instead of 5 ms at capacity 1e6); two or more seeds, or
-        # two or more updates per step, run in place. Sampling before adding was worse (copies
-        # in every case). See the note on issue 7.
-        with jax.named_scope("replay_add"):
-            rep = mech.add_step(ts.replay, transitions)
         # NTM/NETM hold the running episode in a cache, not in a pool: with a warm-up shorter
         # than the first episode their pools are still empty and a batch would be all zeros.
-        do = do & (mech.stats(rep)["replay_size"] > 0)
-        (agent_state, rep), infos = jax.lax.scan(one, (ts.agent, rep), jax.random.split(key, config.updates_per_step))
+        do = do & (mech.stats(ts.replay)["replay_size"] > 0)
+        (agent_state, rep), infos = jax.lax.scan(one, (ts.agent, ts.replay), jax.random.split(key, config.updates_per_step))
         info = jax.tree.map(lambda x: jnp.where(do, jnp.mean(x), 0.0), infos)
         info["updated"] = do.astype(jnp.float32)
         info.update(guard)
         return ts.replace(agent=agent_state, replay=rep, env_steps=env_steps), info
+
+    def learn(ts: TrainState, transitions: Transition, key):
+        # Known cost (CPU, jaxlib 0.10): in one program, with one seed and one update per step,
+        # XLA's CPU fusion folds the add's in-place write into the sample's gather, so it keeps a
+        # copy of three of the buffer's fields each call (benchmarks/NOTES.md, session 12). The
+        # CPU backend's loop therefore calls store and update as two programs at one seed.
+        ts, guard = store(ts, transitions)
+        return update(ts, guard, key)
 
     def end_episode(ts: TrainState, final_metrics, infos):
         n_up = jnp.sum(infos["updated"])
@@ -199,7 +209,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         g, expert_pool = pipeline.round(ts.gail, ts.replay.pools[0])
         return ts.replace(gail=g, replay=ts.replay.replace(pools=(expert_pool, *ts.replay.pools[1:])))
 
-    return Learner(init, episode_keys, act, learn, end_episode, None if pipeline is None else gail_round)
+    return Learner(init, episode_keys, act, learn, end_episode, None if pipeline is None else gail_round, store, update)
 
 
 def _all_finite(tree):

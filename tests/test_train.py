@@ -55,13 +55,18 @@ def test_vmap_over_seeds_equals_separate_runs(mjx_runs):
     assert not np.allclose(metrics["reward"][0], metrics["reward"][1])  # seeds differ
 
 
-def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path):
+@pytest.mark.parametrize("seeds", [2, 1], ids=["vmapped", "one_seed"])
+def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path, seeds):
+    # seeds=1: the CPU loop calls the learner's store and update as two programs (runner._run_cpu); seed 0's key is
+    # the same as in the two-seed MJX run.
     cfg, (_, metrics), _ = mjx_runs
-    runner.train(tiny("cpu"), str(tmp_path / "cpu"), progress=False)
+    runner.train(tiny("cpu", seeds=seeds), str(tmp_path / "cpu"), progress=False)
     rows = [json.loads(line) for line in (tmp_path / "cpu" / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == seeds * cfg.episodes
     for r in rows:
         expect = metrics["reward"][r["seed"], r["episode"] - 1]
         assert np.isclose(r["reward"], expect, rtol=2e-3), (r, expect)
+        assert np.isclose(r["critic_loss"], metrics["critic_loss"][r["seed"], r["episode"] - 1], rtol=2e-3, atol=1e-5), r
 
 
 def test_updates_per_step_and_num_envs(tmp_path):
