@@ -27,6 +27,7 @@ from flax import serialization
 
 from netm_jax import checkpoint, config_io, envs, sharding
 from netm_jax.agents.base import Transition
+from netm_jax.envs.cpu_env import stack_states
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
 from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of
@@ -236,20 +237,20 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
         # The step's host-side assembly in numpy: as eager jax ops (stack, slice, zeros) it cost
         # about 2.7 ms a step on a 2-core CPU, the environment step's own time (benchmarks/NOTES.md).
         reset_keys, step_keys = np.asarray(reset_keys), np.asarray(step_keys)
-        states = [env.reset(reset_keys[s, 0], **reset_kwargs(s)) for s in range(seeds)]
+        # The agents' states as one batch: each jitted part of the env step runs once for all of them.
+        states = stack_states([env.reset(reset_keys[s, 0], **reset_kwargs(s)) for s in range(seeds)])
         infos = []
         for t in range(length):
-            obs = np.stack([np.asarray(s.obs) for s in states])[:, None]
+            obs = states.obs[:, None]
             action, k_learn = act(ts, obs, step_keys[:, t])
             # A non-finite action (the agent has gone NaN) steps as zero here, as the MJX env does;
             # the numerical guard reports it at the chunk boundary and stops the run.
             action_np = np.nan_to_num(np.asarray(action, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
-            states = [env.step(s, action_np[i, 0]) for i, s in enumerate(states)]
-            nxt = np.stack([np.asarray(s.obs) for s in states])[:, None]
-            reward = np.stack([np.asarray(s.reward) for s in states])[:, None]
-            ts, info = learn(ts, Transition(obs, action, reward, nxt, np.zeros_like(reward)), k_learn)
+            states = env.step_many(states, action_np[:, 0])
+            reward = states.reward[:, None]
+            ts, info = learn(ts, Transition(obs, action, reward, states.obs[:, None], np.zeros_like(reward)), k_learn)
             infos.append(info)
-        final = {k: jnp.stack([s.metrics[k] for s in states])[:, None] for k in states[0].metrics}
+        final = {k: v[:, None] for k, v in states.metrics.items()}
         infos = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *infos)
         ts, m = end_episode(ts, final, infos)
         pending.append(m)

@@ -191,3 +191,23 @@ def test_a_traced_scenario_flag_gives_each_scenarios_episode():
         for a, b in zip(jax.tree.leaves(own), jax.tree.leaves(jax.tree.map(lambda x: x[i], mixed))):
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
     assert float(jnp.abs(mixed.target_amp[1]).sum()) > 0 and float(jnp.abs(mixed.target_amp[0]).sum()) == 0
+
+
+def test_step_many_equals_stepping_each_state_alone(cpu_env_factory):
+    # The training loop steps its agents as one batch (runner._run_cpu); Gym and evaluation step one state at a time.
+    from netm_jax.envs.cpu_env import stack_states
+
+    env = cpu_env_factory("dynamic", "gsr")
+    states = [env.reset(jax.random.PRNGKey(k), dynamic=k != 1) for k in range(3)]
+    batch = stack_states(states)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        actions = rng.uniform(-0.08, 0.08, (3, 3))
+        batch = env.step_many(batch, actions)
+        states = [env.step(s, a) for s, a in zip(states, actions)]
+    alone = stack_states(states)
+    for a, b in zip(jax.tree.leaves(batch), jax.tree.leaves(alone)):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    assert not np.allclose(batch.obs[0], batch.obs[1])  # the states differ
+    with pytest.raises(ValueError, match=r"actions must have shape \(3, 3\)"):
+        env.step_many(batch, np.zeros((2, 3)))

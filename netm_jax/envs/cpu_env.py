@@ -48,11 +48,14 @@ class PandaCpuEnv:
         self._jacr = np.zeros((3, self.model.nv))
         self._init_motion = jax.jit(lambda key, dynamic: motion.init_motion(key, cfg, c.shoulder, c.hand, dynamic))
         self._initial = jax.jit(functools.partial(task.initial_task, cfg, c))
-        self._prepare = jax.jit(self._prepare_impl)
-        self._dls = jax.jit(
+        # The step's jitted parts take a batch of states (leading axis), so that the training loop's
+        # agents step with one call of each, not one per agent: a call's dispatch costs more than
+        # its arithmetic on a CPU. A single state is a batch of one.
+        self._prepare = jax.jit(jax.vmap(self._prepare_impl))
+        self._dls = jax.jit(jax.vmap(
             lambda q, ee, rot, jp, jr, target: ik.dls_update(q, ee, rot, jp, jr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
-        )
-        self._finish = jax.jit(functools.partial(task.finish_step, cfg, c))
+        ))  # fmt: skip
+        self._finish = jax.jit(jax.vmap(functools.partial(task.finish_step, cfg, c)))
 
     @property
     def observation_size(self) -> int:
@@ -64,7 +67,8 @@ class PandaCpuEnv:
 
     def _prepare_impl(self, t: task.TaskState, action):
         action, invalid = task.clean_action(self.cfg, action)
-        return task.ik_target(self.cfg, t.ee_pos, action), motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt), invalid
+        m_new = motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt)
+        return task.ik_target(self.cfg, t.ee_pos, action), m_new, invalid, m_new.target_pos
 
     def reset(self, rng, dynamic=None, reward_values=None) -> State:
         """``dynamic``: None = the config's scenario; a bool chooses this episode's.
@@ -72,7 +76,7 @@ class PandaCpuEnv:
         c = self.consts
         m = self._init_motion(rng, self.cfg.scenario == "dynamic" if dynamic is None else bool(dynamic))
         q = np.asarray(c.q_rest, np.float64)
-        self._load(q, np.zeros_like(q), q, m)
+        self._load(q, np.zeros_like(q), q, m.obstacle_pos, m.target_pos)
         mujoco.mj_kinematics(self.model, self.data)
         ee, _, cx, cm = self._frames()
         t, obs, info = self._initial(m, c.q_rest, ee, cx, cm, reward_values)
@@ -85,26 +89,43 @@ class PandaCpuEnv:
             raise ValueError(f"action must have shape ({self.action_size},), got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
-        ps = state.pipeline_state
-        target, m_new, invalid = self._prepare(ps.task, action)
-        q = ps.qpos.copy()
+        batch = jax.tree.map(lambda x: np.asarray(x)[None], state)
+        return jax.tree.map(lambda x: x[0], self.step_many(batch, action[None]))
+
+    def step_many(self, states: State, actions) -> State:
+        """:meth:`step` for states stacked on a leading axis (``stack_states``), actions (n, 3):
+        MuJoCo C steps each state in turn, each jitted part runs once for all. Leaves come back
+        as numpy arrays."""
+        actions = np.asarray(actions, dtype=np.float64)
+        ps = states.pipeline_state
+        n = ps.qpos.shape[0]
+        if actions.shape != (n, self.action_size):
+            raise ValueError(f"actions must have shape ({n}, {self.action_size}), got {actions.shape}")
+        target, m_new, invalid, target_pos = self._prepare(ps.task, actions)
+        q = np.array(ps.qpos, np.float64)
         for _ in range(self.cfg.ik_iterations):
-            q = np.asarray(self._dls(q, *self.kinematics(q), target), np.float64)
-        self._load(ps.qpos, ps.qvel, ps.ctrl, m_new)
-        if self.cfg.dynamics == "kinematic":
-            self.data.qvel[:] = (q - ps.qpos) / self.cfg.ctrl_dt
-            self.data.qpos[:] = q
-            self.data.ctrl[:] = q
-        else:
-            self.data.ctrl[:] = q
-            for _ in range(self.n_substeps):
-                mujoco.mj_step(self.model, self.data)
-        mujoco.mj_kinematics(self.model, self.data)
-        ee, _, cx, cm = self._frames()
-        t, obs, reward, done, metrics, info = self._finish(ps.task, m_new, q, ee, cx, cm, invalid)
-        d = self.data
-        new = CpuPandaState(d.qpos.copy(), d.qvel.copy(), d.ctrl.copy(), t)
-        return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
+            kin = [np.stack(x) for x in zip(*(self.kinematics(q_i) for q_i in q))]
+            q = np.asarray(self._dls(q, *kin, target), np.float64)
+        obstacle_pos, target_pos = np.asarray(m_new.obstacle_pos), np.asarray(target_pos)
+        joints, frames = [], []
+        for i in range(n):
+            self._load(ps.qpos[i], ps.qvel[i], ps.ctrl[i], obstacle_pos[i], target_pos[i])
+            if self.cfg.dynamics == "kinematic":
+                self.data.qvel[:] = (q[i] - ps.qpos[i]) / self.cfg.ctrl_dt
+                self.data.qpos[:] = q[i]
+                self.data.ctrl[:] = q[i]
+            else:
+                self.data.ctrl[:] = q[i]
+                for _ in range(self.n_substeps):
+                    mujoco.mj_step(self.model, self.data)
+            mujoco.mj_kinematics(self.model, self.data)
+            frames.append(self._frames())
+            joints.append((self.data.qpos.copy(), self.data.qvel.copy(), self.data.ctrl.copy()))
+        ee, _, cx, cm = (np.stack(x) for x in zip(*frames))
+        out = self._finish(ps.task, m_new, q, ee, cx, cm, invalid)
+        t, obs, reward, done, metrics, info = jax.tree.map(np.asarray, out)
+        new = CpuPandaState(*(np.stack(x) for x in zip(*joints)), t)
+        return states.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics={**states.metrics, **metrics}, info={**states.info, **info})
 
     def kinematics(self, q):
         """End-effector position, orientation and Jacobians at joints ``q`` (MuJoCo C)."""
@@ -118,10 +139,15 @@ class PandaCpuEnv:
         d, s, caps = self.data, self.scene.ee_site, self.scene.capsule_geoms
         return d.site_xpos[s].copy(), d.site_xmat[s].reshape(3, 3).copy(), d.geom_xpos[caps].copy(), d.geom_xmat[caps].reshape(-1, 3, 3).copy()
 
-    def _load(self, qpos, qvel, ctrl, m: motion.Motion):
+    def _load(self, qpos, qvel, ctrl, obstacle_pos, target_pos):
         d = self.data
         d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, ctrl
         d.qacc_warmstart[:] = 0.0
         d.time = 0.0
-        d.mocap_pos[self.scene.obstacle_mocap] = np.asarray(m.obstacle_pos)
-        d.mocap_pos[self.scene.target_mocap] = np.asarray(m.target_pos)
+        d.mocap_pos[self.scene.obstacle_mocap] = np.asarray(obstacle_pos)
+        d.mocap_pos[self.scene.target_mocap] = np.asarray(target_pos)
+
+
+def stack_states(states) -> State:
+    """Several states of this backend as one batch for :meth:`PandaCpuEnv.step_many` (numpy leaves)."""
+    return jax.tree.map(lambda *x: np.stack([np.asarray(v) for v in x]), *states)
