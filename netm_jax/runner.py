@@ -212,8 +212,8 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
     if config.seeds == 1:
         # At one seed XLA's CPU fusion copies part of the replay buffer inside the one-program
-        # learn (its note in train.py); as two programs it writes in place: 16 -> 10 ms a step at
-        # capacity 1e5 on a 2-core CPU (benchmarks/NOTES.md, session 12).
+        # learn (its note in train.py); as two programs it writes in place: 91 -> 5 ms a call at
+        # capacity 1e6 on a 2-core CPU, at the price of one more dispatch (benchmarks/NOTES.md).
         store, update = v(learner.store), v(learner.update)
 
         def learn(ts, transitions, key):
