@@ -44,8 +44,6 @@ class PandaCpuEnv:
         self.n_substeps = substeps(cfg, self.model.opt.timestep)
         self.consts = task.constants(self.scene)
         c = self.consts
-        self._jacp = np.zeros((3, self.model.nv))
-        self._jacr = np.zeros((3, self.model.nv))
         self._init_motion = jax.jit(lambda key, dynamic: motion.init_motion(key, cfg, c.shoulder, c.hand, dynamic))
         self._initial = jax.jit(functools.partial(task.initial_task, cfg, c))
         # The step's jitted parts take a batch of states (leading axis), so that the training loop's
@@ -67,8 +65,7 @@ class PandaCpuEnv:
 
     def _prepare_impl(self, t: task.TaskState, action):
         action, invalid = task.clean_action(self.cfg, action)
-        m_new = motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt)
-        return task.ik_target(self.cfg, t.ee_pos, action), m_new, invalid, m_new.target_pos
+        return task.ik_target(self.cfg, t.ee_pos, action), motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt), invalid
 
     def reset(self, rng, dynamic=None, reward_values=None) -> State:
         """``dynamic``: None = the config's scenario; a bool chooses this episode's.
@@ -101,12 +98,12 @@ class PandaCpuEnv:
         n = ps.qpos.shape[0]
         if actions.shape != (n, self.action_size):
             raise ValueError(f"actions must have shape ({n}, {self.action_size}), got {actions.shape}")
-        target, m_new, invalid, target_pos = self._prepare(ps.task, actions)
+        target, m_new, invalid = self._prepare(ps.task, actions)
         q = np.array(ps.qpos, np.float64)
         for _ in range(self.cfg.ik_iterations):
             kin = [np.stack(x) for x in zip(*(self.kinematics(q_i) for q_i in q))]
             q = np.asarray(self._dls(q, *kin, target), np.float64)
-        obstacle_pos, target_pos = np.asarray(m_new.obstacle_pos), np.asarray(target_pos)
+        obstacle_pos, target_pos = np.asarray(m_new.obstacle_pos), np.asarray(m_new.target_pos)
         joints, frames = [], []
         for i in range(n):
             self._load(ps.qpos[i], ps.qvel[i], ps.ctrl[i], obstacle_pos[i], target_pos[i])

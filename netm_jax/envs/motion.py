@@ -28,13 +28,15 @@ class Motion:
     target_omega: jax.Array  # (3,) rad/s
     target_phase: jax.Array  # (3,)
 
+    # time[..., None]: a batch of motions (leading axis, as the CPU backend's step_many holds them)
+    # broadcasts its times over the three axes as a single motion's scalar time does.
     @property
     def target_pos(self):
-        return self.target_centre + self.target_amp * jnp.sin(self.target_omega * self.time + self.target_phase)
+        return self.target_centre + self.target_amp * jnp.sin(self.target_omega * jnp.asarray(self.time)[..., None] + self.target_phase)
 
     @property
     def target_vel(self):
-        return self.target_amp * self.target_omega * jnp.cos(self.target_omega * self.time + self.target_phase)
+        return self.target_amp * self.target_omega * jnp.cos(self.target_omega * jnp.asarray(self.time)[..., None] + self.target_phase)
 
 
 def _segment_distance(p, a, b):
