@@ -24,7 +24,7 @@ apply_cpu_flags()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from netm_jax import envs, runner, sharding  # noqa: E402
+from netm_jax import envs, runner  # noqa: E402
 from netm_jax.agents.base import Transition  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
@@ -39,15 +39,8 @@ def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = Fa
                       replay=ReplayConfig(capacity=capacity), seeds=seeds, warmup_steps=0)  # fmt: skip
     learner = make_learner(cfg, cfg.env.observation_size, None)
     ts = runner.initial_state(cfg, None)
-    v = lambda f: jax.jit(sharding.vmap_seeds(f, None), donate_argnums=0)  # noqa: E731
-    one_program, store, update = v(learner.learn), v(learner.store), v(learner.update)
-
-    def learn(ts, tr, keys):
-        if not split:
-            return one_program(ts, tr, keys)
-        ts, guard = store(ts, tr)
-        return update(ts, guard, keys)
-
+    learn = runner.learner_call(learner, programs=2 if split else 1)
+    one_program = runner.learner_call(learner) if split else learn  # for XLA's FLOP count
     obs = jnp.zeros((seeds, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((seeds, 1, 3)), jnp.zeros((seeds, 1)), obs, jnp.zeros((seeds, 1)))
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)

@@ -204,22 +204,32 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     return ts
 
 
+def learner_call(learner, mesh=None, programs: int = 1):
+    """The CPU loop's per-step learner call ``(ts, transitions, key) -> (ts, info)``, vmapped over
+    seeds, jitted, the state donated: ``learn`` as one program, or ``store`` then ``update`` as
+    two (``benchmarks/cpu_update.py`` times both)."""
+    v = lambda f: jax.jit(vmap_seeds(f, mesh), donate_argnums=0)  # noqa: E731
+    if programs == 1:
+        return v(learner.learn)
+    store, update = v(learner.store), v(learner.update)
+
+    def learn(ts, transitions, key):
+        ts, guard = store(ts, transitions)
+        return update(ts, guard, key)
+
+    return learn
+
+
 def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
     env = envs.from_config(config.env)
     learner = make_learner(config, env.observation_size, pipeline) if learner is None else learner
     # The training state is donated: without it every call would copy the whole replay buffer.
     v = lambda f: jax.jit(vmap_seeds(f, mesh), donate_argnums=0)  # noqa: E731
-    episode_keys, learn, end_episode = v(learner.episode_keys), v(learner.learn), v(learner.end_episode)
-    if config.seeds == 1:
-        # At one seed XLA's CPU fusion copies part of the replay buffer inside the one-program
-        # learn (its note in train.py); as two programs it writes in place: 91 -> 5 ms a call at
-        # capacity 1e6 on a 2-core CPU, at the price of one more dispatch (benchmarks/NOTES.md).
-        store, update = v(learner.store), v(learner.update)
-
-        def learn(ts, transitions, key):
-            ts, guard = store(ts, transitions)
-            return update(ts, guard, key)
-
+    episode_keys, end_episode = v(learner.episode_keys), v(learner.end_episode)
+    # At one seed XLA's CPU fusion copies part of the replay buffer inside the one-program learn
+    # (its note in train.py); as two programs it writes in place: 91 -> 5 ms a call at capacity 1e6
+    # on a 2-core CPU. From two seeds one program runs in place, and two would add a dispatch.
+    learn = learner_call(learner, mesh, programs=2 if config.seeds == 1 else 1)
     every = gail_every(config, pipeline)
     chunk = chunk_length(config, every)
 
