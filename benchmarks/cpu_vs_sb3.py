@@ -94,7 +94,22 @@ def main(argv=None):
     p.add_argument("--dynamics", default="physics")
     p.add_argument("--mjx", action="store_true", help="also time our MJX backend on the CPU")
     p.add_argument("--out", default="cpu_vs_sb3.json")
+    p.add_argument("--profile", type=int, metavar="AGENTS",
+                   help="instead: our CPU backend's run at this many agents under cProfile, the top functions by own time "
+                        "(where a step's time goes; benchmarks/NOTES.md, session 12)")  # fmt: skip
     args = p.parse_args(argv)
+    if args.profile:
+        import cProfile
+        import pstats
+
+        prof = cProfile.Profile()
+        prof.enable()
+        row = ours(args.profile, args.episodes, args.dynamics)
+        prof.disable()
+        print(f"{row['env_steps_per_s']:.0f} env steps/s under the profiler ({cpu_machine()}); {row['env_steps_timed']} steps timed, "
+              f"{WARMUP // 100 + 2 + args.episodes} episodes profiled")  # fmt: skip
+        pstats.Stats(prof).sort_stats("tottime").print_stats(16)
+        return
     rows = [sb3(args.episodes * 100, args.dynamics)]
     rows += [ours(s, args.episodes, args.dynamics) for s in args.seeds]
     if args.mjx:
