@@ -46,7 +46,8 @@ def check_free_space(run_dir: pathlib.Path, state_bytes: int, keep: int) -> None
 
 def manager(run_dir: pathlib.Path, keep: int) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False, create=True)
-    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options)
+    # The handler named up front lets item_metadata read a step's shapes before any restore.
+    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options, item_handlers=ocp.StandardCheckpointHandler())
 
 
 def save(mngr: ocp.CheckpointManager, episode: int, state) -> None:
@@ -64,6 +65,7 @@ def restore_latest(mngr: ocp.CheckpointManager, template, at: Optional[int] = No
     if step is None:
         return 0, None
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    check_matches(mngr, step, abstract)
     try:
         state = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
     except Exception as err:  # noqa: BLE001 - any mismatch becomes one clear line
@@ -71,11 +73,32 @@ def restore_latest(mngr: ocp.CheckpointManager, template, at: Optional[int] = No
     return step, state
 
 
+def check_matches(mngr: ocp.CheckpointManager, step: int, abstract) -> None:
+    """Refuse a checkpoint whose arrays differ from the run's (``abstract``: shapes and dtypes) by
+    name, before reading any: a restore that fails midway leaves orbax's read coroutines
+    unawaited, and its error names a TensorStore spec rather than the field."""
+    held = ocp.tree.to_flat_dict(mngr.item_metadata(step).tree)
+    want = ocp.tree.to_flat_dict(abstract)
+    where = f"checkpoint {mngr.directory}/{step} does not match this run's config"
+    for name in sorted(set(held) ^ set(want)):
+        side = "only the checkpoint" if name in held else "only this run's config"
+        raise ConfigError(f"{where}: {'.'.join(name)} is in {side} (another replay, algo or config structure)")
+    for name in sorted(want):
+        h, w = held[name], want[name]
+        if tuple(h.shape) != tuple(w.shape) or h.dtype != w.dtype:
+            raise ConfigError(f"{where}: {'.'.join(name)} is {h.dtype}{list(h.shape)} in the checkpoint, "
+                              f"{w.dtype}{list(w.shape)} for this config (a capacity, seed count or size differs)")
+
+
 def steps(run_dir: pathlib.Path) -> list:
     """The episodes a run folder holds complete checkpoints at, oldest first."""
     if not (run_dir / "checkpoints").is_dir():
         return []
-    return sorted(manager(run_dir, 1_000_000).all_steps())
+    mngr = manager(run_dir, 1_000_000)
+    try:
+        return sorted(mngr.all_steps())
+    finally:
+        mngr.close()
 
 
 WALL_FILE = "wall.json"

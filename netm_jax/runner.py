@@ -317,7 +317,11 @@ class RunFolder:
             mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
             done, ts = 0, initial_state(config, pipeline, mesh)
             earlier = 0.0
-        checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
+        try:
+            checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
+        except ConfigError:
+            mngr.close()
+            raise
         self.config, self.run_dir, self.mesh, self.pipeline, self.mngr = config, run_dir, mesh, pipeline, mngr
         self.done, self.ts, self.earlier = done, ts, earlier
         self.stop_accuracy, self.stop_after = stop_accuracy, stop_after
@@ -366,6 +370,7 @@ class RunFolder:
 
     def close(self) -> None:
         self.log.close()
+        self.mngr.close()
 
     def finish(self) -> dict:
         """After the last chunk: the final agents and ``summary.json`` (raises the numerical guard's

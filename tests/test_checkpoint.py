@@ -13,6 +13,10 @@ from netm_jax.replay import ReplayConfig
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
+# A manager left open, or a restore that failed midway, shows up as orbax coroutines or event loops
+# collected later: here that fails the test instead of printing a warning in CI.
+pytestmark = pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
+
 
 def _cfg(episodes, replay="per"):
     env = envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2)
@@ -54,7 +58,11 @@ def test_resume_refuses_a_mismatched_checkpoint(tmp_path):
     saved = json.loads((tmp_path / "r" / "config.json").read_text())
     saved["replay"]["capacity"] = 50  # other shapes than the checkpoint holds
     (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
-    with pytest.raises(ConfigError, match="does not match this run's config"):
+    with pytest.raises(ConfigError, match=r"does not match this run's config: replay\.\S+ is float32\[2, 100, .*\] in the checkpoint, float32\[2, 50, .*\] for this config"):
+        runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
+    saved["replay"]["capacity"], saved["replay"]["name"] = 100, "uniform"  # PER's sum-tree is not in a uniform buffer
+    (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(ConfigError, match=r"does not match this run's config: replay\.\S+ is in only the checkpoint"):
         runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
 
 
