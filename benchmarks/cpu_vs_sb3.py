@@ -9,7 +9,8 @@ gradient update per environment step after a 1,000-step random warm-up, replay 1
 scenario, OSR, physics dynamics (the CPU backend's default). Both are timed over the same number
 of environment steps after the warm-up (ours after its compiling first episodes). Ours also with
 several seeds side by side (one env each, vmapped learner), which SB3 runs as separate processes.
-Prints a Markdown table and writes JSON.
+Prints a Markdown table and writes JSON. ``--parts`` adds a second table: one environment step
+and one SAC update, each side alone, and what remains of a whole step (where the ratio's limit is).
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
+
+import numpy as np
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
 
@@ -68,10 +71,27 @@ def ours_mjx(seeds: int, timed_episodes: int, dynamics: str) -> dict:
     return {"impl": "netm-jax (mjx backend on the CPU)", "seeds": seeds, "env_steps_timed": steps, "seconds": dt, "env_steps_per_s": steps / dt}
 
 
-def sb3(timed_steps: int, dynamics: str) -> dict:
-    import gymnasium
+def sb3_warm(dynamics: str):
+    """SB3's model after its warm-up and 200 updating steps, ready to time."""
+    _, model = _sb3_model(dynamics)
+    model.learn(WARMUP + 200)
+    return model
+
+
+def sb3(model, timed_steps: int) -> dict:
     import stable_baselines3
     import torch
+
+    t0 = time.perf_counter()
+    model.learn(timed_steps, reset_num_timesteps=False)
+    dt = time.perf_counter() - t0
+    return {"impl": f"stable-baselines3 {stable_baselines3.__version__} (torch {torch.__version__}, {torch.get_num_threads()} threads)",
+            "seeds": 1, "env_steps_timed": timed_steps, "seconds": dt, "env_steps_per_s": timed_steps / dt}  # fmt: skip
+
+
+def _sb3_model(dynamics: str):
+    import gymnasium
+    import stable_baselines3
 
     import netm_jax.envs.gym  # noqa: F401  (registers the ids)
 
@@ -79,12 +99,47 @@ def sb3(timed_steps: int, dynamics: str) -> dict:
     model = stable_baselines3.SAC("MlpPolicy", env, policy_kwargs={"net_arch": [256, 256]}, batch_size=64, train_freq=1,
                                   gradient_steps=1, learning_starts=WARMUP, buffer_size=100_000, learning_rate=1.5e-4,
                                   gamma=0.99, tau=0.001, device="cpu", seed=0, verbose=0)  # fmt: skip
-    model.learn(WARMUP + 200)  # the warm-up, then 200 updating steps before the clock starts
+    return env, model
+
+
+def _ms(f, calls: int) -> float:
+    for _ in range(10):  # warm (and compile)
+        f()
     t0 = time.perf_counter()
-    model.learn(timed_steps, reset_num_timesteps=False)
-    dt = time.perf_counter() - t0
-    return {"impl": f"stable-baselines3 {stable_baselines3.__version__} (torch {torch.__version__}, {torch.get_num_threads()} threads)",
-            "seeds": 1, "env_steps_timed": timed_steps, "seconds": dt, "env_steps_per_s": timed_steps / dt}  # fmt: skip
+    for _ in range(calls):
+        f()
+    return (time.perf_counter() - t0) / calls * 1e3
+
+
+def parts(dynamics: str, calls: int) -> list:
+    """A training step's two costly parts, each side alone on the same machine in the same run: one
+    environment step (ours: the CPU backend's ``step_many`` at one state; SB3's: a step of the
+    Gymnasium wrapper it trains on) and one SAC update at batch 64 (ours: the CPU loop's learner
+    call, store then update; SB3's: ``model.train(gradient_steps=1)`` on a filled replay)."""
+    from cpu_update import time_learn  # noqa: E402  (benchmarks/cpu_update.py)
+    from netm_jax.envs.cpu_env import stack_states
+
+    env, model = _sb3_model(dynamics)
+    model.learn(WARMUP + 10)  # a replay of 1,010 transitions; the update path warm
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+
+    def sb3_step():
+        if any(env.step(rng.uniform(-1, 1, 3).astype(np.float32))[2:4]):  # terminated or truncated
+            env.reset()
+
+    sb3_env = _ms(sb3_step, calls)
+    sb3_update = _ms(lambda: model.train(gradient_steps=1, batch_size=64), calls)
+    ours_env_obj = envs.from_config(envs.make_config("static", "osr", "cpu", dynamics=dynamics))
+    state = [stack_states([ours_env_obj.reset(jax.random.PRNGKey(0))])]
+
+    def our_step():
+        state[0] = ours_env_obj.step_many(state[0], rng.uniform(-1, 1, (1, 3)))
+
+    ours_env = _ms(our_step, calls)
+    ours_update = time_learn(1, calls, split=True)["ms_per_call"]
+    return [{"part": "environment step", "sb3_ms": sb3_env, "ours_ms": ours_env},
+            {"part": "SAC update (batch 64)", "sb3_ms": sb3_update, "ours_ms": ours_update}]  # fmt: skip
 
 
 def main(argv=None):
@@ -97,6 +152,9 @@ def main(argv=None):
     p.add_argument("--profile", type=int, metavar="AGENTS",
                    help="instead: our CPU backend's run at this many agents under cProfile, the top functions by own time "
                         "(where a step's time goes; benchmarks/NOTES.md, session 12)")  # fmt: skip
+    p.add_argument("--rounds", type=int, default=3, help="rounds of SB3 then ours, alternating (the table: median and range)")
+    p.add_argument("--parts", action="store_true",
+                   help="also time a step's two parts alone, each side: one environment step and one SAC update")
     args = p.parse_args(argv)
     if args.profile:
         import cProfile
@@ -110,21 +168,50 @@ def main(argv=None):
               f"{WARMUP // 100 + 2 + args.episodes} episodes profiled")  # fmt: skip
         pstats.Stats(prof).sort_stats("tottime").print_stats(16)
         return
-    rows = [sb3(args.episodes * 100, args.dynamics)]
-    rows += [ours(s, args.episodes, args.dynamics) for s in args.seeds]
-    if args.mjx:
-        rows += [ours_mjx(s, args.episodes, args.dynamics) for s in args.seeds]
-    base = rows[0]["env_steps_per_s"]
-    for r in rows:
-        r["ratio_over_sb3"] = r["env_steps_per_s"] / base
+    # The machine's speed drifts (SB3 alone has read 27 to 110 env steps/s on this 2-core VM in one
+    # day), so the sides alternate in rounds and each round's ratio is taken against the SB3 run just
+    # before it; the table gives the median round and the range.
+    model = sb3_warm(args.dynamics)
+    rounds = []
+    for _ in range(args.rounds):
+        rows = [sb3(model, args.episodes * 100)]
+        rows += [ours(s, args.episodes, args.dynamics) for s in args.seeds]
+        if args.mjx:
+            rows += [ours_mjx(s, args.episodes, args.dynamics) for s in args.seeds]
+        for r in rows:
+            r["ratio_over_sb3"] = r["env_steps_per_s"] / rows[0]["env_steps_per_s"]
+        rounds.append(rows)
+    rows = []
+    for i, first in enumerate(rounds[0]):
+        same = [rnd[i] for rnd in rounds]
+        pick = lambda k: sorted(r[k] for r in same)  # noqa: E731
+        rows.append({**{k: first[k] for k in ("impl", "seeds", "env_steps_timed")},
+                     "env_steps_per_s": float(np.median(pick("env_steps_per_s"))),
+                     "ratio_over_sb3": float(np.median(pick("ratio_over_sb3"))),
+                     "ratio_range": [pick("ratio_over_sb3")[0], pick("ratio_over_sb3")[-1]]})  # fmt: skip
     result = {"machine": cpu_machine(), "jax": jax.__version__,
-              "dynamics": args.dynamics, "rows": rows}  # fmt: skip
+              "dynamics": args.dynamics, "rounds": rounds, "rows": rows}  # fmt: skip
+    if args.parts:
+        result["parts"] = parts(args.dynamics, 200)
+        one = next((r for r in rows[1:] if r["seeds"] == 1), None)
+        if one is not None:  # what the two parts leave of a whole training step: acting, the replay add, the loop
+            # Against the median rounds' whole step, so the rest carries the drift between the two measurements.
+            per_step = {"sb3_ms": 1e3 / rows[0]["env_steps_per_s"], "ours_ms": 1e3 / one["env_steps_per_s"]}
+            result["parts"].append({"part": "the rest (a whole step's ms, less the two parts)",
+                                    **{k: v - sum(r[k] for r in result["parts"]) for k, v in per_step.items()}})  # fmt: skip
+            result["parts"].append({"part": "a whole training step (from the rows above)", **per_step})
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
     print(f"# SAC training on CPU ({result['machine']}, {args.dynamics} dynamics)\n")
-    print("| implementation | agents | env steps timed | env steps/s | over SB3 |\n|---|---|---|---|---|")
+    print(f"Median of {args.rounds} rounds; each round times SB3, then ours, over the same steps.\n")
+    print("| implementation | agents | env steps timed a round | env steps/s | over SB3 | range over rounds |\n|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['impl']} | {r['seeds']} | {r['env_steps_timed']:,} | {r['env_steps_per_s']:,.0f} | {r['ratio_over_sb3']:.2f}x |")
+        lo, hi = r["ratio_range"]
+        print(f"| {r['impl']} | {r['seeds']} | {r['env_steps_timed']:,} | {r['env_steps_per_s']:,.0f} | {r['ratio_over_sb3']:.2f}x | {lo:.2f}-{hi:.2f}x |")
+    if args.parts:
+        print("\n| one agent's part, alone | SB3 ms | ours ms | SB3 / ours |\n|---|---|---|---|")
+        for r in result["parts"]:
+            print(f"| {r['part']} | {r['sb3_ms']:.2f} | {r['ours_ms']:.2f} | {r['sb3_ms'] / r['ours_ms']:.2f}x |")
 
 
 if __name__ == "__main__":
