@@ -77,7 +77,10 @@ def check_matches(mngr: ocp.CheckpointManager, step: int, abstract) -> None:
     """Refuse a checkpoint whose arrays differ from the run's (``abstract``: shapes and dtypes) by
     name, before reading any: a restore that fails midway leaves orbax's read coroutines
     unawaited, and its error names a TensorStore spec rather than the field."""
-    held = ocp.tree.to_flat_dict(mngr.item_metadata(step).tree)
+    meta = mngr.item_metadata(step)
+    if meta is None:  # no metadata on disk to compare: the restore's own error stands
+        return
+    held = ocp.tree.to_flat_dict(getattr(meta, "tree", meta))
     want = ocp.tree.to_flat_dict(abstract)
     where = f"checkpoint {mngr.directory}/{step} does not match this run's config"
     for name in sorted(set(held) ^ set(want)):
