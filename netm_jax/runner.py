@@ -285,42 +285,44 @@ class RunFolder:
                  devices: Optional[int] = None, episodes: Optional[int] = None, progress: bool = True,
                  stop_accuracy: Optional[float] = None, stop_after: Optional[int] = None, resume_at: Optional[int] = None):  # fmt: skip
         self.t_call = time.perf_counter()
-        if resume:
-            run_dir = pathlib.Path(out)
-            if not (run_dir / "config.json").is_file():
-                raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
-            config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
-            mesh = sharding.seed_mesh(config.seeds, devices)
-            pipeline = make_pipeline(config)
-            mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-            fresh = initial_state(config, pipeline, mesh)
-            done, ts = checkpoint.restore_latest(mngr, fresh, resume_at)
-            ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
-            if ts is None:  # stopped before its first checkpoint: the same config and seed start again
-                ts = fresh
-                print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
-            else:
-                print(f"resuming {out} from episode {done}", file=sys.stderr)
-            if episodes is not None and episodes != config.episodes:
-                if episodes < done:
-                    raise ConfigError(f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}")
-                config = config.replace(episodes=episodes)
-                checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
-                print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
-            checkpoint.truncate_metrics(run_dir, done)
-            earlier = checkpoint.wall_at(run_dir, done)
-        else:
-            mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing
-            run_dir = prepare_run_dir(out, overwrite)
-            checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
-            pipeline = make_pipeline(config)
-            mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-            done, ts = 0, initial_state(config, pipeline, mesh)
-            earlier = 0.0
+        self.mngr = None
         try:
+            if resume:
+                run_dir = pathlib.Path(out)
+                if not (run_dir / "config.json").is_file():
+                    raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
+                config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
+                mesh = sharding.seed_mesh(config.seeds, devices)
+                pipeline = make_pipeline(config)
+                mngr = self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+                fresh = initial_state(config, pipeline, mesh)
+                done, ts = checkpoint.restore_latest(mngr, fresh, resume_at)
+                ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
+                if ts is None:  # stopped before its first checkpoint: the same config and seed start again
+                    ts = fresh
+                    print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
+                else:
+                    print(f"resuming {out} from episode {done}", file=sys.stderr)
+                if episodes is not None and episodes != config.episodes:
+                    if episodes < done:
+                        raise ConfigError(f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}")
+                    config = config.replace(episodes=episodes)
+                    checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+                    print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
+                checkpoint.truncate_metrics(run_dir, done)
+                earlier = checkpoint.wall_at(run_dir, done)
+            else:
+                mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing
+                run_dir = prepare_run_dir(out, overwrite)
+                checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+                pipeline = make_pipeline(config)
+                mngr = self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+                done, ts = 0, initial_state(config, pipeline, mesh)
+                earlier = 0.0
             checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
-        except ConfigError:
-            mngr.close()
+        except BaseException:  # a refused resume or a full disk: the manager opened so far is closed, nothing else changes
+            if self.mngr is not None:
+                self.mngr.close()
             raise
         self.config, self.run_dir, self.mesh, self.pipeline, self.mngr = config, run_dir, mesh, pipeline, mngr
         self.done, self.ts, self.earlier = done, ts, earlier
