@@ -226,10 +226,10 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     # The training state is donated: without it every call would copy the whole replay buffer.
     v = lambda f: jax.jit(vmap_seeds(f, mesh), donate_argnums=0)  # noqa: E731
     episode_keys, end_episode = v(learner.episode_keys), v(learner.end_episode)
-    # At one seed XLA's CPU fusion copies part of the replay buffer inside the one-program learn
-    # (its note in train.py); as two programs it writes in place: 91 -> 5 ms a call at capacity 1e6
-    # on a 2-core CPU. From two seeds one program runs in place, and two would add a dispatch.
-    learn = learner_call(learner, mesh, programs=2 if config.seeds == 1 else 1)
+    # One program, store then update: it writes the replay in place at any seed count (the split
+    # into two, session 12's workaround for a copy at one seed, is no faster since that copy is
+    # gone: benchmarks/results/cpu_update_session13.md).
+    learn = learner_call(learner, mesh)
     every = gail_every(config, pipeline)
     chunk = chunk_length(config, every)
 

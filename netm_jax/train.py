@@ -166,10 +166,8 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         return ts.replace(agent=agent_state, replay=rep, env_steps=env_steps), info
 
     def learn(ts: TrainState, transitions: Transition, key):
-        # Known cost (CPU, jaxlib 0.10): in one program, with one seed and one update per step,
-        # XLA's CPU fusion folds the add's in-place write into the sample's gather, so it keeps a
-        # copy of three of the buffer's fields each call (benchmarks/NOTES.md, session 12). The
-        # CPU backend's loop therefore calls store and update as two programs at one seed.
+        # One program: the add writes the buffer in place, one seed included (ring_buffer.add's
+        # note; tests/test_train.py checks the compiled program for copies).
         ts, guard = store(ts, transitions)
         return update(ts, guard, key)
 

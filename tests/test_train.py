@@ -1,6 +1,7 @@
 """The training loop: vmap over seeds equals separate runs; the CPU loop equals the MJX loop."""
 
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -10,7 +11,8 @@ import pytest
 from netm_jax import envs, runner
 from netm_jax.agents.config import AgentConfig
 from netm_jax.replay import ReplayConfig
-from netm_jax.train import make_train
+from netm_jax.agents.base import Transition
+from netm_jax.train import make_learner, make_train
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -57,8 +59,7 @@ def test_vmap_over_seeds_equals_separate_runs(mjx_runs):
 
 @pytest.mark.parametrize("seeds", [2, 1], ids=["vmapped", "one_seed"])
 def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path, seeds):
-    # seeds=1: the CPU loop calls the learner's store and update as two programs (runner._run_cpu); seed 0's key is
-    # the same as in the two-seed MJX run.
+    # seeds=1: seed 0's key is the same as in the two-seed MJX run.
     cfg, (_, metrics), _ = mjx_runs
     runner.train(tiny("cpu", seeds=seeds), str(tmp_path / "cpu"), progress=False)
     rows = [json.loads(line) for line in (tmp_path / "cpu" / "metrics.jsonl").read_text().splitlines()]
@@ -67,6 +68,21 @@ def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path, seeds):
         expect = metrics["reward"][r["seed"], r["episode"] - 1]
         assert np.isclose(r["reward"], expect, rtol=2e-3), (r, expect)
         assert np.isclose(r["critic_loss"], metrics["critic_loss"][r["seed"], r["episode"] - 1], rtol=2e-3, atol=1e-5), r
+
+
+@pytest.mark.parametrize("replay", ["uniform", "per"])  # the two that had the copies (NTM and NETM had none here)
+def test_the_one_seed_learner_writes_the_replay_in_place(replay):
+    # At one seed a one-item add used to become a dynamic-update-slice that XLA's CPU fusion copied into
+    # the sample's gather: six copies of capacity-sized fields a call (ring_buffer.add's note). 777 is
+    # a capacity no other array shares.
+    cfg = tiny("cpu", seeds=1, replay=ReplayConfig(name=replay, capacity=777))
+    learner = make_learner(cfg, cfg.env.observation_size, None)
+    ts = runner.initial_state(cfg, None)
+    obs = jnp.zeros((1, 1, cfg.env.observation_size))
+    tr = Transition(obs, jnp.zeros((1, 1, 3)), jnp.zeros((1, 1)), obs, jnp.zeros((1, 1)))
+    hlo = runner.learner_call(learner).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
+    copies = [line.strip() for line in hlo.splitlines() if re.search(r"= \w+\[[^\]]*\b777\b[^\]]*\]\S* copy\(", line)]
+    assert copies == [], copies
 
 
 def test_updates_per_step_and_num_envs(tmp_path):
