@@ -44,8 +44,8 @@ def add(buf: RingBuffer, items: Any) -> RingBuffer:
         # One item goes in as a scatter of two, the second out of bounds and dropped. A scatter of
         # one item becomes a dynamic-update-slice, which XLA's CPU fusion duplicates into the
         # sample's gather later in the same program; the buffer then has to be copied (twice, for
-        # reward, next_obs and terminal: 91 -> 5 ms a learner call at capacity 1e6, one seed;
-        # benchmarks/NOTES.md, session 13). tests/test_train.py checks the program has no such copy.
+        # reward, next_obs and terminal: 72.5 -> 4.5 ms a learner call at capacity 1e6, one seed,
+        # 2-core CPU; benchmarks/NOTES.md, session 13). tests/test_train.py checks the program has no such copy.
         idx = jnp.concatenate([idx, jnp.array([cap], idx.dtype)])
         data = jax.tree.map(lambda d, x: d.at[idx].set(jnp.concatenate([x, x]), mode="drop"), buf.data, items)
     else:
