@@ -211,7 +211,8 @@ def main(argv=None):
     if args.parts:
         print("\n| one agent's part, alone | SB3 ms | ours ms | SB3 / ours |\n|---|---|---|---|")
         for r in result["parts"]:
-            print(f"| {r['part']} | {r['sb3_ms']:.2f} | {r['ours_ms']:.2f} | {r['sb3_ms'] / r['ours_ms']:.2f}x |")
+            ratio = f"{r['sb3_ms'] / r['ours_ms']:.2f}x" if min(r["sb3_ms"], r["ours_ms"]) > 0 else "-"  # the rest can drift below 0
+            print(f"| {r['part']} | {r['sb3_ms']:.2f} | {r['ours_ms']:.2f} | {ratio} |")
 
 
 if __name__ == "__main__":
