@@ -109,9 +109,20 @@ def census(hlo: str) -> dict:
     return {"kernels": dict(kernels), "loop_iterations": dict(loops), "loops_without_trip_count": unknown_trips}
 
 
+CAPACITY = 10_000  # the census programs' replay capacity: a dimension no other array has
+
+
+def capacity_copies(hlo: str) -> int:
+    """Copies of capacity-sized arrays in the compiled program (plain copies and copy fusions): a
+    replay buffer copied instead of written in place (ring_buffer.add's note)."""
+    shape = rf"\w+\[[^\]]*\b{CAPACITY}\b[^\]]*\]\S*"
+    return sum(1 for line in hlo.splitlines()
+               if re.search(rf"= {shape} copy\(", line) or re.search(rf"%\S*copy\S* = {shape} fusion\(", line))  # fmt: skip
+
+
 def census_config(agents: int, fk: str, dynamics: str, algo: str, replay_name: str) -> TrainConfig:
     return TrainConfig(env=envs.make_config("static", "osr", "mjx", dynamics=dynamics, fk=fk), agent=AgentConfig(algo=algo),
-                       replay=ReplayConfig(name=replay_name, capacity=10_000), seeds=agents, episodes=1, warmup_steps=0)  # fmt: skip
+                       replay=ReplayConfig(name=replay_name, capacity=CAPACITY), seeds=agents, episodes=1, warmup_steps=0)  # fmt: skip
 
 
 def chunk_hlo(agents: int, fk: str, dynamics: str, algo: str, replay_name: str) -> str:
@@ -133,7 +144,7 @@ def row(label: str, hlo_and_length) -> dict:
     per_step = {k: v / length for k, v in c["kernels"].items()}
     return {"label": label, "kernels_per_step": per_step, "total_per_step": sum(per_step.values()),
             "loop_iterations_per_step": sum(c["loop_iterations"].values()) / length,
-            "loops_without_trip_count": c["loops_without_trip_count"]}  # fmt: skip
+            "loops_without_trip_count": c["loops_without_trip_count"], "replay_copies": capacity_copies(hlo)}  # fmt: skip
 
 
 def main(argv=None):
@@ -186,6 +197,7 @@ def main(argv=None):
         print(f"| {part} | " + " | ".join(f"{r['kernels_per_step'].get(part, 0):.1f}" for r in rows) + " |")
     print("| **all** | " + " | ".join(f"**{r['total_per_step']:.1f}**" for r in rows) + " |")
     print("| loop iterations | " + " | ".join(f"{r['loop_iterations_per_step']:.2f}" for r in rows) + " |")
+    print("| replay-sized copies in the program | " + " | ".join(str(r.get("replay_copies", "-")) for r in rows) + " |")
 
 
 if __name__ == "__main__":

@@ -47,3 +47,15 @@ def test_each_branch_of_a_conditional_counts_once():
         "}",
     ])  # fmt: skip
     assert kernel_census.census(hlo)["kernels"] == {"ik": 2.0}
+
+
+def test_replay_sized_copies_are_counted():
+    cap = kernel_census.CAPACITY
+    hlo = "\n".join([
+        f"  %copy.1 = f32[1,{cap},30]{{2,1,0}} copy(%p)",  # a plain copy of a buffer field
+        f"  %copy_fusion.2 = f32[1,{cap}]{{1,0}} fusion(%q), kind=kLoop, calls=%fused_copy",  # a GPU copy fusion
+        f"  %gather.3 = f32[64,30]{{1,0}} gather(%b, %i)",  # reads of the buffer are not copies
+        f"  %copy.4 = f32[{cap + 1}]{{0}} copy(%r)",  # another size
+        f"  %dus.5 = f32[1,{cap}]{{1,0}} fusion(%b, %x), kind=kLoop, calls=%fused_dynamic_update_slice",
+    ])  # fmt: skip
+    assert kernel_census.capacity_copies(hlo) == 2
