@@ -115,7 +115,7 @@ def parts(dynamics: str, calls: int) -> list:
     """A training step's two costly parts, each side alone on the same machine in the same run: one
     environment step (ours: the CPU backend's ``step_many`` at one state; SB3's: a step of the
     Gymnasium wrapper it trains on) and one SAC update at batch 64 (ours: the CPU loop's learner
-    call, store then update; SB3's: ``model.train(gradient_steps=1)`` on a filled replay)."""
+    call, the add and the update in one program; SB3's: ``model.train(gradient_steps=1)`` on a filled replay)."""
     from cpu_update import time_learn  # noqa: E402  (benchmarks/cpu_update.py)
     from netm_jax.envs.cpu_env import stack_states
 
@@ -137,7 +137,7 @@ def parts(dynamics: str, calls: int) -> list:
         state[0] = ours_env_obj.step_many(state[0], rng.uniform(-1, 1, (1, 3)))
 
     ours_env = _ms(our_step, calls)
-    ours_update = time_learn(1, calls, split=True)["ms_per_call"]
+    ours_update = time_learn(1, calls)["ms_per_call"]
     return [{"part": "environment step", "sb3_ms": sb3_env, "ours_ms": ours_env},
             {"part": "SAC update (batch 64)", "sb3_ms": sb3_update, "ours_ms": ours_update}]  # fmt: skip
 
@@ -156,6 +156,8 @@ def main(argv=None):
     p.add_argument("--parts", action="store_true",
                    help="also time a step's two parts alone, each side: one environment step and one SAC update")
     args = p.parse_args(argv)
+    if args.rounds < 1:
+        p.error(f"--rounds {args.rounds}: allowed >= 1")
     if args.profile:
         import cProfile
         import pstats
