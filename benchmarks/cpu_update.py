@@ -1,6 +1,6 @@
 """The learner's per-step call alone on the CPU: one transition into the replay and one SAC update
 (the jitted, seed-vmapped, donated ``learn`` the CPU backend's loop calls every step; "programs 2":
-its ``store`` and ``update`` as two calls, as that loop runs them at one seed), without
+its ``store`` and ``update`` as two calls, as that loop ran them at one seed until session 13), without
 the environment or the host loop, so that the per-step breakdown in benchmarks/NOTES.md has a
 command behind it.
 
@@ -28,19 +28,32 @@ from netm_jax import envs, runner  # noqa: E402
 from netm_jax.agents.base import Transition  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
+from netm_jax.sharding import vmap_seeds  # noqa: E402
 from netm_jax.train import make_learner  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
 from timing import cpu_machine  # noqa: E402  (benchmarks/timing.py)
 
 
+def _two_programs(learner):
+    v = lambda f: jax.jit(vmap_seeds(f, None), donate_argnums=0)  # noqa: E731  (as runner.learner_call wraps learn)
+    store, update = v(learner.store), v(learner.update)
+
+    def learn(ts, transitions, key):
+        ts, guard = store(ts, transitions)
+        return update(ts, guard, key)
+
+    return learn
+
+
 def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = False) -> dict:
-    """split: the learner's store and update as two programs, as the CPU loop calls them at one seed."""
+    """split: the learner's store and update as two programs (session 12's one-seed workaround,
+    kept to compare), instead of the one program the CPU loop calls."""
     cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu"), agent=AgentConfig(algo="sac"),
                       replay=ReplayConfig(capacity=capacity), seeds=seeds, warmup_steps=0)  # fmt: skip
     learner = make_learner(cfg, cfg.env.observation_size, None)
     ts = runner.initial_state(cfg, None)
-    learn = runner.learner_call(learner, programs=2 if split else 1)
-    one_program = runner.learner_call(learner) if split else learn  # for XLA's FLOP count
+    one_program = runner.learner_call(learner)  # what the CPU loop calls; also for XLA's FLOP count
+    learn = _two_programs(learner) if split else one_program
     obs = jnp.zeros((seeds, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((seeds, 1, 3)), jnp.zeros((seeds, 1)), obs, jnp.zeros((seeds, 1)))
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)

@@ -112,10 +112,10 @@ def census(hlo: str) -> dict:
 CAPACITY = 10_000  # the census programs' replay capacity: a dimension no other array has
 
 
-def capacity_copies(hlo: str) -> int:
+def capacity_copies(hlo: str, capacity: int = CAPACITY) -> int:
     """Copies of capacity-sized arrays in the compiled program (plain copies and copy fusions): a
     replay buffer copied instead of written in place (ring_buffer.add's note)."""
-    shape = rf"\w+\[[^\]]*\b{CAPACITY}\b[^\]]*\]\S*"
+    shape = rf"\w+\[[^\]]*\b{capacity}\b[^\]]*\]\S*"
     return sum(1 for line in hlo.splitlines()
                if re.search(rf"= {shape} copy\(", line) or re.search(rf"%\S*copy\S* = {shape} fusion\(", line))  # fmt: skip
 

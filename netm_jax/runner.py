@@ -204,20 +204,11 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     return ts
 
 
-def learner_call(learner, mesh=None, programs: int = 1):
-    """The CPU loop's per-step learner call ``(ts, transitions, key) -> (ts, info)``, vmapped over
-    seeds, jitted, the state donated: ``learn`` as one program, or ``store`` then ``update`` as
-    two (``benchmarks/cpu_update.py`` times both)."""
-    v = lambda f: jax.jit(vmap_seeds(f, mesh), donate_argnums=0)  # noqa: E731
-    if programs == 1:
-        return v(learner.learn)
-    store, update = v(learner.store), v(learner.update)
-
-    def learn(ts, transitions, key):
-        ts, guard = store(ts, transitions)
-        return update(ts, guard, key)
-
-    return learn
+def learner_call(learner, mesh=None):
+    """The CPU loop's per-step learner call ``(ts, transitions, key) -> (ts, info)``: ``learn``
+    (the add, then the updates) as one program, vmapped over seeds, jitted, the state donated
+    (``benchmarks/cpu_update.py`` times it)."""
+    return jax.jit(vmap_seeds(learner.learn, mesh), donate_argnums=0)
 
 
 def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
@@ -294,9 +285,9 @@ class RunFolder:
                 config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
                 mesh = sharding.seed_mesh(config.seeds, devices)
                 pipeline = make_pipeline(config)
-                mngr = self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+                self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
                 fresh = initial_state(config, pipeline, mesh)
-                done, ts = checkpoint.restore_latest(mngr, fresh, resume_at)
+                done, ts = checkpoint.restore_latest(self.mngr, fresh, resume_at)
                 ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
                 if ts is None:  # stopped before its first checkpoint: the same config and seed start again
                     ts = fresh
@@ -316,7 +307,7 @@ class RunFolder:
                 run_dir = prepare_run_dir(out, overwrite)
                 checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
                 pipeline = make_pipeline(config)
-                mngr = self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+                self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
                 done, ts = 0, initial_state(config, pipeline, mesh)
                 earlier = 0.0
             checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
@@ -324,7 +315,7 @@ class RunFolder:
             if self.mngr is not None:
                 self.mngr.close()
             raise
-        self.config, self.run_dir, self.mesh, self.pipeline, self.mngr = config, run_dir, mesh, pipeline, mngr
+        self.config, self.run_dir, self.mesh, self.pipeline = config, run_dir, mesh, pipeline
         self.done, self.ts, self.earlier = done, ts, earlier
         self.stop_accuracy, self.stop_after = stop_accuracy, stop_after
         self.log = RunLogger(run_dir, config.seeds)

@@ -1,7 +1,8 @@
 """The training loop: vmap over seeds equals separate runs; the CPU loop equals the MJX loop."""
 
 import json
-import re
+import pathlib
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +16,9 @@ from netm_jax.agents.base import Transition
 from netm_jax.train import make_learner, make_train
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
+import kernel_census  # noqa: E402  (benchmarks/kernel_census.py: counts replay-sized copies in a program)
 
 
 def tiny(backend="mjx", **kw):
@@ -81,8 +85,7 @@ def test_the_one_seed_learner_writes_the_replay_in_place(replay):
     obs = jnp.zeros((1, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((1, 1, 3)), jnp.zeros((1, 1)), obs, jnp.zeros((1, 1)))
     hlo = runner.learner_call(learner).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
-    copies = [line.strip() for line in hlo.splitlines() if re.search(r"= \w+\[[^\]]*\b777\b[^\]]*\]\S* copy\(", line)]
-    assert copies == [], copies
+    assert kernel_census.capacity_copies(hlo, 777) == 0
 
 
 def test_updates_per_step_and_num_envs(tmp_path):
