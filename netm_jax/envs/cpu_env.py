@@ -65,7 +65,10 @@ class PandaCpuEnv:
 
     def _prepare_impl(self, t: task.TaskState, action):
         action, invalid = task.clean_action(self.cfg, action)
-        return task.ik_target(self.cfg, t.ee_pos, action), motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt), invalid
+        m_new = motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt)
+        # The target's position inside the jitted part: as an eager property outside it, it cost
+        # about 0.5 ms a step (four dispatched jax ops) on a 2-core CPU, a fifth of the step.
+        return task.ik_target(self.cfg, t.ee_pos, action), m_new, m_new.target_pos, invalid
 
     def reset(self, rng, dynamic=None, reward_values=None) -> State:
         """``dynamic``: None = the config's scenario; a bool chooses this episode's.
@@ -98,12 +101,12 @@ class PandaCpuEnv:
         n = ps.qpos.shape[0]
         if actions.shape != (n, self.action_size):
             raise ValueError(f"actions must have shape ({n}, {self.action_size}), got {actions.shape}")
-        target, m_new, invalid = self._prepare(ps.task, actions)
+        target, m_new, target_pos, invalid = self._prepare(ps.task, actions)
         q = np.array(ps.qpos, np.float64)
         for _ in range(self.cfg.ik_iterations):
             kin = [np.stack(x) for x in zip(*(self.kinematics(q_i) for q_i in q))]
             q = np.asarray(self._dls(q, *kin, target), np.float64)
-        obstacle_pos, target_pos = np.asarray(m_new.obstacle_pos), np.asarray(m_new.target_pos)
+        obstacle_pos, target_pos = np.asarray(m_new.obstacle_pos), np.asarray(target_pos)
         joints, frames = [], []
         for i in range(n):
             self._load(ps.qpos[i], ps.qvel[i], ps.ctrl[i], obstacle_pos[i], target_pos[i])
