@@ -51,7 +51,8 @@ for part in "$@"; do
     determinism) timeout 150 python3 -m experiments.determinism --episodes 20 --out "$OUT/determinism.json" > "$OUT/determinism.log" 2>&1 ;;
     table2) study table2 ${TABLE2_TIMEOUT:-570} python3 -m experiments.table2 --preset paper ${TABLE2_ARGS:-} ;;
     lockstep) timeout ${LOCKSTEP_TIMEOUT:-560} python3 benchmarks/lockstep_throughput.py ${LOCKSTEP_ARGS:-} --out "$OUT/lockstep_throughput.json" > "$OUT/lockstep_throughput.md" 2> "$OUT/lockstep_throughput.log" ;;
-    grid)   study table2_lockstep ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep ${GRID_ARGS:-} ;;
+    # grid saves each run at its end only: a study keeps complete runs alone, and a save along the way cost 2.4-4.6 s.
+    grid)   study table2_lockstep ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep --checkpoint-every 1000 ${GRID_ARGS:-} ;;
     figures) study figures ${FIGURES_TIMEOUT:-570} python3 -m experiments.figures --preset paper ${FIGURES_ARGS:-} ;;
     ablations) study ablations ${ABLATIONS_TIMEOUT:-570} python3 -m experiments.ablations ${ABLATIONS_ARGS:-all} --preset paper ;;
     census) timeout 300 python3 benchmarks/kernel_census.py ${CENSUS_ARGS:-} --out "$OUT/kernel_census.json" > "$OUT/kernel_census.md" 2> "$OUT/kernel_census.log" ;;

@@ -162,7 +162,7 @@ def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
 
 
 def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,
-            only: Optional[Sequence[str]] = None, lockstep: bool = False) -> dict:  # fmt: skip
+            only: Optional[Sequence[str]] = None, lockstep: bool = False, checkpoint_every: Optional[int] = None) -> dict:  # fmt: skip
     """Train each ``(name, key, config)`` into ``out/name``; the results file ``out/results_name``
     holds, per name, its key, summary, wall-clock, card and config, and is updated after every
     run. ``only``: run just the names containing one of these substrings. Returns the results
@@ -175,7 +175,13 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
     ``lockstep``: the runs still to do train together, their agents in one program
     (``runner.train_lockstep``: one environment step for all), then any left (a failed one, one
     that cannot share the program) one by one. A group's entries share its wall-clock
-    (``shared_with``), which :func:`wall_clock_line` counts once."""
+    (``shared_with``), which :func:`wall_clock_line` counts once.
+
+    ``checkpoint_every``: each new run's episodes between checkpoints (None: its config's). A run
+    always saves at its end. A GPU session's study keeps only complete runs, so there the checkpoints
+    along the way buy nothing, and for the paper's grid each cost 2.4-4.6 s (benchmarks/NOTES.md)."""
+    if checkpoint_every is not None:
+        named = [(n, k, c.replace(checkpoint_every=checkpoint_every)) for n, k, c in named]
     out.mkdir(parents=True, exist_ok=True)
     path = out / results_name
     todo = [(n, k, c) for n, k, c in named if not (only and not any(o in n for o in only)) and not _complete(out, results_name, n)]

@@ -73,9 +73,10 @@ def runs(preset: grid.Preset, alphas=ALPHAS["paper"]):
             yield f"{algo}-{replay}{'-sweep' if sweep else ''}-osr-both", (algo, replay, "sweep" if sweep else None, "both"), cfg
 
 
-def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False) -> dict:
+def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False,
+             checkpoint_every=None) -> dict:  # fmt: skip
     named = runs(PRESETS[preset_name], ALPHAS[preset_name])
-    return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep)
+    return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every)
 
 
 def entries(results: dict):
@@ -127,7 +128,11 @@ def main(argv=None):
     p.add_argument("--no-run", action="store_true", help="train nothing: rewrite table2.md and the figures from the results file")
     p.add_argument("--lockstep", action="store_true",
                    help="the runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only)")
+    p.add_argument("--checkpoint-every", type=int, metavar="N",
+                   help="episodes between each new run's checkpoints (default: the preset's, 100; a run always saves at its end)")
     args = p.parse_args(argv)
+    if args.checkpoint_every is not None and args.checkpoint_every < 1:
+        p.error(f"--checkpoint-every {args.checkpoint_every}: allowed >= 1 episode")
     out = pathlib.Path(args.out)
     if args.no_run:
         if not (out / "table2.json").is_file():
@@ -137,7 +142,8 @@ def main(argv=None):
     else:
         if args.lockstep and PRESETS[args.preset].backend != "mjx":
             p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {PRESETS[args.preset].backend!r} (use --preset paper)")
-        results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep)
+        results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
+                           checkpoint_every=args.checkpoint_every)  # fmt: skip
     md = f"# Table 2, preset `{args.preset}`\n\nMade by `python -m experiments.table2 --preset {args.preset}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):

@@ -182,3 +182,20 @@ def test_lockstep_trains_the_runs_left_in_one_program_and_counts_its_time_once(t
     total = results["runs"]["a"]["wall_s"] + 5.0  # the group once, plus c
     assert grid.wall_clock_line(results).startswith(f"3 runs, {total:.0f} s")
     assert ", one program of 2 runs |" in "\n".join(grid.runs_section(results))
+
+
+def test_table2_checkpoint_every_reaches_each_new_run_and_is_checked(tmp_path, monkeypatch, capsys):
+    from experiments import table2
+
+    seen = []
+
+    def train(cfg, run_dir, **kw):
+        seen.append(cfg.checkpoint_every)
+        return _fake_train(set(), [])(cfg, run_dir, **kw)
+
+    monkeypatch.setattr(runner, "train", train)
+    table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", "sac-uniform", "--quiet", "--checkpoint-every", "7"])
+    assert seen == [7]
+    with pytest.raises(SystemExit):
+        table2.main(["--preset", "smoke", "--out", str(tmp_path / "b"), "--checkpoint-every", "0"])
+    assert "--checkpoint-every 0: allowed >= 1 episode" in capsys.readouterr().err
