@@ -30,7 +30,7 @@ from netm_jax.agents.base import Transition
 from netm_jax.envs.cpu_env import stack_states
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
-from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of
+from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, gail_parts, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -126,6 +126,21 @@ class PrefillError(RuntimeError):
     """GAIL's pre-fill of M_e fell short of its target within its round budget."""
 
 
+def jit_gail_rounds(learner, mesh=None):
+    """``rounds(ts, n) -> (ts, generator success (seeds, n))``: :func:`train.gail_rounds` jitted
+    over the seeds, the parts it changes donated. The program sees only the GAIL state and M_e, so
+    a lockstep grid's NETM-DDPG and NETM-SAC lower to the same one: with JAX's persistent
+    compilation cache on (``JAX_COMPILATION_CACHE_DIR``), the second is read from the cache
+    instead of compiled again."""
+    jitted = sharding.jit_chunk(gail_rounds(learner), mesh)
+
+    def rounds(ts, n: int):
+        parts, success = jitted(gail_parts(ts), n)
+        return with_gail_parts(ts, parts), success
+
+    return rounds
+
+
 def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[pathlib.Path] = None, progress: bool = True,
                         rounds_per_call: int = 5, mesh=None, rounds=None):  # fmt: skip
     """Run GAIL rounds (jitted, vmapped over seeds) until every seed's M_e holds ``gail.prefill``
@@ -141,7 +156,7 @@ def prefill_expert_pool(config: TrainConfig, learner, ts, run_dir: Optional[path
     sizes = np.asarray(ts.replay.pools[0].size)
     if target == 0 or sizes.min() >= target:
         return ts, None
-    rounds = sharding.jit_chunk(gail_rounds(learner), mesh) if rounds is None else rounds
+    rounds = jit_gail_rounds(learner, mesh) if rounds is None else rounds
     t0, done, success = time.perf_counter(), 0, []
     while done < g.prefill_max_rounds and sizes.min() < target:
         ts, s = rounds(ts, 1)
@@ -442,7 +457,7 @@ def train(
         run = _run_mjx if config.env.backend == "mjx" else _run_cpu
         # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
         learner = make_learner(config, config.env.observation_size, pipeline)
-        rounds = sharding.jit_chunk(gail_rounds(learner), mesh) if pipeline is not None else None
+        rounds = jit_gail_rounds(learner, mesh) if pipeline is not None else None
         try:
             if pipeline is not None and folder.done == 0:
                 folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
@@ -492,7 +507,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         lockstep.check_trainable_together(cfgs)
         learners = [make_learner(c, c.env.observation_size, f.pipeline) for c, f in zip(cfgs, folders)]
         every, refresh = lockstep_gail_schedule(cfgs, [f.pipeline for f in folders])
-        rounds = {i: sharding.jit_chunk(gail_rounds(lr)) for i, (lr, f) in enumerate(zip(learners, folders)) if f.pipeline is not None}
+        rounds = {i: jit_gail_rounds(lr) for i, (lr, f) in enumerate(zip(learners, folders)) if f.pipeline is not None}
         with _ctrl_c_stops(folders):
             for i in rounds:
                 if folders[i].done == 0:

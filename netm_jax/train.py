@@ -52,6 +52,10 @@ class Learner(NamedTuple):
     learn: Any  # (TrainState, Transition (num_envs, ...), key) -> (TrainState, step info)
     end_episode: Any  # (TrainState, final env metrics, per-step infos) -> (TrainState, episode metrics)
     gail_round: Any = None  # NETM: TrainState -> TrainState, one GAIL round filling M_e; None otherwise
+    # NETM: the same round on the two parts it changes, (GAIL state, M_e) -> (GAIL state, M_e). The
+    # jitted rounds take these alone (gail_rounds), so NETM runs of one pipeline compile one program
+    # whatever their learner (a lockstep grid's NETM-DDPG and NETM-SAC).
+    gail_round_parts: Any = None
     store: Any = None  # (TrainState, Transition) -> (TrainState, guard flags): learn's first half
     update: Any = None  # (TrainState, guard flags, key) -> (TrainState, step info): learn's second half
 
@@ -204,10 +208,20 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         return ts, out
 
     def gail_round(ts: TrainState) -> TrainState:
-        g, expert_pool = pipeline.round(ts.gail, ts.replay.pools[0])
-        return ts.replace(gail=g, replay=ts.replay.replace(pools=(expert_pool, *ts.replay.pools[1:])))
+        return with_gail_parts(ts, pipeline.round(*gail_parts(ts)))
 
-    return Learner(init, episode_keys, act, learn, end_episode, None if pipeline is None else gail_round, store, update)
+    netm = {} if pipeline is None else {"gail_round": gail_round, "gail_round_parts": pipeline.round}
+    return Learner(init, episode_keys, act, learn, end_episode, store=store, update=update, **netm)
+
+
+def gail_parts(ts: TrainState):
+    """What a GAIL round reads and writes: (the GAIL state, M_e)."""
+    return ts.gail, ts.replay.pools[0]
+
+
+def with_gail_parts(ts: TrainState, parts) -> TrainState:
+    g, expert_pool = parts
+    return ts.replace(gail=g, replay=ts.replay.replace(pools=(expert_pool, *ts.replay.pools[1:])))
 
 
 def _all_finite(tree):
@@ -261,16 +275,18 @@ def gail_every(config: TrainConfig, pipeline: Optional[gail_pipeline.Pipeline]) 
 
 
 def gail_rounds(learner: Learner):
-    """``rounds(ts, n) -> (ts, generator success of each round (n,))``: n of NETM's GAIL rounds.
-    The runner jits it once and calls it with n = 1 for the pre-fill and between blocks of
-    learner episodes, so the round compiles once a run."""
+    """``rounds(parts, n) -> (parts, generator success of each round (n,))``: n of NETM's GAIL
+    rounds on ``parts = gail_parts(ts)``. The runner jits it once (``runner.jit_gail_rounds``)
+    and calls it with n = 1 for the pre-fill and between blocks of learner episodes, so the round
+    compiles once a run; taking the parts alone, not the whole state, its program is the same for
+    every learner of one pipeline, and JAX's persistent compilation cache compiles it once."""
 
-    def rounds(ts: TrainState, n: int):
-        def one(ts, _):
-            ts = learner.gail_round(ts)
-            return ts, ts.gail.stats["generator_success"]
+    def rounds(parts, n: int):
+        def one(parts, _):
+            parts = learner.gail_round_parts(*parts)
+            return parts, parts[0].stats["generator_success"]
 
-        return jax.lax.scan(one, ts, None, length=n)
+        return jax.lax.scan(one, parts, None, length=n)
 
     return rounds
 

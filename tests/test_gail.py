@@ -181,10 +181,9 @@ class _OneEpisodePerRound:
     def __init__(self):
         self.calls = 0
 
-    def gail_round(self, ts):
-        pool, _ = gail_pipeline.admit(ts.replay.pools[0], _episodes([0]), jnp.array([True]))
-        stats = dict(ts.gail.stats, generator_success=jnp.ones(()))
-        return ts.replace(replay=ts.replay.replace(pools=(pool,)), gail=ts.gail.replace(stats=stats))
+    def gail_round_parts(self, gail, expert_pool):
+        pool, _ = gail_pipeline.admit(expert_pool, _episodes([0]), jnp.array([True]))
+        return gail.replace(stats=dict(gail.stats, generator_success=jnp.ones(()))), pool
 
 
 def _fake_state(seeds, capacity):

@@ -58,7 +58,7 @@ def test_runner_blocks_equal_the_one_program_chunk():
     copy = lambda t: jax.tree.map(jnp.copy, t)  # noqa: E731  (the calls donate their state)
     # 5 episodes, every=2: rounds after episodes 2 and 4, the fifth without one.
     want_ts, want_m = sharding.jit_chunk(chunk)(copy(ts0), 5)
-    got_ts, got_m = runner.run_blocks(sharding.jit_chunk(episodes), sharding.jit_chunk(train.gail_rounds(learner)), copy(ts0), 5, 2)
+    got_ts, got_m = runner.run_blocks(sharding.jit_chunk(episodes), runner.jit_gail_rounds(learner), copy(ts0), 5, 2)
     assert int(got_ts.gail.rounds[0]) == 2 == int(want_ts.gail.rounds[0])
     for k in want_m:
         np.testing.assert_allclose(np.asarray(got_m[k]), np.asarray(want_m[k]), rtol=1e-5, atol=1e-6, err_msg=k)
@@ -75,3 +75,25 @@ def test_run_blocks_without_gail_is_one_call():
 
     ts, m = runner.run_blocks(episodes, None, 0, 7, 0)
     assert calls == [7] and m["reward"].shape == (2, 7)
+
+
+def test_the_gail_round_program_is_the_same_for_ddpg_and_sac_learners():
+    """jit_gail_rounds jits the round over (GAIL state, M_e) alone: NETM-DDPG and NETM-SAC of one
+    pipeline lower to one program, which JAX's persistent compilation cache then compiles once
+    (a lockstep grid's two NETM runs). Over the whole state, as before, the two differed."""
+    env_cfg = envs.make_config("static", "osr", "mjx", episode_length=LENGTH, success_window=2)
+    env = _TaskEnv(env_cfg)
+    texts = {}
+    for algo in ("ddpg", "sac"):
+        cfg = TrainConfig(env=env_cfg, agent=AgentConfig(algo=algo, hidden=(8,)), replay=ReplayConfig(name="netm", capacity=64, expert_capacity=64),
+                          gail=GailConfig(num_envs=2, bc_steps=2, prefill=16, every=2, disc_hidden=(8, 8), disc_steps=1, batch_size=8,
+                                          generator_capacity=32, positive_capacity=64),
+                          seeds=2, episodes=5, warmup_steps=3, batch_size=4)  # fmt: skip
+        pipe = gail_pipeline.make(cfg.gail, cfg.agent, env, _fake_demos(3, length=LENGTH), batch_size=cfg.batch_size)
+        learner = train.make_learner(cfg, OBS, pipe)
+        ts = jax.eval_shape(jax.vmap(learner.init), jax.random.split(jax.random.PRNGKey(0), 2))
+        parts = sharding.jit_chunk(train.gail_rounds(learner)).lower(train.gail_parts(ts), 1)
+        whole = jax.jit(jax.vmap(learner.gail_round)).lower(ts)
+        texts[algo] = (parts.as_text(), whole.as_text())
+    assert texts["ddpg"][0] == texts["sac"][0]
+    assert texts["ddpg"][1] != texts["sac"][1]  # the whole state's program is each learner's own
