@@ -3,6 +3,7 @@
     python benchmarks/train_throughput.py --out $OUT/train_throughput.json            # GPU
     python benchmarks/train_throughput.py --agents 1 2 --regime-envs 16 --episodes 1 --no-brax   # CPU smoke
     python benchmarks/train_throughput.py --no-protocol --out $OUT/t.json     # the num_envs regime alone, ours and brax's
+    python benchmarks/train_throughput.py --no-protocol --no-ours ...         # brax's alone (then --no-brax, same warm machine)
 
 Ours: ``make_chunk`` of SAC with uniform replay, timed over ``--episodes`` episodes after a first
 (compiling) call, for 1, 8 and 48 vmapped agents in the paper's protocol (one env per agent, one
@@ -112,12 +113,16 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call")
     p.add_argument("--dynamics", default="kinematic")
     p.add_argument("--no-brax", action="store_true")
+    p.add_argument("--no-ours", action="store_true",
+                   help="brax's rows alone: for a call of their own when brax's compile leaves no time for ours (rerun ours on the same warm machine)")
     p.add_argument("--no-regime", action="store_true", help="skip the num_envs regime")
     p.add_argument("--no-protocol", action="store_true", help="skip the paper protocol's rows, ours and brax's (the num_envs regime alone)")
     p.add_argument("--out", default="benchmarks/results/train_throughput.json")
     args = p.parse_args(argv)
     if args.no_protocol and args.no_regime:
         p.error("--no-protocol with --no-regime leaves nothing to measure")
+    if args.no_ours and args.no_brax:
+        p.error("--no-ours with --no-brax leaves nothing to measure")
     device = jax.devices()[0]
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
             "python": platform.python_version(), "dynamics": args.dynamics, "replay_capacity": CAPACITY}  # fmt: skip
@@ -130,11 +135,11 @@ def main(argv=None):
         with open(args.out, "w") as f:
             json.dump({"meta": meta, "rows": rows}, f, indent=2)
 
-    for a in [] if args.no_protocol else args.agents:
+    for a in [] if args.no_protocol or args.no_ours else args.agents:
         record({"impl": "netm-jax", "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes)})
     if not args.no_brax and not args.no_protocol:
         record({"impl": "brax sac", "regime": "paper protocol", "agents": 1, "num_envs": 1, **brax_sac(1, args.dynamics, args.episodes)})
-    if not args.no_regime:
+    if not args.no_regime and not args.no_ours:
         record({"impl": "netm-jax", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes)})
     if not args.no_brax and not args.no_regime:
         record({"impl": "brax sac", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **brax_sac(args.regime_envs, args.dynamics, args.episodes)})
