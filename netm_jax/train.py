@@ -51,10 +51,10 @@ class Learner(NamedTuple):
     act: Any  # (TrainState, obs (num_envs, O), key) -> actions (num_envs, 3)
     learn: Any  # (TrainState, Transition (num_envs, ...), key) -> (TrainState, step info)
     end_episode: Any  # (TrainState, final env metrics, per-step infos) -> (TrainState, episode metrics)
-    gail_round: Any = None  # NETM: TrainState -> TrainState, one GAIL round filling M_e; None otherwise
-    # NETM: the same round on the two parts it changes, (GAIL state, M_e) -> (GAIL state, M_e). The
-    # jitted rounds take these alone (gail_rounds), so NETM runs of one pipeline compile one program
-    # whatever their learner (a lockstep grid's NETM-DDPG and NETM-SAC).
+    # NETM: one GAIL round filling M_e, on the two parts it changes: (GAIL state, M_e) -> (GAIL
+    # state, M_e); None otherwise. On a whole state: gail_round(learner, ts). The jitted rounds take
+    # the parts alone (gail_rounds), so NETM runs of one pipeline compile one program whatever their
+    # learner (a lockstep grid's NETM-DDPG and NETM-SAC).
     gail_round_parts: Any = None
     store: Any = None  # (TrainState, Transition) -> (TrainState, guard flags): learn's first half
     update: Any = None  # (TrainState, guard flags, key) -> (TrainState, step info): learn's second half
@@ -207,11 +207,8 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
             out.update({k: jnp.asarray(v, jnp.float32) for k, v in pipeline.stats(ts.gail).items()})
         return ts, out
 
-    def gail_round(ts: TrainState) -> TrainState:
-        return with_gail_parts(ts, pipeline.round(*gail_parts(ts)))
-
-    netm = {} if pipeline is None else {"gail_round": gail_round, "gail_round_parts": pipeline.round}
-    return Learner(init, episode_keys, act, learn, end_episode, store=store, update=update, **netm)
+    return Learner(init, episode_keys, act, learn, end_episode, store=store, update=update,
+                   gail_round_parts=None if pipeline is None else pipeline.round)  # fmt: skip
 
 
 def gail_parts(ts: TrainState):
@@ -222,6 +219,11 @@ def gail_parts(ts: TrainState):
 def with_gail_parts(ts: TrainState, parts) -> TrainState:
     g, expert_pool = parts
     return ts.replace(gail=g, replay=ts.replay.replace(pools=(expert_pool, *ts.replay.pools[1:])))
+
+
+def gail_round(learner: Learner, ts: TrainState) -> TrainState:
+    """NETM: one GAIL round on the whole training state."""
+    return with_gail_parts(ts, learner.gail_round_parts(*gail_parts(ts)))
 
 
 def _all_finite(tree):
@@ -358,7 +360,7 @@ def make_chunk(config: TrainConfig, env=None, pipeline="auto", learner: Optional
 
         def block(ts, _):
             ts, m = jax.lax.scan(episode, ts, None, length=every)
-            return learner.gail_round(ts), m
+            return gail_round(learner, ts), m
 
         ts, m = jax.lax.scan(block, ts, None, length=blocks)
         m = jax.tree.map(lambda x: x.reshape((blocks * every,) + x.shape[2:]), m)

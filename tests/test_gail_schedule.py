@@ -93,7 +93,7 @@ def test_the_gail_round_program_is_the_same_for_ddpg_and_sac_learners():
         learner = train.make_learner(cfg, OBS, pipe)
         ts = jax.eval_shape(jax.vmap(learner.init), jax.random.split(jax.random.PRNGKey(0), 2))
         parts = sharding.jit_chunk(train.gail_rounds(learner)).lower(train.gail_parts(ts), 1)
-        whole = jax.jit(jax.vmap(learner.gail_round)).lower(ts)
+        whole = jax.jit(jax.vmap(lambda t: train.gail_round(learner, t))).lower(ts)
         texts[algo] = (parts.as_text(), whole.as_text())
     assert texts["ddpg"][0] == texts["sac"][0]
     assert texts["ddpg"][1] != texts["sac"][1]  # the whole state's program is each learner's own

@@ -46,4 +46,4 @@ def test_learner_steps_keep_the_state_avals(algo, replay):
     after_end, _ = jax.eval_shape(learner.end_episode, ts, final, infos)
     assert changed(ts, after_end) == []
     if pipe is not None:
-        assert changed(ts, jax.eval_shape(learner.gail_round, ts)) == []
+        assert changed(ts, jax.eval_shape(lambda t: train.gail_round(learner, t), ts)) == []
