@@ -26,6 +26,7 @@ apply_cpu_flags()
 
 from experiments import grid  # noqa: E402
 from netm_jax import plotting  # noqa: E402
+from netm_jax.cli import positive_int  # noqa: E402  (the CLI's own --checkpoint-every type)
 
 SCENARIOS = {"static": "Environment 1", "dynamic": "Environment 2"}
 REPLAYS = ("ntm", "netm", "uniform", "per")
@@ -128,11 +129,9 @@ def main(argv=None):
     p.add_argument("--no-run", action="store_true", help="train nothing: rewrite table2.md and the figures from the results file")
     p.add_argument("--lockstep", action="store_true",
                    help="the runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only)")
-    p.add_argument("--checkpoint-every", type=int, metavar="N",
+    p.add_argument("--checkpoint-every", type=positive_int, metavar="N",
                    help="episodes between each new run's checkpoints (default: the preset's, 100; a run always saves at its end)")
     args = p.parse_args(argv)
-    if args.checkpoint_every is not None and args.checkpoint_every < 1:
-        p.error(f"--checkpoint-every {args.checkpoint_every}: allowed >= 1 episode")
     out = pathlib.Path(args.out)
     if args.no_run:
         if not (out / "table2.json").is_file():

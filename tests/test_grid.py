@@ -198,4 +198,4 @@ def test_table2_checkpoint_every_reaches_each_new_run_and_is_checked(tmp_path, m
     assert seen == [7]
     with pytest.raises(SystemExit):
         table2.main(["--preset", "smoke", "--out", str(tmp_path / "b"), "--checkpoint-every", "0"])
-    assert "--checkpoint-every 0: allowed >= 1 episode" in capsys.readouterr().err
+    assert "argument --checkpoint-every: must be a positive integer, got 0" in capsys.readouterr().err
