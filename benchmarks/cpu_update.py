@@ -7,14 +7,23 @@ command behind it.
     python benchmarks/cpu_update.py --out benchmarks/results/cpu_update.json
 
 Settings as cpu_vs_sb3.py's: SAC 256x256, batch 64, replay 100,000, warm-up 0 (every call
-updates). Prints a Markdown table and writes JSON.
+updates). Prints a Markdown table and writes JSON. ``--ops`` adds where a call's time goes: a
+profiler trace of the one-program call, XLA's thunks grouped by kind (matmuls, copies, selects,
+the rest), each thunk's median time over the traced calls.
+
+    python benchmarks/cpu_update.py --seeds 1 4 --ops --out /tmp/cpu_update_ops.json
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import glob
+import gzip
 import json
 import os
+import statistics
+import tempfile
 import time
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
@@ -45,7 +54,45 @@ def _two_programs(learner):
     return learn
 
 
-def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = False) -> dict:
+def _thunk_kind(name: str) -> str:
+    """XLA CPU's thunk names: ``ynn_fusion`` (XNNPACK) and ``dot`` are the matmuls; ``copy`` a buffer copy;
+    a fusion with ``select`` in its name is a jnp.where (the update's keep-after-warm-up select among them)."""
+    if name.startswith(("ynn_fusion", "dot")):
+        return "matmuls"
+    if name.startswith("copy"):
+        return "copies"
+    if "select" in name:
+        return "selects"
+    if name.startswith("while"):
+        return "while loops (threefry)"
+    return "other thunks"
+
+
+def op_profile(learn, ts, tr, keys, calls: int = 50):
+    """Per-call time of each kind of thunk, from a jax.profiler trace: each thunk's median over the
+    calls (this VM's stalls put single thunks at 10x their median), summed by kind. The sum is over
+    thunks one after another; with two cores some run side by side, so it can exceed the call's time."""
+    with tempfile.TemporaryDirectory() as d:
+        with jax.profiler.trace(d, create_perfetto_trace=True):
+            for _ in range(calls):
+                ts, _ = learn(ts, tr, keys)
+            jax.block_until_ready(ts)
+        (path,) = glob.glob(f"{d}/**/*.trace.json.gz", recursive=True)
+        events = json.load(gzip.open(path))
+    events = events["traceEvents"] if isinstance(events, dict) else events
+    per_thunk = collections.defaultdict(list)
+    for e in events:  # XLA's own thunks; the executor, pjit and Python frames around them are left out
+        if e.get("ph") == "X" and not e["name"].startswith(("ThunkExecutor", "Pjit", "$", "Common")):
+            per_thunk[e["name"]].append(e["dur"] / 1e3)
+    kinds = collections.defaultdict(lambda: [0.0, 0])
+    for name, ms in per_thunk.items():
+        k = kinds[_thunk_kind(name)]
+        k[0] += statistics.median(ms) * len(ms) / calls
+        k[1] += 1
+    return ts, {kind: {"ms_per_call": v[0], "thunks": v[1]} for kind, v in sorted(kinds.items(), key=lambda kv: -kv[1][0])}
+
+
+def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = False, ops: bool = False) -> dict:
     """split: the learner's store and update as two programs (session 12's one-seed workaround,
     kept to compare), instead of the one program the CPU loop calls."""
     cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu"), agent=AgentConfig(algo="sac"),
@@ -68,8 +115,11 @@ def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = Fa
     # XLA's own count of the call's floating-point work: how far the update is from the CPU's arithmetic ceiling.
     cost = one_program.lower(ts, tr, keys).compile().cost_analysis()
     flops = float((cost[0] if isinstance(cost, (list, tuple)) else cost).get("flops", float("nan")))
-    return {"seeds": seeds, "capacity": capacity, "programs": 2 if split else 1, "calls": calls, "ms_per_call": ms,
-            "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6, "gflop_per_s": flops / ms / 1e6}  # fmt: skip
+    row = {"seeds": seeds, "capacity": capacity, "programs": 2 if split else 1, "calls": calls, "ms_per_call": ms,
+           "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6, "gflop_per_s": flops / ms / 1e6}  # fmt: skip
+    if ops and not split:
+        ts, row["ops"] = op_profile(one_program, ts, tr, keys)
+    return row
 
 
 def main(argv=None):
@@ -77,9 +127,10 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
     p.add_argument("--calls", type=int, default=200)
     p.add_argument("--capacity", type=int, default=100_000, help="replay capacity (the call's time grows with it: benchmarks/NOTES.md)")
+    p.add_argument("--ops", action="store_true", help="also profile the one-program call: its time by kind of XLA thunk")
     p.add_argument("--out", default="cpu_update.json")
     args = p.parse_args(argv)
-    rows = [time_learn(s, args.calls, args.capacity, split) for s in args.seeds for split in (False, True)]
+    rows = [time_learn(s, args.calls, args.capacity, split, args.ops) for s in args.seeds for split in (False, True)]
     result = {"machine": cpu_machine(), "jax": jax.__version__,
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": rows}  # fmt: skip
     with open(args.out, "w") as f:
@@ -88,6 +139,13 @@ def main(argv=None):
     print("| agents | programs | ms per call | ms per agent's update | MFLOP per call (XLA) | GFLOP/s |\n|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['seeds']} | {r['programs']} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} | {r['mflop_per_call']:.0f} | {r['gflop_per_s']:.1f} |")
+    profiled = [r for r in rows if "ops" in r]
+    if profiled:
+        print("\nWhere the one-program call's time goes (profiler trace, each thunk's median, summed by kind):\n")
+        print("| agents | kind of thunk | thunks | ms per call |\n|---|---|---|---|")
+        for r in profiled:
+            for kind, v in r["ops"].items():
+                print(f"| {r['seeds']} | {kind} | {v['thunks']} | {v['ms_per_call']:.3f} |")
 
 
 if __name__ == "__main__":
