@@ -27,6 +27,7 @@ from flax import serialization
 
 from netm_jax import checkpoint, config_io, envs, sharding
 from netm_jax.agents.base import Transition
+from netm_jax.compile_ahead import CompileAhead, calling_compiled
 from netm_jax.envs.cpu_env import stack_states
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
@@ -508,13 +509,19 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         learners = [make_learner(c, c.env.observation_size, f.pipeline) for c, f in zip(cfgs, folders)]
         every, refresh = lockstep_gail_schedule(cfgs, [f.pipeline for f in folders])
         rounds = {i: jit_gail_rounds(lr) for i, (lr, f) in enumerate(zip(learners, folders)) if f.pipeline is not None}
+        _, run = lockstep.make_lockstep(cfgs, learners=learners)
+        episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
+        done, total = folders[0].done, cfgs[0].episodes
+        if done < total:
+            # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
+            n = min(chunk_length(cfgs[0], every), total - done)
+            ahead = CompileAhead(episodes, tuple(f.ts for f in folders), min(every, n) if every else n)
+            episodes = calling_compiled(episodes, ahead)
         with _ctrl_c_stops(folders):
             for i in rounds:
                 if folders[i].done == 0:
                     folders[i].ts, _ = prefill_expert_pool(cfgs[i], learners[i], folders[i].ts, folders[i].run_dir, progress, rounds=rounds[i])
-            _, run = lockstep.make_lockstep(cfgs, learners=learners)
-            episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
-            tss, done, total = tuple(f.ts for f in folders), folders[0].done, cfgs[0].episodes
+            tss = tuple(f.ts for f in folders)
 
             def all_rounds(tss, k):  # each refreshing NETM run's GAIL round after a block, as run_blocks calls one run's
                 return tuple(rounds[i](ts, k)[0] if i in refresh else ts for i, ts in enumerate(tss)), None

@@ -1,0 +1,63 @@
+"""A program compiled in a background thread (netm_jax.compile_ahead) is the jitted function's own:
+same results, no second trace where the static arguments match, errors raised in the caller."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from netm_jax.compile_ahead import CompileAhead, abstract, calling_compiled
+
+
+def _counting_program():
+    traces = []
+
+    @functools.partial(jax.jit, static_argnums=1, donate_argnums=0)
+    def run(state, k):
+        traces.append(k)  # runs once per trace
+        return {"x": state["x"] * k + 1.0, "n": state["n"] + k}
+
+    return run, traces
+
+
+def _state():
+    return {"x": jnp.arange(4.0), "n": jnp.int32(0)}
+
+
+def test_the_compiled_ahead_program_gives_the_jitted_result_without_a_second_trace():
+    run, traces = _counting_program()
+    ahead = CompileAhead(run, _state(), 3)
+    call = calling_compiled(run, ahead)
+    out = call(_state(), 3)
+    assert traces == [3]  # the background lowering's trace only
+    ref, _ = _counting_program()
+    expect = ref(_state(), 3)
+    np.testing.assert_array_equal(out["x"], expect["x"])
+    assert int(out["n"]) == 3
+    out = call(out, 3)  # its output feeds it again (the training loop's use), still no new trace
+    assert traces == [3] and int(out["n"]) == 6
+    call(_state(), 2)  # other static arguments: the jitted function, compiled as usual
+    assert traces == [3, 2]
+
+
+def test_a_compile_error_is_raised_in_the_caller():
+    @functools.partial(jax.jit, static_argnums=1)
+    def bad(state, k):
+        raise ValueError(f"no program for k={k}")
+
+    ahead = CompileAhead(bad, _state(), 5)
+    with pytest.raises(ValueError, match="no program for k=5"):
+        calling_compiled(bad, ahead)(_state(), 5)
+
+
+def test_abstract_keeps_shape_dtype_and_weak_type_not_the_buffer():
+    x = jnp.ones((2, 3), jnp.float16)
+    w = jnp.asarray(1.0) * 2  # a weakly typed scalar
+    a = abstract({"x": x, "w": w, "np": np.zeros(4, np.int32)})
+    assert (a["x"].shape, a["x"].dtype) == ((2, 3), jnp.float16)
+    assert a["w"].weak_type == getattr(w, "weak_type", False)
+    assert (a["np"].shape, a["np"].dtype) == ((4,), np.int32)
+    x.delete()  # a donating call may delete the buffer meanwhile: the abstract value does not hold it
+    assert a["x"].shape == (2, 3)
