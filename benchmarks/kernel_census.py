@@ -120,13 +120,14 @@ def capacity_copies(hlo: str, capacity: int = CAPACITY) -> int:
                if re.search(rf"= {shape} copy\(", line) or re.search(rf"%\S*copy\S* = {shape} fusion\(", line))  # fmt: skip
 
 
-def census_config(agents: int, fk: str, dynamics: str, algo: str, replay_name: str) -> TrainConfig:
+def census_config(agents: int, fk: str, dynamics: str, algo: str, replay_name: str, num_envs: int = 1) -> TrainConfig:
     return TrainConfig(env=envs.make_config("static", "osr", "mjx", dynamics=dynamics, fk=fk), agent=AgentConfig(algo=algo),
-                       replay=ReplayConfig(name=replay_name, capacity=CAPACITY), seeds=agents, episodes=1, warmup_steps=0)  # fmt: skip
+                       replay=ReplayConfig(name=replay_name, capacity=CAPACITY), seeds=agents, num_envs=num_envs, episodes=1,
+                       warmup_steps=0)  # fmt: skip
 
 
-def chunk_hlo(agents: int, fk: str, dynamics: str, algo: str, replay_name: str) -> str:
-    cfg = census_config(agents, fk, dynamics, algo, replay_name)
+def chunk_hlo(agents: int, fk: str, dynamics: str, algo: str, replay_name: str, num_envs: int = 1) -> str:
+    cfg = census_config(agents, fk, dynamics, algo, replay_name, num_envs)
     init, run = make_chunk(cfg)
     ts = jax.eval_shape(jax.vmap(init), seed_keys(cfg), jax.numpy.arange(agents))
     return sharding.jit_chunk(run).lower(ts, 1).compile().as_text(), cfg.env.episode_length
@@ -150,6 +151,8 @@ def row(label: str, hlo_and_length) -> dict:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--agents", type=int, default=6, help="vmapped agents (Table 2's runs: 6 a program)")
+    p.add_argument("--num-envs", type=int, nargs="+", default=[1], metavar="N",
+                   help="environments per agent, a row each (issue 7's num_envs regime: --agents 1 --num-envs 1 256)")
     p.add_argument("--fk", nargs="+", default=["mjx", "chain"], choices=["mjx", "chain"])
     p.add_argument("--dynamics", default="kinematic", choices=["kinematic", "physics"])
     p.add_argument("--algo", default="sac", choices=["sac", "ddpg"])
@@ -181,10 +184,12 @@ def main(argv=None):
         rows.append(row("one program", lockstep_hlo(configs)))
         print(f"one program: {rows[-1]['total_per_step']:.0f} kernels a step (alone, summed: {rows[-2]['total_per_step']:.0f})", file=sys.stderr)
     for fk in [] if args.lockstep else args.fk:
-        rows.append({**row(f"fk={fk}", chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay)), "fk": fk})
-        print(f"fk={fk}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
+        for n in args.num_envs:
+            label = f"fk={fk}" + (f", {n} envs" if args.num_envs != [1] else "")
+            rows.append({**row(label, chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay, n)), "fk": fk, "num_envs": n})
+            print(f"{label}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
-            "agents": args.agents,
+            "agents": args.agents, "num_envs": args.num_envs,
             "unrolled": loops.unrolled(), "dynamics": args.dynamics, "algo": args.algo, "replay": args.replay,
             "lockstep": args.lockstep, "fk": args.fk[0] if args.lockstep else None}  # fmt: skip
     with open(args.out, "w") as f:
