@@ -33,12 +33,12 @@ class CompileAhead:
 
     def __init__(self, jitted, state, *static):
         self.static = static
-        shapes = abstract(state)
+        self.shapes = abstract(state)
         self._out: dict = {}
 
         def work():
             try:
-                self._out["compiled"] = jitted.lower(shapes, *static).compile()
+                self._out["compiled"] = jitted.lower(self.shapes, *static).compile()
             except BaseException as e:  # noqa: BLE001  (re-raised by get, in the caller's thread)
                 self._out["error"] = e
 
@@ -53,11 +53,14 @@ class CompileAhead:
 
 
 def calling_compiled(jitted, ahead: CompileAhead):
-    """``f(state, *static)`` that calls ``ahead``'s compiled program where the static arguments are
-    the ones it was compiled for, and ``jitted`` (compiling as usual) otherwise."""
+    """``f(state, *static)`` that calls ``ahead``'s compiled program where the static arguments and
+    the state's shapes, dtypes and shardings are the ones it was compiled for, and ``jitted``
+    (compiling as usual) otherwise: a compiled program refuses any other input."""
 
     def call(state, *static):
-        return ahead.get()(state) if static == ahead.static else jitted(state, *static)
+        same = static == ahead.static and jax.tree.structure(state) == jax.tree.structure(ahead.shapes) and all(
+            a == b for a, b in zip(jax.tree.leaves(abstract(state)), jax.tree.leaves(ahead.shapes)))
+        return ahead.get()(state) if same else jitted(state, *static)
 
     return call
 

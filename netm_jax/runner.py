@@ -207,10 +207,23 @@ def run_blocks(episodes, rounds, ts, n: int, every: int):
     return ts, (ms[0] if len(ms) == 1 else jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), *ms))
 
 
-def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
+def first_block(config: TrainConfig, every: int, done: int) -> int:
+    """The episodes of :func:`run_blocks`' first call from episode ``done`` (the length a program
+    compiled ahead is compiled for; every later block but a run's last has it too)."""
+    n = min(chunk_length(config, every), config.episodes - done)
+    return min(every, n) if every else n
+
+
+def mjx_episodes(config: TrainConfig, pipeline=None, learner=None, mesh=None):
+    """The MJX loop's jitted ``episodes(ts, n) -> (ts, metrics)``, sharded over ``mesh``."""
     _, run = make_episodes(config, pipeline=pipeline, learner=learner)
+    return sharding.jit_chunk(run, mesh)
+
+
+def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None, episodes=None):
+    """``episodes``: the jitted program (:func:`mjx_episodes`), where the caller has started its compile."""
     every = gail_every(config, pipeline)
-    episodes = sharding.jit_chunk(run, mesh)
+    episodes = mjx_episodes(config, pipeline, learner, mesh) if episodes is None else episodes
     while done < config.episodes:
         n = min(chunk_length(config, every), config.episodes - done)
         ts, metrics = run_blocks(episodes, rounds, ts, n, every)
@@ -455,15 +468,21 @@ def train(
     folder = RunFolder(config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after)
     config, mesh, pipeline = folder.config, folder.mesh, folder.pipeline
     with _ctrl_c_stops([folder]):
-        run = _run_mjx if config.env.backend == "mjx" else _run_cpu
         # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
         learner = make_learner(config, config.env.observation_size, pipeline)
         rounds = jit_gail_rounds(learner, mesh) if pipeline is not None else None
+        prefill = pipeline is not None and folder.done == 0
+        loop = {}
+        if config.env.backend == "mjx" and prefill and folder.done < config.episodes:
+            # The loop's program compiles while the pre-fill fills M_e (netm_jax/compile_ahead.py).
+            episodes = mjx_episodes(config, pipeline, learner, mesh)
+            loop["episodes"] = calling_compiled(episodes, CompileAhead(episodes, folder.ts, first_block(config, gail_every(config, pipeline), 0)))
         try:
-            if pipeline is not None and folder.done == 0:
+            if prefill:
                 folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
             if folder.done < config.episodes:
-                run(config, folder.on_chunk, folder.ts, folder.done, pipeline, mesh, learner, rounds)
+                run = _run_mjx if config.env.backend == "mjx" else _run_cpu
+                run(config, folder.on_chunk, folder.ts, folder.done, pipeline, mesh, learner, rounds, **loop)
         finally:
             folder.close()
     return folder.finish()
@@ -514,9 +533,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         done, total = folders[0].done, cfgs[0].episodes
         if done < total:
             # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
-            n = min(chunk_length(cfgs[0], every), total - done)
-            ahead = CompileAhead(episodes, tuple(f.ts for f in folders), min(every, n) if every else n)
-            episodes = calling_compiled(episodes, ahead)
+            episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first_block(cfgs[0], every, done)))
         with _ctrl_c_stops(folders):
             for i in rounds:
                 if folders[i].done == 0:

@@ -40,6 +40,8 @@ def test_the_compiled_ahead_program_gives_the_jitted_result_without_a_second_tra
     assert traces == [3] and int(out["n"]) == 6
     call(_state(), 2)  # other static arguments: the jitted function, compiled as usual
     assert traces == [3, 2]
+    other = {"x": jnp.arange(5.0), "n": jnp.int32(0)}  # another shape: the compiled program would refuse it
+    assert float(call(other, 3)["x"][-1]) == 13.0 and traces == [3, 2, 3]
 
 
 def test_a_compile_error_is_raised_in_the_caller():
