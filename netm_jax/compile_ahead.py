@@ -5,7 +5,8 @@ session 15: about 84 s on an H200), and before its first call it spends another 
 GAIL pre-fill, which does not need that program. XLA's compile releases Python's GIL, so the two
 can overlap: :class:`CompileAhead` lowers and compiles the program for the shapes of the state it
 will be called with, in a daemon thread, and :func:`calling_compiled` calls the result where the
-static arguments match (the jitted function elsewhere).
+static arguments and the state's shapes match (the jitted function elsewhere). Used by
+``runner.train`` and ``runner.train_lockstep`` for the MJX training program.
 """
 
 from __future__ import annotations

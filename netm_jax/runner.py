@@ -475,8 +475,8 @@ def train(
         loop = {}
         if config.env.backend == "mjx" and prefill and folder.done < config.episodes:
             # The loop's program compiles while the pre-fill fills M_e (netm_jax/compile_ahead.py).
-            episodes = mjx_episodes(config, pipeline, learner, mesh)
-            loop["episodes"] = calling_compiled(episodes, CompileAhead(episodes, folder.ts, first_block(config, gail_every(config, pipeline), 0)))
+            program = mjx_episodes(config, pipeline, learner, mesh)
+            loop["episodes"] = calling_compiled(program, CompileAhead(program, folder.ts, first_block(config, gail_every(config, pipeline), 0)))
         try:
             if prefill:
                 folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
