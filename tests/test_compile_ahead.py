@@ -59,7 +59,7 @@ def test_abstract_keeps_shape_dtype_and_weak_type_not_the_buffer():
     w = jnp.asarray(1.0) * 2  # a weakly typed scalar
     a = abstract({"x": x, "w": w, "np": np.zeros(4, np.int32)})
     assert (a["x"].shape, a["x"].dtype) == ((2, 3), jnp.float16)
-    assert a["w"].weak_type == getattr(w, "weak_type", False)
+    assert w.weak_type and a["w"].weak_type and not a["x"].weak_type
     assert (a["np"].shape, a["np"].dtype) == ((4,), np.int32)
     x.delete()  # a donating call may delete the buffer meanwhile: the abstract value does not hold it
     assert a["x"].shape == (2, 3)
