@@ -123,6 +123,16 @@ def chunk_length(config: TrainConfig, every: int) -> int:
     return config.chunk_episodes if not every else -(-config.chunk_episodes // every) * every
 
 
+def next_chunk(config: TrainConfig, every: int, done: int) -> int:
+    """The episodes of the chunk that starts at episode ``done``: a whole chunk, or what is left."""
+    return min(chunk_length(config, every), config.episodes - done)
+
+
+def block_length(n: int, every: int) -> int:
+    """The episodes of :func:`run_blocks`' first call in a chunk of ``n``: ``every``, or all ``n`` without GAIL."""
+    return min(every, n) if every else n
+
+
 class PrefillError(RuntimeError):
     """GAIL's pre-fill of M_e fell short of its target within its round budget."""
 
@@ -198,20 +208,13 @@ def run_blocks(episodes, rounds, ts, n: int, every: int):
     followed by ``rounds(ts, 1)``, one GAIL round. Returns (ts, metrics (seeds, n))."""
     ms = []
     while n > 0:
-        k = min(every, n) if every else n
+        k = block_length(n, every)
         ts, m = episodes(ts, k)
         ms.append(m)
         n -= k
         if every and k == every:
             ts, _ = rounds(ts, 1)
     return ts, (ms[0] if len(ms) == 1 else jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), *ms))
-
-
-def first_block(config: TrainConfig, every: int, done: int) -> int:
-    """The episodes of :func:`run_blocks`' first call from episode ``done`` (the length a program
-    compiled ahead is compiled for; every later block but a run's last has it too)."""
-    n = min(chunk_length(config, every), config.episodes - done)
-    return min(every, n) if every else n
 
 
 def mjx_episodes(config: TrainConfig, pipeline=None, learner=None, mesh=None):
@@ -225,7 +228,7 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     every = gail_every(config, pipeline)
     episodes = mjx_episodes(config, pipeline, learner, mesh) if episodes is None else episodes
     while done < config.episodes:
-        n = min(chunk_length(config, every), config.episodes - done)
+        n = next_chunk(config, every, done)
         ts, metrics = run_blocks(episodes, rounds, ts, n, every)
         done += n
         if on_chunk(done, n, ts, metrics):
@@ -471,14 +474,14 @@ def train(
         # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
         learner = make_learner(config, config.env.observation_size, pipeline)
         rounds = jit_gail_rounds(learner, mesh) if pipeline is not None else None
-        prefill = pipeline is not None and folder.done == 0
         loop = {}
-        if config.env.backend == "mjx" and prefill and folder.done < config.episodes:
-            # The loop's program compiles while the pre-fill fills M_e (netm_jax/compile_ahead.py).
-            program = mjx_episodes(config, pipeline, learner, mesh)
-            loop["episodes"] = calling_compiled(program, CompileAhead(program, folder.ts, first_block(config, gail_every(config, pipeline), 0)))
+        if config.env.backend == "mjx" and folder.done < config.episodes:
+            # The loop's program compiles while a NETM run's pre-fill fills M_e (netm_jax/compile_ahead.py).
+            program, every = mjx_episodes(config, pipeline, learner, mesh), gail_every(config, pipeline)
+            first = block_length(next_chunk(config, every, folder.done), every)
+            loop["episodes"] = calling_compiled(program, CompileAhead(program, folder.ts, first))
         try:
-            if prefill:
+            if pipeline is not None and folder.done == 0:
                 folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
             if folder.done < config.episodes:
                 run = _run_mjx if config.env.backend == "mjx" else _run_cpu
@@ -533,7 +536,8 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         done, total = folders[0].done, cfgs[0].episodes
         if done < total:
             # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
-            episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first_block(cfgs[0], every, done)))
+            first = block_length(next_chunk(cfgs[0], every, done), every)
+            episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first))
         with _ctrl_c_stops(folders):
             for i in rounds:
                 if folders[i].done == 0:
@@ -546,7 +550,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
             agents = sum(c.seeds * c.num_envs for c in cfgs)
             t_last = time.perf_counter()
             while done < total:
-                n = min(chunk_length(cfgs[0], every), total - done)
+                n = next_chunk(cfgs[0], every, done)
                 tss, per_run = run_blocks(episodes, all_rounds, tss, n, every)
                 done += n
                 stops = [f.on_chunk(done, n, ts, m) for f, ts, m in zip(folders, tss, per_run)]
