@@ -148,6 +148,15 @@ def row(label: str, hlo_and_length) -> dict:
             "loops_without_trip_count": c["loops_without_trip_count"], "replay_copies": capacity_copies(hlo)}  # fmt: skip
 
 
+def save_hlo(folder: str, label: str, hlo: str) -> None:
+    import gzip
+    import os
+
+    os.makedirs(folder, exist_ok=True)
+    with gzip.open(os.path.join(folder, re.sub(r"[^\w]+", "_", label).strip("_") + ".hlo.txt.gz"), "wt") as f:
+        f.write(hlo)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--agents", type=int, default=6, help="vmapped agents (Table 2's runs: 6 a program)")
@@ -163,6 +172,8 @@ def main(argv=None):
     p.add_argument("--unroll", action="store_true",
                    help="unroll the IK's and the distance search's loops as on a GPU (netm_jax/envs/loops.py), on any backend: "
                         "a CPU's census of the GPU's program")  # fmt: skip
+    p.add_argument("--hlo-dir", metavar="DIR",
+                   help="also write each row's optimised HLO there (<label>.hlo.txt.gz): to compare two rows' fusions by hand")
     p.add_argument("--out", default="kernel_census.json")
     args = p.parse_args(argv)
     if args.unroll:
@@ -186,7 +197,10 @@ def main(argv=None):
     for fk in [] if args.lockstep else args.fk:
         for n in args.num_envs:
             label = f"fk={fk}" + (f", {n} envs" if args.num_envs != [1] else "")
-            rows.append({**row(label, chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay, n)), "fk": fk, "num_envs": n})
+            hlo = chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay, n)
+            rows.append({**row(label, hlo), "fk": fk, "num_envs": n})
+            if args.hlo_dir:
+                save_hlo(args.hlo_dir, label, hlo[0])
             print(f"{label}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
             "agents": args.agents, "num_envs": args.num_envs,

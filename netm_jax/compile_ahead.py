@@ -12,6 +12,7 @@ static arguments and the state's shapes match (the jitted function elsewhere). U
 from __future__ import annotations
 
 import threading
+import time
 
 import jax
 import numpy as np
@@ -36,10 +37,15 @@ class CompileAhead:
         self.static = static
         self.shapes = abstract(state)
         self._out: dict = {}
+        self.times: dict = {}  # lower_s, compile_s (in the thread), waited_s (get's join): where an overlap went
 
         def work():
             try:
-                self._out["compiled"] = jitted.lower(self.shapes, *static).compile()
+                t0 = time.perf_counter()
+                lowered = jitted.lower(self.shapes, *static)
+                t1 = time.perf_counter()
+                self._out["compiled"] = lowered.compile()
+                self.times.update(lower_s=t1 - t0, compile_s=time.perf_counter() - t1)
             except BaseException as e:  # noqa: BLE001  (re-raised by get, in the caller's thread)
                 self._out["error"] = e
 
@@ -47,23 +53,48 @@ class CompileAhead:
         self._thread.start()
 
     def get(self):
+        t0 = time.perf_counter()
         self._thread.join()
+        self.times.setdefault("waited_s", time.perf_counter() - t0)
         if "error" in self._out:
             raise self._out["error"]
         return self._out["compiled"]
 
 
-def calling_compiled(jitted, ahead: CompileAhead):
+def mismatch(state, shapes) -> str | None:
+    """Where ``state`` differs from the abstract ``shapes`` a program was compiled for: the first
+    leaf's path with both abstract values, or the tree structures; None where they match."""
+    if jax.tree.structure(state) != jax.tree.structure(shapes):
+        return f"tree structure {jax.tree.structure(state)} against {jax.tree.structure(shapes)}"
+    for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(abstract(state)), jax.tree.leaves(shapes)):
+        if a != b:
+            return f"leaf {jax.tree_util.keystr(path)}: {a} against {b}"
+    return None
+
+
+def calling_compiled(jitted, ahead: CompileAhead, log=None):
     """``f(state, *static)`` that calls ``ahead``'s compiled program where the static arguments and
     the state's shapes, dtypes and shardings are the ones it was compiled for, and ``jitted``
-    (compiling as usual) otherwise: a compiled program refuses any other input."""
+    (compiling as usual) otherwise: a compiled program refuses any other input.
+
+    ``log`` (a function of one line), at the first call with ``ahead``'s static arguments: whether
+    the compiled program was used (with its lower, compile and wait seconds) or why not, for a
+    fallback compiles the program a second time, which is invisible otherwise."""
+    first = [True]
 
     def call(state, *static):
-        same = static == ahead.static and jax.tree.structure(state) == jax.tree.structure(ahead.shapes) and all(
-            a == b for a, b in zip(jax.tree.leaves(abstract(state)), jax.tree.leaves(ahead.shapes)))
-        return ahead.get()(state) if same else jitted(state, *static)
+        why = "static arguments differ" if static != ahead.static else mismatch(state, ahead.shapes)
+        if why is None:
+            program = ahead.get()
+        if log is not None and first[0] and static == ahead.static:
+            first[0] = False
+            if why is None:
+                log("compile-ahead: used (" + ", ".join(f"{k} {v:.1f}" for k, v in ahead.times.items()) + ")")
+            else:
+                log(f"compile-ahead: NOT used, the jitted function compiles again: {why}")
+        return program(state) if why is None else jitted(state, *static)
 
     return call
 
 
-__all__ = ["CompileAhead", "abstract", "calling_compiled"]
+__all__ = ["CompileAhead", "abstract", "calling_compiled", "mismatch"]

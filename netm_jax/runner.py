@@ -446,6 +446,10 @@ def _ctrl_c_stops(folders):
         signal.signal(signal.SIGINT, previous)
 
 
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr)
+
+
 def train(
     config: TrainConfig,
     out: str,
@@ -479,7 +483,7 @@ def train(
             # The loop's program compiles while a NETM run's pre-fill fills M_e (netm_jax/compile_ahead.py).
             program, every = mjx_episodes(config, pipeline, learner, mesh), gail_every(config, pipeline)
             first = block_length(next_chunk(config, every, folder.done), every)
-            loop["episodes"] = calling_compiled(program, CompileAhead(program, folder.ts, first))
+            loop["episodes"] = calling_compiled(program, CompileAhead(program, folder.ts, first), log=_stderr if progress else None)
         try:
             if pipeline is not None and folder.done == 0:
                 folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
@@ -537,7 +541,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         if done < total:
             # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
             first = block_length(next_chunk(cfgs[0], every, done), every)
-            episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first))
+            episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first), log=_stderr if progress else None)
         with _ctrl_c_stops(folders):
             for i in rounds:
                 if folders[i].done == 0:

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from netm_jax.compile_ahead import CompileAhead, abstract, calling_compiled
+from netm_jax.compile_ahead import CompileAhead, abstract, calling_compiled, mismatch
 
 
 def _counting_program():
@@ -63,3 +63,19 @@ def test_abstract_keeps_shape_dtype_and_weak_type_not_the_buffer():
     assert (a["np"].shape, a["np"].dtype) == ((4,), np.int32)
     x.delete()  # a donating call may delete the buffer meanwhile: the abstract value does not hold it
     assert a["x"].shape == (2, 3)
+
+
+def test_the_log_says_whether_the_compiled_program_was_used_and_which_leaf_kept_it_out():
+    run, _ = _counting_program()
+    lines = []
+    call = calling_compiled(run, CompileAhead(run, _state(), 3), log=lines.append)
+    out = call(_state(), 3)
+    call(out, 3)  # one line only, at the first call
+    assert len(lines) == 1 and lines[0].startswith("compile-ahead: used (lower_s ")
+    assert "compile_s" in lines[0] and "waited_s" in lines[0]
+
+    lines.clear()
+    call = calling_compiled(run, CompileAhead(run, _state(), 3), log=lines.append)
+    call({"x": jnp.arange(4.0), "n": jnp.float32(0)}, 3)  # n's dtype differs: the jitted function
+    assert len(lines) == 1 and "NOT used" in lines[0] and "['n']" in lines[0] and "float32" in lines[0]
+    assert mismatch(_state(), abstract(_state())) is None
