@@ -507,7 +507,7 @@ def lockstep_gail_schedule(configs, pipelines):
 
 
 def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str], resume: Sequence[bool], overwrite: bool = False,
-                   progress: bool = True, stop_after: Optional[int] = None) -> list:  # fmt: skip
+                   progress: bool = True, stop_after: Optional[int] = None, compile_ahead: bool = True) -> list:  # fmt: skip
     """Train several runs with their agents in one program (:mod:`netm_jax.lockstep`: one shared
     environment step), each into its own folder, as :func:`train` would one by one. Returns the
     summaries, in order.
@@ -517,6 +517,8 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     a checkpoint ahead: it steps back to the other's). They must share the env config, the
     number of episodes and (NETM's) GAIL schedule. NETM runs fill M_e first, each alone. A run the
     numerical guard stops raises :class:`NonFiniteError` after the others have been checkpointed.
+    ``compile_ahead=False``: the program compiles at its first call, after the pre-fill, not during
+    it (benchmarks/compile_ahead_ab.py times both).
     """
     from netm_jax import lockstep
 
@@ -538,7 +540,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         _, run = lockstep.make_lockstep(cfgs, learners=learners)
         episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
         done, total = folders[0].done, cfgs[0].episodes
-        if done < total:
+        if done < total and compile_ahead:
             # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
             first = block_length(next_chunk(cfgs[0], every, done), every)
             episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first), log=_stderr if progress else None)
