@@ -5,6 +5,7 @@ first call after it, and (GPU) ahead with XLA's autotuning off, the compile's su
 
     python benchmarks/compile_ahead_ab.py --preset paper --out $OUT/compile_ahead_ab.json   # GPU
     python benchmarks/compile_ahead_ab.py --preset smoke-mjx --legs sequential ahead        # CPU, a few minutes
+    python benchmarks/compile_ahead_ab.py --render compile_ahead_ab.json                    # the table of a cut call's legs
 
 Each leg runs in a fresh subprocess (no program cached in memory) with JAX's persistent
 compilation cache off, the runs in a fresh temporary folder. A leg's figures: its wall time to
@@ -52,13 +53,21 @@ def one_leg(preset: str, only, ahead: bool, folder: str) -> dict:
     t0 = time.perf_counter()
     lines = []
     real = runner._stderr
-    runner._stderr = lambda line: (lines.append(line), real(line))  # the compile-ahead's one line, kept
+    runner._stderr = lambda line: (lines.append(line), real(line))  # the compile-ahead's lines (used or not, fallbacks), kept
     runner.train_lockstep([c for _, c in named], dirs, [False] * len(named), overwrite=True, stop_after=1, compile_ahead=ahead)
     wall = time.perf_counter() - t0
     prefill = [json.load(open(os.path.join(d, "gail_prefill.json")))["wall_s_incl_compile"] for d in dirs
                if os.path.exists(os.path.join(d, "gail_prefill.json"))]  # fmt: skip
-    return {"wall_to_first_chunk_s": wall, "prefill_s": sum(prefill), "compile_ahead": lines[0] if lines else None,
+    return {"wall_to_first_chunk_s": wall, "prefill_s": sum(prefill), "compile_ahead": "; ".join(lines) or None,
             "device": jax.devices()[0].device_kind, "jax": jax.__version__}  # fmt: skip
+
+
+def table(meta: dict, rows: list) -> str:
+    out = [f"# Lockstep program compiled ahead or not, on {meta['device']} ({meta['preset']}: {', '.join(meta['runs'])})\n",
+           "| leg | XLA flags | wall to first chunk's end (s) | pre-fill (s) | compile-ahead |", "|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        out.append(f"| {r['leg']} | {r['xla_flags'] or '-'} | {r['wall_to_first_chunk_s']:.1f} | {r['prefill_s']:.1f} | {r['compile_ahead'] or '-'} |")
+    return "\n".join(out)
 
 
 def main(argv=None):
@@ -68,9 +77,14 @@ def main(argv=None):
                    help="Table 2's runs in the program (default: one with a pre-fill and one without; the grid's SAC program has 4)")
     p.add_argument("--legs", nargs="+", default=list(LEGS), choices=list(LEGS))
     p.add_argument("--out", default="compile_ahead_ab.json")
+    p.add_argument("--render", metavar="JSON", help="print the table of a JSON this script wrote (a cut call's legs) and exit")
     p.add_argument("--child", choices=list(LEGS), help=argparse.SUPPRESS)
     p.add_argument("--dir", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.render:
+        with open(args.render) as f:
+            print(table(**json.load(f)))
+        return
     if args.child:
         print(json.dumps(one_leg(args.preset, args.only, LEGS[args.child][0], args.dir)))
         return
@@ -92,11 +106,7 @@ def main(argv=None):
         meta = {"preset": args.preset, "runs": args.only, "device": rows[0]["device"], "jax": rows[0]["jax"]}
         with open(args.out, "w") as f:  # after each leg: a cut call keeps the legs it finished
             json.dump({"meta": meta, "rows": rows}, f, indent=2)
-    print(f"# Lockstep program compiled ahead or not, on {meta['device']} ({args.preset}: {', '.join(args.only)})\n")
-    print("| leg | XLA flags | wall to first chunk's end (s) | pre-fill (s) | compile-ahead |\n|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['leg']} | {r['xla_flags'] or '-'} | {r['wall_to_first_chunk_s']:.1f} | {r['prefill_s']:.1f} | {r['compile_ahead'] or '-'} |")
-
+    print(table(meta, rows))
 
 if __name__ == "__main__":
     main()

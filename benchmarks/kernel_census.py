@@ -76,8 +76,9 @@ def part_of(line: str) -> str:
     return next((p for p in PARTS if p in segments), "other")
 
 
-def census(hlo: str) -> dict:
-    """Kernel executions and loop iterations of one call of the module, by part."""
+def census(hlo: str, key=part_of) -> dict:
+    """Kernel executions and loop iterations of one call of the module, by part (or by ``key(line)``
+    of each kernel's instruction line; a key of None leaves that kernel out)."""
     comps, entry = computations(hlo)
     kernels, loops = collections.Counter(), collections.Counter()
     unknown_trips = []
@@ -102,8 +103,8 @@ def census(hlo: str) -> dict:
                     callees += re.findall(r"%?([\w\.\-]+)", branches)
                 for callee in callees:  # each branch once: an upper bound on what one call runs
                     visit(callee, mult)
-            elif op not in NOT_KERNELS:
-                kernels[part_of(line)] += mult
+            elif op not in NOT_KERNELS and key(line) is not None:
+                kernels[key(line)] += mult
 
     visit(entry, 1.0)
     return {"kernels": dict(kernels), "loop_iterations": dict(loops), "loops_without_trip_count": unknown_trips}

@@ -52,6 +52,11 @@ class CompileAhead:
         self._thread = threading.Thread(target=work, name="netm-compile-ahead", daemon=True)
         self._thread.start()
 
+    def get_times(self) -> dict:
+        """``times`` once the compile is done (``get`` waits for it and fills in waited_s)."""
+        self.get()
+        return self.times
+
     def get(self):
         t0 = time.perf_counter()
         self._thread.join()
@@ -77,22 +82,21 @@ def calling_compiled(jitted, ahead: CompileAhead, log=None):
     the state's shapes, dtypes and shardings are the ones it was compiled for, and ``jitted``
     (compiling as usual) otherwise: a compiled program refuses any other input.
 
-    ``log`` (a function of one line), at the first call with ``ahead``'s static arguments: whether
-    the compiled program was used (with its lower, compile and wait seconds) or why not, for a
-    fallback compiles the program a second time, which is invisible otherwise."""
-    first = [True]
+    ``log`` (a function of one line): at the first call, whether the compiled program was used
+    (with its lower, compile and wait seconds) or why not, and at the first later call that does
+    not use it, why: a fallback compiles the program a second time, which is invisible otherwise."""
+    said = {"first": False, "fallback": False}  # other static arguments (a shorter last block) are no fallback
 
     def call(state, *static):
         why = "static arguments differ" if static != ahead.static else mismatch(state, ahead.shapes)
-        if why is None:
-            program = ahead.get()
-        if log is not None and first[0] and static == ahead.static:
-            first[0] = False
-            if why is None:
-                log("compile-ahead: used (" + ", ".join(f"{k} {v:.1f}" for k, v in ahead.times.items()) + ")")
-            else:
-                log(f"compile-ahead: NOT used, the jitted function compiles again: {why}")
-        return program(state) if why is None else jitted(state, *static)
+        if log is not None and static == ahead.static and not said["first"]:
+            said["first"], said["fallback"] = True, why is not None
+            log("compile-ahead: used (" + ", ".join(f"{k} {v:.1f}" for k, v in ahead.get_times().items()) + ")" if why is None
+                else f"compile-ahead: NOT used at the first call, the jitted function compiles again: {why}")  # fmt: skip
+        elif log is not None and static == ahead.static and why is not None and not said["fallback"]:
+            said["fallback"] = True
+            log(f"compile-ahead: a later call does not use it, the jitted function compiles: {why}")
+        return ahead.get()(state) if why is None else jitted(state, *static)
 
     return call
 

@@ -223,10 +223,9 @@ def mjx_episodes(config: TrainConfig, pipeline=None, learner=None, mesh=None):
     return sharding.jit_chunk(run, mesh)
 
 
-def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None, episodes=None):
-    """``episodes``: the jitted program (:func:`mjx_episodes`), where the caller has started its compile."""
+def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
     every = gail_every(config, pipeline)
-    episodes = mjx_episodes(config, pipeline, learner, mesh) if episodes is None else episodes
+    episodes = mjx_episodes(config, pipeline, learner, mesh)
     while done < config.episodes:
         n = next_chunk(config, every, done)
         ts, metrics = run_blocks(episodes, rounds, ts, n, every)
@@ -478,18 +477,12 @@ def train(
         # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
         learner = make_learner(config, config.env.observation_size, pipeline)
         rounds = jit_gail_rounds(learner, mesh) if pipeline is not None else None
-        loop = {}
-        if config.env.backend == "mjx" and folder.done < config.episodes:
-            # The loop's program compiles while a NETM run's pre-fill fills M_e (netm_jax/compile_ahead.py).
-            program, every = mjx_episodes(config, pipeline, learner, mesh), gail_every(config, pipeline)
-            first = block_length(next_chunk(config, every, folder.done), every)
-            loop["episodes"] = calling_compiled(program, CompileAhead(program, folder.ts, first), log=_stderr if progress else None)
         try:
             if pipeline is not None and folder.done == 0:
                 folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
             if folder.done < config.episodes:
                 run = _run_mjx if config.env.backend == "mjx" else _run_cpu
-                run(config, folder.on_chunk, folder.ts, folder.done, pipeline, mesh, learner, rounds, **loop)
+                run(config, folder.on_chunk, folder.ts, folder.done, pipeline, mesh, learner, rounds)
         finally:
             folder.close()
     return folder.finish()
@@ -507,7 +500,7 @@ def lockstep_gail_schedule(configs, pipelines):
 
 
 def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str], resume: Sequence[bool], overwrite: bool = False,
-                   progress: bool = True, stop_after: Optional[int] = None, compile_ahead: bool = True) -> list:  # fmt: skip
+                   progress: bool = True, stop_after: Optional[int] = None, compile_ahead: bool = False) -> list:  # fmt: skip
     """Train several runs with their agents in one program (:mod:`netm_jax.lockstep`: one shared
     environment step), each into its own folder, as :func:`train` would one by one. Returns the
     summaries, in order.
@@ -517,8 +510,10 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     a checkpoint ahead: it steps back to the other's). They must share the env config, the
     number of episodes and (NETM's) GAIL schedule. NETM runs fill M_e first, each alone. A run the
     numerical guard stops raises :class:`NonFiniteError` after the others have been checkpointed.
-    ``compile_ahead=False``: the program compiles at its first call, after the pre-fill, not during
-    it (benchmarks/compile_ahead_ab.py times both).
+    ``compile_ahead=True``: the program compiles in a thread during the pre-fill
+    (:mod:`netm_jax.compile_ahead`) instead of at its first call. Off by default: on an H200 it
+    made two runs' first chunk later, 243.7 s against 197.2 s, for the thread's Python lowering
+    slows the pre-fill (benchmarks/compile_ahead_ab.py, benchmarks/NOTES.md).
     """
     from netm_jax import lockstep
 

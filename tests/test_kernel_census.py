@@ -59,3 +59,20 @@ def test_replay_sized_copies_are_counted():
         f"  %dus.5 = f32[1,{cap}]{{1,0}} fusion(%b, %x), kind=kLoop, calls=%fused_dynamic_update_slice",
     ])  # fmt: skip
     assert kernel_census.capacity_copies(hlo) == 2
+
+
+def test_fusion_breakdown_counts_one_part_by_fusion_kind_and_name():
+    import fusion_breakdown
+
+    hlo = "\n".join([
+        "ENTRY %main (p: f32[4]) -> f32[4] {",
+        "  %p = f32[4] parameter(0)",
+        '  %loop_pad_fusion.3 = f32[4] fusion(%p), kind=kLoop, calls=%f1, metadata={op_name="jit(step)/ik/pad"}',
+        '  %loop_pad_fusion.12 = f32[4] fusion(%p), kind=kLoop, calls=%f2, metadata={op_name="jit(step)/vmap(ik)/pad"}',
+        '  %input_scatter_fusion = f32[4] fusion(%p), kind=kInput, calls=%f3, metadata={op_name="jit(step)/ik/scatter"}',
+        '  ROOT %loop_add_fusion.1 = f32[4] fusion(%p), kind=kLoop, calls=%f4, metadata={op_name="jit(step)/frames/add"}',
+        "}",
+    ])  # fmt: skip
+    per = fusion_breakdown.EPISODE_LENGTH
+    assert fusion_breakdown.breakdown(hlo, "ik") == {"kLoop loop_pad_fusion": 2 / per, "kInput input_scatter_fusion": 1 / per}
+    assert fusion_breakdown.breakdown(hlo, "frames") == {"kLoop loop_add_fusion": 1 / per}

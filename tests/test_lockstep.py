@@ -29,7 +29,8 @@ def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lockstep")
     cfgs = [c.replace(chunk_episodes=1, checkpoint_every=1) for c in (A, B)]
     outs = [str(tmp / "a"), str(tmp / "b")]
-    first = runner.train_lockstep(cfgs, outs, [False, False], progress=False, stop_after=1)
+    # The first call compiles its program ahead in a thread (netm_jax/compile_ahead.py, off by default), the resumed one not.
+    first = runner.train_lockstep(cfgs, outs, [False, False], progress=False, stop_after=1, compile_ahead=True)
     (tmp / "a" / "summary.json").unlink()  # as the grid sees a cut run: no summary
     last = runner.train_lockstep([None, None], outs, [True, True], progress=False)
     _, run_b = make_episodes(B)
