@@ -6,7 +6,9 @@ GAIL pre-fill, which does not need that program. XLA's compile releases Python's
 can overlap: :class:`CompileAhead` lowers and compiles the program for the shapes of the state it
 will be called with, in a daemon thread, and :func:`calling_compiled` calls the result where the
 static arguments and the state's shapes match (the jitted function elsewhere). Used by
-``runner.train`` and ``runner.train_lockstep`` for the MJX training program.
+``runner.train_lockstep(compile_ahead=True)``, off by default: the lowering is Python work that
+holds the GIL, and on an H200 the pre-fill beside it slowed by more than the overlap hid
+(``benchmarks/results/compile_ahead_ab_h200.md``: 243.7 s to the first chunk's end against 197.2 s).
 """
 
 from __future__ import annotations

@@ -79,3 +79,12 @@ def test_the_log_says_whether_the_compiled_program_was_used_and_which_leaf_kept_
     call({"x": jnp.arange(4.0), "n": jnp.float32(0)}, 3)  # n's dtype differs: the jitted function
     assert len(lines) == 1 and "NOT used" in lines[0] and "['n']" in lines[0] and "float32" in lines[0]
     assert mismatch(_state(), abstract(_state())) is None
+
+    lines.clear()
+    call = calling_compiled(run, CompileAhead(run, _state(), 3), log=lines.append)
+    call(_state(), 2)  # other static arguments (a shorter last block): no line, no fallback
+    call(_state(), 3)
+    call({"x": jnp.arange(4.0), "n": jnp.float32(0)}, 3)  # a later call that falls back says so, once
+    call({"x": jnp.arange(4.0), "n": jnp.float32(0)}, 3)
+    assert len(lines) == 2 and lines[0].startswith("compile-ahead: used")
+    assert lines[1].startswith("compile-ahead: a later call does not use it") and "['n']" in lines[1]
