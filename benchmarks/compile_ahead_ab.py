@@ -28,14 +28,15 @@ import time
 LEGS = {"sequential": (False, ""), "ahead": (True, ""), "ahead-no-autotune": (True, "--xla_gpu_autotune_level=0")}
 
 
-def configs(preset: str, only):
+def configs(preset: str, only=None):
+    """(name, TrainConfig) of Table 2's runs under ``preset`` whose names are in ``only`` (all: None)."""
     from experiments import grid, table2
 
     if preset == "smoke-mjx":  # the smoke grid on the MJX backend (lockstep's), for a CPU check
         p, alphas = dataclasses.replace(grid.PRESETS["smoke"], backend="mjx"), table2.ALPHAS["smoke"]
     else:
         p, alphas = grid.PRESETS[preset], table2.ALPHAS[preset]
-    return [(n, c) for n, _, c in table2.runs(p, alphas) if n in only]
+    return [(n, c) for n, _, c in table2.runs(p, alphas) if only is None or n in only]
 
 
 def one_leg(preset: str, only, ahead: bool, folder: str) -> dict:
@@ -88,9 +89,10 @@ def main(argv=None):
     if args.child:
         print(json.dumps(one_leg(args.preset, args.only, LEGS[args.child][0], args.dir)))
         return
-    unknown = sorted(set(args.only) - {n for n, _ in configs(args.preset, args.only + ["-"])} - {"-"})
+    names = [n for n, _ in configs(args.preset)]
+    unknown = sorted(set(args.only) - set(names))
     if unknown:
-        p.error(f"--only {' '.join(unknown)}: not a Table 2 run of preset {args.preset} (names like sac-netm-osr-both)")
+        p.error(f"--only {' '.join(unknown)}: not a Table 2 run; the runs: {' '.join(names)}")
     rows = []
     for leg in args.legs:
         env = dict(os.environ)

@@ -88,3 +88,21 @@ def test_the_log_says_whether_the_compiled_program_was_used_and_which_leaf_kept_
     call({"x": jnp.arange(4.0), "n": jnp.float32(0)}, 3)
     assert len(lines) == 2 and lines[0].startswith("compile-ahead: used")
     assert lines[1].startswith("compile-ahead: a later call does not use it") and "['n']" in lines[1]
+
+
+def test_the_ab_benchmark_names_the_runs_it_knows_and_renders_a_cut_calls_legs(tmp_path, capsys):
+    import json
+    import pathlib
+    import sys
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
+    import compile_ahead_ab
+
+    with pytest.raises(SystemExit) as e:
+        compile_ahead_ab.main(["--only", "sac-nope"])
+    assert e.value.code == 2 and "--only sac-nope: not a Table 2 run" in capsys.readouterr().err
+    row = {"leg": "sequential", "xla_flags": "", "wall_to_first_chunk_s": 197.2, "prefill_s": 50.8, "compile_ahead": None}
+    path = tmp_path / "ab.json"
+    path.write_text(json.dumps({"meta": {"device": "cpu", "preset": "paper", "runs": ["sac-uniform-osr-both"]}, "rows": [row]}))
+    compile_ahead_ab.main(["--render", str(path)])
+    assert "| sequential | - | 197.2 | 50.8 | - |" in capsys.readouterr().out
