@@ -110,5 +110,6 @@ def main(argv=None):
             json.dump({"meta": meta, "rows": rows}, f, indent=2)
     print(table(meta, rows))
 
+
 if __name__ == "__main__":
     main()

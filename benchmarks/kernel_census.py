@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import argparse
 import collections
+import gzip
 import json
+import os
 import re
 import sys
 
@@ -150,9 +152,6 @@ def row(label: str, hlo_and_length) -> dict:
 
 
 def save_hlo(folder: str, label: str, hlo: str) -> None:
-    import gzip
-    import os
-
     os.makedirs(folder, exist_ok=True)
     with gzip.open(os.path.join(folder, re.sub(r"[^\w]+", "_", label).strip("_") + ".hlo.txt.gz"), "wt") as f:
         f.write(hlo)
@@ -198,10 +197,10 @@ def main(argv=None):
     for fk in [] if args.lockstep else args.fk:
         for n in args.num_envs:
             label = f"fk={fk}" + (f", {n} envs" if args.num_envs != [1] else "")
-            hlo = chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay, n)
-            rows.append({**row(label, hlo), "fk": fk, "num_envs": n})
+            hlo, length = chunk_hlo(args.agents, fk, args.dynamics, args.algo, args.replay, n)
+            rows.append({**row(label, (hlo, length)), "fk": fk, "num_envs": n})
             if args.hlo_dir:
-                save_hlo(args.hlo_dir, label, hlo[0])
+                save_hlo(args.hlo_dir, label, hlo)
             print(f"{label}: {rows[-1]['total_per_step']:.0f} kernels a step", file=sys.stderr)
     meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
             "agents": args.agents, "num_envs": args.num_envs,

@@ -87,15 +87,17 @@ def calling_compiled(jitted, ahead: CompileAhead, log=None):
     ``log`` (a function of one line): at the first call, whether the compiled program was used
     (with its lower, compile and wait seconds) or why not, and at the first later call that does
     not use it, why: a fallback compiles the program a second time, which is invisible otherwise."""
-    said = {"first": False, "fallback": False}  # other static arguments (a shorter last block) are no fallback
+    said = {"first": False, "fallback": False}
 
     def call(state, *static):
-        why = "static arguments differ" if static != ahead.static else mismatch(state, ahead.shapes)
-        if log is not None and static == ahead.static and not said["first"]:
+        if static != ahead.static:  # another block length (a shorter last block): no program was compiled for it
+            return jitted(state, *static)
+        why = mismatch(state, ahead.shapes)
+        if log is not None and not said["first"]:
             said["first"], said["fallback"] = True, why is not None
             log("compile-ahead: used (" + ", ".join(f"{k} {v:.1f}" for k, v in ahead.get_times().items()) + ")" if why is None
                 else f"compile-ahead: NOT used at the first call, the jitted function compiles again: {why}")  # fmt: skip
-        elif log is not None and static == ahead.static and why is not None and not said["fallback"]:
+        elif log is not None and why is not None and not said["fallback"]:
             said["fallback"] = True
             log(f"compile-ahead: a later call does not use it, the jitted function compiles: {why}")
         return ahead.get()(state) if why is None else jitted(state, *static)

@@ -217,15 +217,10 @@ def run_blocks(episodes, rounds, ts, n: int, every: int):
     return ts, (ms[0] if len(ms) == 1 else jax.tree.map(lambda *x: jnp.concatenate(x, axis=1), *ms))
 
 
-def mjx_episodes(config: TrainConfig, pipeline=None, learner=None, mesh=None):
-    """The MJX loop's jitted ``episodes(ts, n) -> (ts, metrics)``, sharded over ``mesh``."""
-    _, run = make_episodes(config, pipeline=pipeline, learner=learner)
-    return sharding.jit_chunk(run, mesh)
-
-
 def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
+    _, run = make_episodes(config, pipeline=pipeline, learner=learner)
     every = gail_every(config, pipeline)
-    episodes = mjx_episodes(config, pipeline, learner, mesh)
+    episodes = sharding.jit_chunk(run, mesh)
     while done < config.episodes:
         n = next_chunk(config, every, done)
         ts, metrics = run_blocks(episodes, rounds, ts, n, every)
@@ -474,6 +469,7 @@ def train(
     folder = RunFolder(config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after)
     config, mesh, pipeline = folder.config, folder.mesh, folder.pipeline
     with _ctrl_c_stops([folder]):
+        run = _run_mjx if config.env.backend == "mjx" else _run_cpu
         # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
         learner = make_learner(config, config.env.observation_size, pipeline)
         rounds = jit_gail_rounds(learner, mesh) if pipeline is not None else None
@@ -481,7 +477,6 @@ def train(
             if pipeline is not None and folder.done == 0:
                 folder.ts, _ = prefill_expert_pool(config, learner, folder.ts, folder.run_dir, progress, mesh=mesh, rounds=rounds)
             if folder.done < config.episodes:
-                run = _run_mjx if config.env.backend == "mjx" else _run_cpu
                 run(config, folder.on_chunk, folder.ts, folder.done, pipeline, mesh, learner, rounds)
         finally:
             folder.close()
