@@ -6,6 +6,7 @@
 # Parts: env learn train replay netm determinism table2 lockstep grid figures ablations census census1 scaling expert solve aheadab gailcache.
 # aheadab: the lockstep program compiled during the pre-fill or after it, and without XLA's autotuning (benchmarks/compile_ahead_ab.py).
 # gailcache: the two NETM runs' first GAIL round call with the compilation cache and without (benchmarks/gail_round_compile.py).
+# solve: SOLVE_NAME (default time_to_solve) names its files, so one call can run it for several rewards (SOLVE_ARGS="--reward gsr --reward-set c2_local=15").
 # census1: the census at one agent (the one-seed program: whether a replay copy shows there).
 # lockstep: Table 2's runs in one program vs one after another (benchmarks/lockstep_throughput.py); grid: the whole
 # Table 2 grid as one program from scratch (experiments.table2 --lockstep, in /tmp/table2_lockstep: issue 7's target 4).
@@ -63,7 +64,7 @@ for part in "$@"; do
     census) timeout 300 python3 benchmarks/kernel_census.py ${CENSUS_ARGS:-} --out "$OUT/kernel_census.json" > "$OUT/kernel_census.md" 2> "$OUT/kernel_census.log" ;;
     census1) timeout 200 python3 benchmarks/kernel_census.py --agents 1 ${CENSUS_ARGS:-} --out "$OUT/kernel_census_1agent.json" > "$OUT/kernel_census_1agent.md" 2> "$OUT/kernel_census_1agent.log" ;;
     scaling) timeout 400 python3 benchmarks/scaling.py --out "$OUT/scaling.json" > "$OUT/scaling.md" 2> "$OUT/scaling.log" ;;
-    solve)  timeout 560 python3 benchmarks/time_to_solve.py ${SOLVE_ARGS:-} --out "$OUT/time_to_solve.json" > "$OUT/time_to_solve.md" 2> "$OUT/time_to_solve.log" ;;
+    solve)  n=${SOLVE_NAME:-time_to_solve}; timeout ${SOLVE_TIMEOUT:-560} python3 benchmarks/time_to_solve.py ${SOLVE_ARGS:-} --out "$OUT/$n.json" > "$OUT/$n.md" 2> "$OUT/$n.log" ;;
     aheadab) timeout ${AB_TIMEOUT:-560} python3 benchmarks/compile_ahead_ab.py ${AB_ARGS:-} --out "$OUT/compile_ahead_ab.json" > "$OUT/compile_ahead_ab.md" 2> "$OUT/compile_ahead_ab.log" ;;
     gailcache) timeout 400 python3 benchmarks/gail_round_compile.py --preset paper --out "$OUT/gail_round_compile.json" > "$OUT/gail_round_compile.md" 2> "$OUT/gail_round_compile.log" ;;
     expert) timeout 120 python3 -m experiments.expert_baseline --episodes 100 --out "$OUT/expert" > "$OUT/expert.log" 2>&1 ;;

@@ -4,6 +4,7 @@ paper's best, in the fast ``num_envs`` regime.
     python benchmarks/time_to_solve.py --out $OUT/time_to_solve.json                       # GPU
     python benchmarks/time_to_solve.py --settings 4x1 --episodes 4 --chunk 2 --seeds 1 \
         --capacity 2000 --budget-s 120                                                    # CPU smoke
+    python benchmarks/time_to_solve.py --reward gsr --reward-set c2=0 c3=0 tau=0 c2_local=15   # OSR + arrival bonus
 
 "Solved": the last-100-episode mean accuracy (mean over seeds) reaches the paper's best, 62.69 %
 (NETM-SAC, environment 2, Table 2), and the safe rate 99.5 %. With ``num_envs`` environments an
@@ -17,6 +18,7 @@ of wall-clock (compile included). Prints a Markdown table and writes JSON.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import time
@@ -31,9 +33,11 @@ import numpy as np  # noqa: E402
 from netm_jax import envs, sharding  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
+from netm_jax.rewards import RewardConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
 from netm_jax.train import make_chunk  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
+from netm_jax.validation import ConfigError  # noqa: E402
 
 PAPER_BEST = 0.6269  # NETM-SAC, environment 2 (dynamic), Table 2
 SAFE = 0.995
@@ -48,9 +52,37 @@ def parse_setting(text: str):
     return envs_, updates
 
 
+def parse_reward_set(text: str):
+    """KEY=VALUE of a reward constant (``RewardConfig``'s fields), checked when the config is built."""
+    key, sep, value = text.partition("=")
+    try:
+        assert sep and key
+        return key, float(value)
+    except (ValueError, AssertionError):
+        raise argparse.ArgumentTypeError(f"--reward-set: {text!r} is not KEY=NUMBER (e.g. c2_local=15)") from None
+
+
+def env_config(args):
+    """The dynamic scenario's env config with ``--reward`` and ``--reward-set``'s constants."""
+    cfg = envs.make_config("dynamic", args.reward, "mjx", dynamics=args.dynamics)
+    fields = {f.name for f in dataclasses.fields(RewardConfig)} - {"name"}
+    changes = dict(args.reward_set)
+    unknown = sorted(set(changes) - fields)
+    if unknown:
+        raise SystemExit(f"time_to_solve: --reward-set: unknown constant(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}")
+    try:
+        return dataclasses.replace(cfg, reward=dataclasses.replace(cfg.reward, **changes))
+    except ConfigError as err:
+        raise SystemExit(f"time_to_solve: --reward-set: {err}") from None
+
+
+def reward_label(args) -> str:
+    return args.reward.upper() + "".join(f", {k} = {v:g}" for k, v in args.reward_set)
+
+
 def solve(num_envs: int, updates: int, args) -> dict:
     cfg = TrainConfig(
-        env=envs.make_config("dynamic", args.reward, "mjx", dynamics=args.dynamics),
+        env=env_config(args),
         agent=AgentConfig(algo="sac"),
         replay=ReplayConfig(capacity=args.capacity),
         seeds=args.seeds,
@@ -65,7 +97,7 @@ def solve(num_envs: int, updates: int, args) -> dict:
     t0 = time.perf_counter()
     ts = jax.jit(jax.vmap(init))(seed_keys(cfg))
     acc, safe, first_call, done, solved_at = [], [], None, 0, None
-    best = 0.0
+    best, best_safe, trace = 0.0, 0.0, []
     while done < args.episodes and time.perf_counter() - t0 < args.budget_s:
         n = min(args.chunk, args.episodes - done)
         c0 = time.perf_counter()
@@ -75,7 +107,10 @@ def solve(num_envs: int, updates: int, args) -> dict:
         first_call = time.perf_counter() - c0 if first_call is None else first_call
         done += n
         a, s = np.concatenate(acc, 1)[:, -100:].mean(), np.concatenate(safe, 1)[:, -100:].mean()
-        best = max(best, float(a)) if done >= 100 else best
+        if done >= min(100, args.episodes):
+            best = max(best, float(a))
+            best_safe = max(best_safe, float(a)) if s >= SAFE else best_safe
+        trace.append([done, round(time.perf_counter() - t0, 2), round(float(a), 4), round(float(s), 5)])
         if done >= min(100, args.episodes) and a >= PAPER_BEST and s >= SAFE:
             solved_at = time.perf_counter() - t0
             break
@@ -86,7 +121,8 @@ def solve(num_envs: int, updates: int, args) -> dict:
         "solved_s_incl_compile": solved_at, "wall_s": wall, "first_call_s_incl_compile": first_call,
         "episodes": done, "env_steps_per_agent": done * num_envs * 100,
         "last100_accuracy": float(a_all[:, -100:].mean()), "last100_safe_rate": float(s_all[:, -100:].mean()),
-        "best_last100_accuracy": best,
+        "best_last100_accuracy": best, "best_last100_accuracy_while_safe": best_safe,
+        "trace_episodes_s_accuracy_safe": trace,
     }  # fmt: skip
 
 
@@ -100,19 +136,23 @@ def main(argv=None):
     p.add_argument("--capacity", type=int, default=1_000_000)
     p.add_argument("--warmup-steps", type=int, default=1000)
     p.add_argument("--reward", choices=("osr", "gsr"), default="osr")
+    p.add_argument("--reward-set", type=parse_reward_set, nargs="*", default=[], metavar="KEY=VALUE",
+                   help="reward constants over the reward's defaults, e.g. c2_local=15 (netm_jax.rewards.RewardConfig)")
     p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic")
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
     args = p.parse_args(argv)
+    env_config(args)  # a bad --reward-set stops here, before anything is compiled
     device = jax.devices()[0]
     meta = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__, "python": platform.python_version(),
-            "target_accuracy": PAPER_BEST, "target_safe_rate": SAFE, **{k: v for k, v in vars(args).items() if k not in ("settings", "out")}}  # fmt: skip
+            "target_accuracy": PAPER_BEST, "target_safe_rate": SAFE, "reward_label": reward_label(args),
+            **{k: v for k, v in vars(args).items() if k not in ("settings", "out")}}  # fmt: skip
     rows = []
     for num_envs, updates in args.settings:
         rows.append(solve(num_envs, updates, args))
         print(json.dumps(rows[-1]), flush=True)
         with open(args.out, "w") as f:  # after every setting: a cut call keeps what it measured
             json.dump({"meta": meta, "rows": rows}, f, indent=2)
-    print(f"\n# Time to solve, dynamic scenario, {args.reward.upper()}, SAC, {args.seeds} seeds ({meta['device']})\n")
+    print(f"\n# Time to solve, dynamic scenario, {reward_label(args)}, SAC, {args.seeds} seeds ({meta['device']})\n")
     print("| envs per agent | updates per step | solved | time (compile incl.) | first call | episodes | last-100 accuracy | safe rate |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:

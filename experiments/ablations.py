@@ -12,6 +12,10 @@ Studies (scenario 2, the dynamic one, where the paper says GSR and NETM matter m
   (n = 35, c3 = 10), one at a time (same learner).
   Both GSR studies' nine variants are the groups of one run (``TrainConfig.reward_sweep``: each
   group of seeds with its own constants, one program), shared by the two tables.
+- ``local_repulsion`` (ours, beyond the paper): GSR with OSR's steep local repulsion added
+  (``reward.c2_local``), or in place of the global one, and OSR with GSR's arrival bonus R2; OSR
+  itself for scale, written as the same GSR with its other terms off, so all six variants are
+  the groups of one run. The question: can one reward have GSR's accuracy and OSR's safety?
 - ``netm_refresh``: NETM-SAC (OSR) with GAIL rounds during training (every 10 episodes, the
   default) against GAIL only for the pre-fill (``gail.every = 0``).
 - ``pool_ratios``: NETM-SAC (OSR) with the learned pool weights, with fixed equal weights
@@ -45,7 +49,17 @@ RESULTS = "ablations.json"
 GSR_DROPS = {"velocity": {"c3": 0.0}, "global repulsion": {"c2": 0.0}, "R1 (progress)": {"tau": 0.0}, "R2 (arrival)": {"delta": 0.0}}
 N_VALUES = (15.0, 55.0)  # around the default 35
 C3_VALUES = (3.0, 30.0)  # around the default 10
-STUDIES = ("gsr_terms", "gsr_sensitivity", "netm_refresh", "pool_ratios")
+STUDIES = ("gsr_terms", "gsr_sensitivity", "local_repulsion", "netm_refresh", "pool_ratios")
+# local_repulsion's variants as GSR constants; OSR is GSR with c2 = c3 = tau = delta = 0 and c2_local = OSR's c2 (15).
+OSR_AS_GSR = {"c2": 0.0, "c3": 0.0, "tau": 0.0, "delta": 0.0, "c2_local": 15.0}
+LOCAL_VARIANTS = (
+    ("GSR (paper)", {}),
+    ("GSR + local repulsion, c2_local = 15", {"c2_local": 15.0}),
+    ("GSR + local repulsion, c2_local = 45", {"c2_local": 45.0}),
+    ("GSR, local repulsion instead of global (c2 = 0, c2_local = 15)", {"c2": 0.0, "c2_local": 15.0}),
+    ("OSR + arrival bonus R2", {**OSR_AS_GSR, "delta": 4.0}),
+    ("OSR (as GSR: c2 = c3 = tau = delta = 0, c2_local = 15)", OSR_AS_GSR),
+)
 
 
 GSR_STUDIES = ("gsr_terms", "gsr_sensitivity")
@@ -66,6 +80,13 @@ def gsr_run(preset: grid.Preset):
     variants = [ch for _, _, ch in gsr_variants()]
     cfg = preset.config("dynamic", "gsr", "sac", "uniform", seeds=preset.seeds * len(variants))
     return "sac-uniform-gsr-sweep-dynamic", ["gsr", "sweep"], cfg.replace(reward_sweep=tuple(variants))
+
+
+def local_run(preset: grid.Preset):
+    """SAC, uniform replay, dynamic scenario: :data:`LOCAL_VARIANTS` as the groups of one swept run."""
+    variants = [ch for _, ch in LOCAL_VARIANTS]
+    cfg = preset.config("dynamic", "gsr", "sac", "uniform", seeds=preset.seeds * len(variants))
+    return "sac-uniform-gsr-local-sweep-dynamic", ["gsr", "local", "sweep"], cfg.replace(reward_sweep=tuple(variants))
 
 
 def netm_run(preset: grid.Preset, tag: str, replay_changes=None, gail_changes=None):
@@ -90,6 +111,9 @@ def study_configs(study: str, preset: grid.Preset, learned_weights=None):
         if study == "gsr_sensitivity":  # the default row, named by the two knobs this study turns
             rows[0] = (f"n = {d.n:g}, c3 = {d.c3:g} (default)", run, 0)
         return rows
+    if study == "local_repulsion":
+        run = local_run(preset)
+        return [(label, run, g) for g, (label, _) in enumerate(LOCAL_VARIANTS)]
     if study == "netm_refresh":
         return [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned"), None),
                 ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}), None)]  # fmt: skip

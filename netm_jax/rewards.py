@@ -5,9 +5,16 @@ backends and can be unit-tested by hand. Each returns ``(reward, terms)``; ``ter
 term on its own (already signed as it enters the sum) so a user can plot them.
 
     OSR: r = -c1 dT^2 - Ro,   Ro = c2 (phi / max(dO, floor) - 1) if dO <= phi else 0
-    GSR: r = -c1 dT^2 - c3 |v_e - v_t|^2 - c2 (1 / (1 + max(dO, 0)))^n + R1 + R2
+    GSR: r = -c1 dT^2 - c3 |v_e - v_t|^2 - c2 (1 / (1 + max(dO, 0)))^n - c2_local Ro' + R1 + R2
          R1 = +tau if dT shrank this step, -tau if it grew, 0 if equal
          R2 = +delta if dT <= eps
+         Ro' = OSR's local repulsion with unit weight (phi / max(dO, floor) - 1 within phi)
+
+``c2_local`` is ours, not the paper's (default 0: the paper's GSR). Our measurements found GSR's
+global term weak near contact (15 x 0.18 = 2.7 a step at 5 mm against OSR's 15 within 0.1 m)
+and OSR without an arrival bonus stuck near 30 % accuracy (``experiments/results/README.md``):
+``c2_local`` adds OSR's steep local term to GSR, and GSR with ``c2 = c3 = tau = 0`` and
+``c2_local = 15`` is exactly OSR plus GSR's arrival bonus R2.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ REWARDS = ("osr", "gsr")
 # reward and nothing else, so groups that differ only in them can share one program, their values
 # carried in each env's state. eps (what "within" and accuracy mean) and phi / distance_floor
 # (OSR's range, tied by validation) stay per run.
-SWEEPABLE = ("c1", "c2", "c3", "n", "tau", "delta")
+SWEEPABLE = ("c1", "c2", "c3", "n", "tau", "delta", "c2_local")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +41,7 @@ class RewardConfig:
     ``c3`` and ``phi`` are not in the paper: c3 = 10 makes a 0.2 m/s velocity mismatch cost
     0.4 per step, comparable to c1 dT^2 at dT = eps (0.625); phi = 0.1 m is the local repulsion
     range (two cube half-sizes). ``distance_floor`` keeps OSR's phi / dO finite at contact.
+    ``c2_local`` (GSR only, ours): the weight of OSR's local repulsion added to GSR's global one.
     """
 
     name: str = "osr"
@@ -46,11 +54,14 @@ class RewardConfig:
     eps: float = 0.05
     phi: float = 0.1
     distance_floor: float = 0.01
+    c2_local: float = 0.0
 
     def __post_init__(self):
         validation.choice("reward", self.name, REWARDS)
-        for field in ("c1", "c2", "c3", "tau", "delta"):
+        for field in ("c1", "c2", "c3", "tau", "delta", "c2_local"):
             validation.number(f"reward.{field}", getattr(self, field), 0.0, None)
+        if self.name == "osr" and self.c2_local != 0:
+            raise validation.ConfigError(f"reward.c2_local={self.c2_local} applies to reward 'gsr' only (OSR's local repulsion weight is reward.c2)")
         validation.number("reward.n", self.n, 0.0, None, lo_open=True)
         validation.number("reward.eps", self.eps, 0.0, None, lo_open=True)
         validation.number("reward.phi", self.phi, 0.0, None, lo_open=True)
@@ -81,20 +92,28 @@ def check_values(cfg: RewardConfig, values, where: str) -> dict:
     return {k: float(v) for k, v in values.items()}
 
 
+def local_repulsion(cfg: RewardConfig, weight, d_obstacle):
+    """OSR's repulsion, signed: -weight (phi / max(dO, floor) - 1) inside phi of an obstacle, else 0."""
+    d = jnp.maximum(d_obstacle, cfg.distance_floor)
+    return jnp.where(d_obstacle <= cfg.phi, -weight * (cfg.phi / d - 1.0), 0.0)
+
+
 def osr(cfg: RewardConfig, d_target, d_obstacle):
     """Original safety reward: attraction to the target, repulsion inside phi of an obstacle."""
     attraction = -cfg.c1 * d_target**2
-    d = jnp.maximum(d_obstacle, cfg.distance_floor)
-    repulsion = jnp.where(d_obstacle <= cfg.phi, -cfg.c2 * (cfg.phi / d - 1.0), 0.0)
+    repulsion = local_repulsion(cfg, cfg.c2, d_obstacle)
     terms = {"attraction": attraction, "repulsion": repulsion}
     return attraction + repulsion, terms
 
 
 def gsr(cfg: RewardConfig, d_target, d_target_prev, d_obstacle, ee_vel, target_vel):
-    """Generalised safety reward: velocity matching, global repulsion, progress and arrival bonuses."""
+    """Generalised safety reward: velocity matching, global repulsion, progress and arrival bonuses;
+    with ``c2_local`` > 0 also OSR's local repulsion (summed into the ``repulsion`` term)."""
     attraction = -cfg.c1 * d_target**2
     velocity = -cfg.c3 * jnp.sum((ee_vel - target_vel) ** 2, axis=-1)
     repulsion = -cfg.c2 * (1.0 / (1.0 + jnp.maximum(d_obstacle, 0.0))) ** cfg.n
+    if not (isinstance(cfg.c2_local, (int, float)) and cfg.c2_local == 0):  # a compiled-in 0: the paper's GSR, no extra ops
+        repulsion = repulsion + local_repulsion(cfg, cfg.c2_local, d_obstacle)
     progress = cfg.tau * jnp.sign(d_target_prev - d_target)
     arrival = jnp.where(d_target <= cfg.eps, cfg.delta, 0.0)
     terms = {

@@ -73,3 +73,43 @@ def test_defaults_are_table1():
 def test_bad_constants_name_the_field(kw, field):
     with pytest.raises(ConfigError, match=field):
         RewardConfig(**kw)
+
+
+def test_gsr_local_repulsion_by_hand():
+    # c2_local = 15 adds OSR's local term: at dO = 0.05 < phi, 15 * (0.1 / 0.05 - 1) = 15 on top of the global term.
+    z = np.zeros(3)
+    cfg = RewardConfig(name="gsr", c2_local=15.0)
+    _, t = rewards.reward(cfg, 1.0, 1.0, 0.05, z, z)
+    assert np.isclose(t["repulsion"], -15 * (1 / 1.05) ** 35 - 15.0, rtol=1e-5)
+    # Outside phi only the global term is left; at penetration the floor caps the local one at 135.
+    assert np.isclose(rewards.reward(cfg, 1.0, 1.0, 0.3, z, z)[1]["repulsion"], -15 * (1 / 1.3) ** 35, rtol=1e-5)
+    assert np.isclose(rewards.reward(cfg, 1.0, 1.0, -0.2, z, z)[1]["repulsion"], -15.0 - 135.0, rtol=1e-5)
+
+
+def test_gsr_reduced_to_osr_plus_arrival():
+    # GSR without its own repulsion, velocity and progress terms, with c2_local = OSR's c2: OSR + R2, term for term.
+    cfg = RewardConfig(name="gsr", c2=0.0, c3=0.0, tau=0.0, c2_local=15.0)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        d_t, d_prev, d_o = rng.uniform(0, 0.2), rng.uniform(0, 0.2), rng.uniform(-0.05, 0.3)
+        ve, vt = rng.normal(size=3), rng.normal(size=3)
+        r, t = rewards.reward(cfg, d_t, d_prev, d_o, ve, vt)
+        r_osr, t_osr = rewards.reward(OSR, d_t, d_prev, d_o, ve, vt)
+        assert np.isclose(t["repulsion"], t_osr["repulsion"], rtol=1e-6)
+        assert np.isclose(r, r_osr + (4.0 if d_t <= 0.05 else 0.0), rtol=1e-6)
+
+
+def test_local_repulsion_traced_weight_matches_the_constant():
+    import jax
+
+    z = np.zeros(3)
+    swept = jax.jit(lambda w: rewards.reward(rewards.with_values(GSR, {"c2_local": w}), 0.1, 0.1, 0.04, z, z)[0])
+    fixed = rewards.reward(RewardConfig(name="gsr", c2_local=7.5), 0.1, 0.1, 0.04, z, z)[0]
+    assert np.isclose(swept(7.5), fixed, rtol=1e-6)
+    assert np.isclose(swept(0.0), rewards.reward(GSR, 0.1, 0.1, 0.04, z, z)[0], rtol=1e-6)
+
+
+@pytest.mark.parametrize("kw", [{"name": "osr", "c2_local": 15.0}, {"name": "gsr", "c2_local": -1.0}])
+def test_bad_local_repulsion_names_the_field(kw):
+    with pytest.raises(ConfigError, match="reward.c2_local"):
+        RewardConfig(**kw)
