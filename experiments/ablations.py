@@ -15,7 +15,8 @@ Studies (scenario 2, the dynamic one, where the paper says GSR and NETM matter m
 - ``local_repulsion`` (ours, beyond the paper): GSR with OSR's steep local repulsion added
   (``reward.c2_local``), or in place of the global one, and OSR with GSR's arrival bonus R2; OSR
   itself for scale, written as the same GSR with its other terms off, so all six variants are
-  the groups of one run. The question: can one reward have GSR's accuracy and OSR's safety?
+  the groups of one run; a second run varies OSR + R2's bonus delta and range phi. The
+  question: can one reward have GSR's accuracy and OSR's safety?
 - ``netm_refresh``: NETM-SAC (OSR) with GAIL rounds during training (every 10 episodes, the
   default) against GAIL only for the pre-fill (``gail.every = 0``).
 - ``pool_ratios``: NETM-SAC (OSR) with the learned pool weights, with fixed equal weights
@@ -60,6 +61,17 @@ LOCAL_VARIANTS = (
     ("OSR + arrival bonus R2", {**OSR_AS_GSR, "delta": 4.0}),
     ("OSR (as GSR: c2 = c3 = tau = delta = 0, c2_local = 15)", OSR_AS_GSR),
 )
+# The second run: OSR + R2 with a larger arrival bonus and a shorter repulsion range (phi), the
+# settings that solved the num_envs regime (benchmarks/results/time_to_solve_r2_h200.md).
+OSR_R2 = {**OSR_AS_GSR, "delta": 4.0}
+R2_VARIANTS = (
+    ("OSR + R2 (delta = 4, phi = 0.1)", OSR_R2),
+    ("OSR + R2, delta = 8", {**OSR_R2, "delta": 8.0}),
+    ("OSR + R2, phi = 0.05", {**OSR_R2, "phi": 0.05}),
+    ("OSR + R2, delta = 8, phi = 0.05", {**OSR_R2, "delta": 8.0, "phi": 0.05}),
+    ("OSR + R2, delta = 16, phi = 0.05", {**OSR_R2, "delta": 16.0, "phi": 0.05}),
+    ("OSR, phi = 0.05 (no R2)", {**OSR_AS_GSR, "phi": 0.05}),
+)
 
 
 GSR_STUDIES = ("gsr_terms", "gsr_sensitivity")
@@ -82,11 +94,15 @@ def gsr_run(preset: grid.Preset):
     return "sac-uniform-gsr-sweep-dynamic", ["gsr", "sweep"], cfg.replace(reward_sweep=tuple(variants))
 
 
-def local_run(preset: grid.Preset):
-    """SAC, uniform replay, dynamic scenario: :data:`LOCAL_VARIANTS` as the groups of one swept run."""
-    variants = [ch for _, ch in LOCAL_VARIANTS]
-    cfg = preset.config("dynamic", "gsr", "sac", "uniform", seeds=preset.seeds * len(variants))
-    return "sac-uniform-gsr-local-sweep-dynamic", ["gsr", "local", "sweep"], cfg.replace(reward_sweep=tuple(variants))
+def local_runs(preset: grid.Preset):
+    """SAC, uniform replay, dynamic scenario: :data:`LOCAL_VARIANTS` and :data:`R2_VARIANTS`, each
+    the groups of one swept run."""
+    runs = []
+    for name, key, named in (("sac-uniform-gsr-local-sweep-dynamic", "local", LOCAL_VARIANTS), ("sac-uniform-osr-r2-sweep-dynamic", "r2", R2_VARIANTS)):
+        variants = [ch for _, ch in named]
+        cfg = preset.config("dynamic", "gsr", "sac", "uniform", seeds=preset.seeds * len(variants))
+        runs.append(((name, ["gsr", key, "sweep"], cfg.replace(reward_sweep=tuple(variants))), named))
+    return runs
 
 
 def netm_run(preset: grid.Preset, tag: str, replay_changes=None, gail_changes=None):
@@ -112,8 +128,7 @@ def study_configs(study: str, preset: grid.Preset, learned_weights=None):
             rows[0] = (f"n = {d.n:g}, c3 = {d.c3:g} (default)", run, 0)
         return rows
     if study == "local_repulsion":
-        run = local_run(preset)
-        return [(label, run, g) for g, (label, _) in enumerate(LOCAL_VARIANTS)]
+        return [(label, run, g) for run, named in local_runs(preset) for g, (label, _) in enumerate(named)]
     if study == "netm_refresh":
         return [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned"), None),
                 ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}), None)]  # fmt: skip

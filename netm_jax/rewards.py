@@ -29,9 +29,9 @@ from netm_jax import validation
 REWARDS = ("osr", "gsr")
 # The constants a sweep may set per group of seeds (TrainConfig.reward_sweep). They enter the
 # reward and nothing else, so groups that differ only in them can share one program, their values
-# carried in each env's state. eps (what "within" and accuracy mean) and phi / distance_floor
-# (OSR's range, tied by validation) stay per run.
-SWEEPABLE = ("c1", "c2", "c3", "n", "tau", "delta", "c2_local")
+# carried in each env's state. eps (what "within" and accuracy mean) and distance_floor stay per
+# run; phi (the local repulsion's range) may vary, each group checked against the floor.
+SWEEPABLE = ("c1", "c2", "c3", "n", "tau", "delta", "c2_local", "phi")
 
 
 @dataclasses.dataclass(frozen=True)

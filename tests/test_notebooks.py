@@ -106,14 +106,15 @@ def test_paper_size_configs_are_valid():
     cfgs = [c for _, _, c in table2.runs(paper, table2.ALPHAS["paper"])] + [c for _, _, c in figures.fig9_runs(paper)]
     for study in ablations.STUDIES:
         cfgs += [r[2] for _, r, _ in ablations.study_configs(study, paper, learned_weights=(0.5, 0.3, 0.2))]
-    assert len(cfgs) == 8 + 2 + 5 + 5 + 6 + 2 + 3
+    assert len(cfgs) == 8 + 2 + 5 + 5 + 12 + 2 + 3
     assert {c.episodes for c in cfgs} == {1000, 2000} and all(c.env.backend == "mjx" for c in cfgs)
     names = [r[0] for s in ablations.STUDIES for _, r, _ in ablations.study_configs(s, paper, (0.5, 0.3, 0.2))]
-    assert len(set(names)) == 1 + 1 + 2 + 2  # both GSR studies are one swept run, local_repulsion another; the learned NETM run is shared
+    assert len(set(names)) == 1 + 2 + 2 + 2  # both GSR studies are one swept run, local_repulsion two; the learned NETM run is shared
     gsr = ablations.gsr_run(paper)[2]
     assert gsr.seeds == 27 and gsr.groups() == 9 and [g["reward"] for g in gsr.group_labels()][:2] == [{}, {"c3": 0.0}]
-    local = ablations.local_run(paper)[2]
-    assert local.seeds == 18 and local.groups() == 6 and local.group_labels()[-1]["reward"] == ablations.OSR_AS_GSR
+    (local, _), (r2, _) = ablations.local_runs(paper)
+    assert local[2].seeds == 18 and local[2].groups() == 6 and local[2].group_labels()[-1]["reward"] == ablations.OSR_AS_GSR
+    assert r2[2].groups() == 6 and r2[2].group_labels()[2]["reward"]["phi"] == 0.05
 
 
 def test_ablations_lockstep_needs_the_mjx_preset(capsys):
