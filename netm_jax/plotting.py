@@ -20,13 +20,13 @@ def _smooth(x: np.ndarray, window: int) -> np.ndarray:
     return np.stack([np.convolve(row, kernel, mode="valid") for row in x])
 
 
-def band(ax, values: np.ndarray, smooth: int, label: str) -> None:
+def band(ax, values: np.ndarray, smooth: int, label: str, color=None) -> None:
     """One learning curve on ``ax``: the mean over seeds of ``values`` (seeds, episodes), smoothed
     by a moving average, with the seeds' min-max band."""
     y = _smooth(values, smooth)
     x = np.arange(y.shape[1]) + (smooth if y.shape[1] < values.shape[1] else 1)
-    ax.plot(x, y.mean(axis=0), label=f"{label} ({y.shape[0]} seeds)")
-    ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2)
+    (line,) = ax.plot(x, y.mean(axis=0), label=f"{label} ({y.shape[0]} seeds)", color=color)
+    ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2, color=line.get_color())
 
 
 def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 10, labels: Optional[Sequence[str]] = None,
@@ -37,7 +37,10 @@ def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    # Past matplotlib's ten default colours two curves would share one: tab20 keeps them apart.
+    colors = plt.get_cmap("tab20").colors if len(run_dirs) > 10 else [None] * len(run_dirs)
+    legend_rows = -(-len(run_dirs) // 3) if len(run_dirs) > 6 else 0  # many curves: the legend below the panels
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4 + 0.25 * legend_rows))
     for i, run in enumerate(run_dirs):
         if not has_metrics(run):
             raise ConfigError(f"{run!r} has no metrics.jsonl (not a run folder)")
@@ -46,11 +49,15 @@ def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 
             m = {k: v[seed_ranges[i][0]:seed_ranges[i][1]] for k, v in m.items()}
         label = labels[i] if labels else pathlib.Path(run).name
         for ax, (key, title, scale) in zip(axes, PANELS):
-            band(ax, scale * m[key], smooth, label)
+            band(ax, scale * m[key], smooth, label, colors[i % len(colors)])
             ax.set_title(title)
             ax.set_xlabel("episode")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    if legend_rows:
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=8, frameon=False)
+        fig.tight_layout(rect=(0, 0.25 * legend_rows / (4 + 0.25 * legend_rows) + 0.02, 1, 1))
+    else:
+        axes[0].legend(fontsize=8)
+        fig.tight_layout()
     out = out or str(pathlib.Path(run_dirs[0]) / "curves.png")
     fig.savefig(out, dpi=110)
     plt.close(fig)
