@@ -65,7 +65,10 @@ class RewardConfig:
         validation.number("reward.n", self.n, 0.0, None, lo_open=True)
         validation.number("reward.eps", self.eps, 0.0, None, lo_open=True)
         validation.number("reward.phi", self.phi, 0.0, None, lo_open=True)
-        validation.number("reward.distance_floor", self.distance_floor, 0.0, self.phi, lo_open=True)
+        validation.number("reward.distance_floor", self.distance_floor, 0.0, None, lo_open=True)
+        if self.distance_floor > self.phi:
+            raise validation.ConfigError(f"reward.phi={self.phi} is below reward.distance_floor={self.distance_floor}: "
+                                         f"allowed phi >= the floor (the local repulsion's range must hold it)")  # fmt: skip
 
 
 def with_values(cfg: RewardConfig, values=None):

@@ -122,5 +122,5 @@ def test_swept_phi_matches_the_constant_and_is_checked_against_the_floor():
     swept = jax.jit(lambda phi: rewards.reward(rewards.with_values(OSR, {"phi": phi}), 0.1, 0.1, 0.04, z, z)[0])
     assert np.isclose(swept(0.05), rewards.reward(RewardConfig(name="osr", phi=0.05), 0.1, 0.1, 0.04, z, z)[0], rtol=1e-6)
     assert np.isclose(swept(0.03), -2.5)  # dO = 0.04 is outside a 0.03 m range: attraction only
-    with pytest.raises(ConfigError, match=r"reward_sweep\[1\]: .*reward.distance_floor"):
+    with pytest.raises(ConfigError, match=r"reward_sweep\[1\]: reward.phi=0.005 is below reward.distance_floor=0.01"):
         rewards.check_values(OSR, {"phi": 0.005}, "reward_sweep[1]")
