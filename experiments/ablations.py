@@ -53,17 +53,17 @@ C3_VALUES = (3.0, 30.0)  # around the default 10
 STUDIES = ("gsr_terms", "gsr_sensitivity", "local_repulsion", "netm_refresh", "pool_ratios")
 # local_repulsion's variants as GSR constants; OSR is GSR with c2 = c3 = tau = delta = 0 and c2_local = OSR's c2 (15).
 OSR_AS_GSR = {"c2": 0.0, "c3": 0.0, "tau": 0.0, "delta": 0.0, "c2_local": 15.0}
+OSR_R2 = {**OSR_AS_GSR, "delta": 4.0}  # OSR plus GSR's arrival bonus at the paper's delta
 LOCAL_VARIANTS = (
     ("GSR (paper)", {}),
     ("GSR + local repulsion, c2_local = 15", {"c2_local": 15.0}),
     ("GSR + local repulsion, c2_local = 45", {"c2_local": 45.0}),
     ("GSR, local repulsion instead of global (c2 = 0, c2_local = 15)", {"c2": 0.0, "c2_local": 15.0}),
-    ("OSR + arrival bonus R2", {**OSR_AS_GSR, "delta": 4.0}),
+    ("OSR + arrival bonus R2", OSR_R2),
     ("OSR (as GSR: c2 = c3 = tau = delta = 0, c2_local = 15)", OSR_AS_GSR),
 )
 # The second run: OSR + R2 with a larger arrival bonus and a shorter repulsion range (phi), the
-# settings that solved the num_envs regime (benchmarks/results/time_to_solve_r2_h200.md).
-OSR_R2 = {**OSR_AS_GSR, "delta": 4.0}
+# settings that solved the num_envs regime (benchmarks/results/time_to_solve_r2.md).
 R2_VARIANTS = (
     ("OSR + R2 (delta = 4, phi = 0.1)", OSR_R2),
     ("OSR + R2, delta = 8", {**OSR_R2, "delta": 8.0}),

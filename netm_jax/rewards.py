@@ -12,9 +12,10 @@ term on its own (already signed as it enters the sum) so a user can plot them.
 
 ``c2_local`` is ours, not the paper's (default 0: the paper's GSR). Our measurements found GSR's
 global term weak near contact (15 x 0.18 = 2.7 a step at 5 mm against OSR's 15 within 0.1 m)
-and OSR without an arrival bonus stuck near 30 % accuracy (``experiments/results/README.md``):
-``c2_local`` adds OSR's steep local term to GSR, and GSR with ``c2 = c3 = tau = 0`` and
-``c2_local = 15`` is exactly OSR plus GSR's arrival bonus R2.
+and OSR without an arrival bonus near 35 % accuracy: ``c2_local`` adds OSR's steep local term
+to GSR, and GSR with ``c2 = c3 = tau = 0`` and ``c2_local = 15`` is exactly OSR plus GSR's
+arrival bonus R2. With phi = 0.05 that reward reaches GSR's accuracy at OSR's safety, nearly
+(``experiments/results/ablations/local_repulsion.md``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,9 @@ class RewardConfig:
 
     ``c3`` and ``phi`` are not in the paper: c3 = 10 makes a 0.2 m/s velocity mismatch cost
     0.4 per step, comparable to c1 dT^2 at dT = eps (0.625); phi = 0.1 m is the local repulsion
-    range (two cube half-sizes). ``distance_floor`` keeps OSR's phi / dO finite at contact.
+    range (two cube half-sizes); at 0.05 OSR's accuracy rose from 35 to 50 % and its safe rate
+    fell from 99.8 to 99.5 % (local_repulsion ablation), but Table 2's runs use 0.1, so it stays
+    the default. ``distance_floor`` keeps OSR's phi / dO finite at contact.
     ``c2_local`` (GSR only, ours): the weight of OSR's local repulsion added to GSR's global one.
     """
 
