@@ -9,7 +9,8 @@
 # solve: SOLVE_NAME (default time_to_solve) names its files, so one call can run it for several rewards (SOLVE_ARGS="--reward gsr --reward-set c2_local=15").
 # census1: the census at one agent (the one-seed program: whether a replay copy shows there).
 # lockstep: Table 2's runs in one program vs one after another (benchmarks/lockstep_throughput.py); grid: the whole
-# Table 2 grid as one program from scratch (experiments.table2 --lockstep, in /tmp/table2_lockstep: issue 7's target 4).
+# Table 2 grid as one program from scratch (experiments.table2 --lockstep, in /tmp/table2_lockstep: issue 7's target 4);
+# GRID_NAME=table2_lockstep_phi005 GRID_ARGS="--reward-set phi=0.05" makes the grid with other OSR constants in a folder of its own.
 # ENV_ARGS (e.g. "--batches 48 1 --dynamics kinematic": fk chain vs mjx in two minutes) / TRAIN_ARGS / REPLAY_ARGS pass extra flags (e.g. REPLAY_ARGS="--algos sac" to finish a cut-short run); TRAIN_TIMEOUT
 # (330 s) gives train longer: brax's SAC alone took 229 s with its compile on an H100.
 set -u
@@ -58,7 +59,7 @@ for part in "$@"; do
     table2) study table2 ${TABLE2_TIMEOUT:-570} python3 -m experiments.table2 --preset paper ${TABLE2_ARGS:-} ;;
     lockstep) timeout ${LOCKSTEP_TIMEOUT:-560} python3 benchmarks/lockstep_throughput.py ${LOCKSTEP_ARGS:-} --out "$OUT/lockstep_throughput.json" > "$OUT/lockstep_throughput.md" 2> "$OUT/lockstep_throughput.log" ;;
     # grid saves each run at its end only: a study keeps complete runs alone, and a save along the way cost 2.4-4.6 s.
-    grid)   study table2_lockstep ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep --checkpoint-every 1000 ${GRID_ARGS:-} ;;
+    grid)   study ${GRID_NAME:-table2_lockstep} ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep --checkpoint-every 1000 ${GRID_ARGS:-} ;;
     figures) study figures ${FIGURES_TIMEOUT:-570} python3 -m experiments.figures --preset paper ${FIGURES_ARGS:-} ;;
     ablations) study ablations ${ABLATIONS_TIMEOUT:-570} python3 -m experiments.ablations ${ABLATIONS_ARGS:-all} --preset paper ;;
     census) timeout 300 python3 benchmarks/kernel_census.py ${CENSUS_ARGS:-} --out "$OUT/kernel_census.json" > "$OUT/kernel_census.md" 2> "$OUT/kernel_census.log" ;;

@@ -30,10 +30,9 @@ apply_cpu_flags()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from netm_jax import envs, sharding  # noqa: E402
+from netm_jax import envs, rewards, sharding  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
-from netm_jax.rewards import RewardConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
 from netm_jax.train import make_chunk  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
@@ -53,27 +52,19 @@ def parse_setting(text: str):
 
 
 def parse_reward_set(text: str):
-    """KEY=VALUE of a reward constant (``RewardConfig``'s fields), checked when the config is built."""
-    key, sep, value = text.partition("=")
     try:
-        assert sep and key
-        return key, float(value)
-    except (ValueError, AssertionError):
-        raise argparse.ArgumentTypeError(f"--reward-set: {text!r} is not KEY=NUMBER (e.g. c2_local=15)") from None
+        return rewards.parse_constant(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"--reward-set: {err}") from None
 
 
 def env_config(args):
     """The dynamic scenario's env config with ``--reward`` and ``--reward-set``'s constants."""
     cfg = envs.make_config("dynamic", args.reward, "mjx", dynamics=args.dynamics)
-    fields = {f.name for f in dataclasses.fields(RewardConfig)} - {"name"}
-    changes = dict(args.reward_set)
-    unknown = sorted(set(changes) - fields)
-    if unknown:
-        raise SystemExit(f"time_to_solve: --reward-set: unknown constant(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}")
     try:
-        return dataclasses.replace(cfg, reward=dataclasses.replace(cfg.reward, **changes))
+        return dataclasses.replace(cfg, reward=rewards.replace_constants(cfg.reward, dict(args.reward_set), "--reward-set"))
     except ConfigError as err:
-        raise SystemExit(f"time_to_solve: --reward-set: {err}") from None
+        raise SystemExit(f"time_to_solve: {err}") from None
 
 
 def reward_label(args) -> str:

@@ -3,6 +3,7 @@
     python -m experiments.table2 --preset paper --out experiments/results/table2     # GPU, runs across sessions
     python -m experiments.table2 --preset smoke --out /tmp/table2                     # CPU, a few minutes
     python -m experiments.table2 --no-run          # the table and figures again from table2.json (after experiments.merge)
+    python -m experiments.table2 --preset paper --lockstep --reward-set phi=0.05 --out /tmp/table2_phi005   # other OSR constants
 
 Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`` of the sweep
 (the paper's row is the best, by final accuracy; the sweep is shown too). Each (method, scenario)
@@ -25,8 +26,10 @@ from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts
 apply_cpu_flags()
 
 from experiments import grid  # noqa: E402
-from netm_jax import plotting  # noqa: E402
+from netm_jax import plotting, rewards  # noqa: E402
 from netm_jax.cli import positive_int  # noqa: E402  (the CLI's own --checkpoint-every type)
+from netm_jax.rewards import RewardConfig  # noqa: E402
+from netm_jax.validation import ConfigError  # noqa: E402
 
 SCENARIOS = {"static": "Environment 1", "dynamic": "Environment 2"}
 REPLAYS = ("ntm", "netm", "uniform", "per")
@@ -58,26 +61,40 @@ def method_name(algo: str, replay: str) -> str:
 RUN_ORDER = ("uniform", "per", "ntm", "netm")
 
 
-def runs(preset: grid.Preset, alphas=ALPHAS["paper"]):
+def runs(preset: grid.Preset, alphas=ALPHAS["paper"], reward_changes=None):
     """(run name, key, TrainConfig) for the whole grid, in the order they run: 8 programs.
 
     Agents that can share a program do (the protocol is latency-bound: 18 agents vmapped cost
     about what 3 do): both scenarios of a method are one run (``scenario_sweep``; NETM's groups
     each with their scenario's demonstrations and generator), and PER's alpha sweep nests inside
-    it (``replay.alpha_per_sweep``: 2 scenarios x 3 alphas x 3 seeds)."""
+    it (``replay.alpha_per_sweep``: 2 scenarios x 3 alphas x 3 seeds). ``reward_changes``: OSR's
+    constants over the defaults, the same for every run (``--reward-set``)."""
     both = tuple(SCENARIOS)
     for replay in RUN_ORDER:
         for algo in ALGOS:
             sweep = {"alpha_per_sweep": tuple(alphas)} if replay == "per" else None
             n = preset.seeds * len(both) * (len(alphas) if sweep else 1)
-            cfg = preset.config(both[0], "osr", algo, replay, replay_changes=sweep, seeds=n, scenario_sweep=both)
+            cfg = preset.config(both[0], "osr", algo, replay, replay_changes=sweep, seeds=n, scenario_sweep=both, reward_changes=reward_changes)
             yield f"{algo}-{replay}{'-sweep' if sweep else ''}-osr-both", (algo, replay, "sweep" if sweep else None, "both"), cfg
 
 
 def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False,
-             checkpoint_every=None) -> dict:  # fmt: skip
-    named = runs(PRESETS[preset_name], ALPHAS[preset_name])
+             checkpoint_every=None, reward_changes=None) -> dict:  # fmt: skip
+    named = runs(PRESETS[preset_name], ALPHAS[preset_name], reward_changes)
     return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every)
+
+
+def reward_changes_of(results: dict) -> dict:
+    """The OSR constants the results' runs were made with, where they differ from the defaults
+    (every run's the same, or a ConfigError: a folder of one grid holds one reward)."""
+    seen = {name: rewards.changed_constants(r["config"]["env"]["reward"]) for name, r in results["runs"].items() if "config" in r}
+    if len({tuple(sorted(c.items())) for c in seen.values()}) > 1:
+        raise ConfigError(f"the runs' reward constants differ: {seen}")
+    return next(iter(seen.values()), {})
+
+
+def reward_flags(changes: dict) -> str:
+    return "".join(f" {k}={v:g}" for k, v in sorted(changes.items()))
 
 
 def entries(results: dict):
@@ -120,6 +137,13 @@ def table(results: dict) -> str:
     return "\n".join(lines + sweep + foot)
 
 
+def _reward_constant(text: str):
+    try:
+        return rewards.parse_constant(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default="smoke")
@@ -129,21 +153,35 @@ def main(argv=None):
     p.add_argument("--no-run", action="store_true", help="train nothing: rewrite table2.md and the figures from the results file")
     p.add_argument("--lockstep", action="store_true",
                    help="the runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only)")
+    p.add_argument("--reward-set", type=_reward_constant, nargs="+", default=[], metavar="KEY=VALUE",
+                   help="OSR constants over the defaults for every run, e.g. phi=0.05 (netm_jax.rewards.RewardConfig; "
+                        "a folder holds one grid: its runs must have been made with the same)")  # fmt: skip
     p.add_argument("--checkpoint-every", type=positive_int, metavar="N",
                    help="episodes between each new run's checkpoints (default: the preset's, 100; a run always saves at its end)")
     args = p.parse_args(argv)
     out = pathlib.Path(args.out)
+    changes = dict(args.reward_set)
+    try:
+        rewards.replace_constants(RewardConfig(name="osr"), changes, "--reward-set")
+        before = reward_changes_of(grid.read_results(out, "table2.json")) if (out / "table2.json").is_file() else None
+    except ConfigError as err:
+        p.error(f"{err} (in {out})" if "differ" in str(err) else str(err))
     if args.no_run:
-        if not (out / "table2.json").is_file():
+        if before is None:
             p.error(f"--no-run: {out / 'table2.json'} does not exist (nothing to write the table from)")
         results = grid.read_results(out, "table2.json")
         args.preset = grid.preset_of(results) or args.preset  # the header names the preset its runs were made at
+        changes = before
     else:
         if args.lockstep and PRESETS[args.preset].backend != "mjx":
             p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {PRESETS[args.preset].backend!r} (use --preset paper)")
+        if before is not None and before != changes and grid.read_results(out, "table2.json")["runs"]:
+            p.error(f"{out} holds runs made with reward constants {before or 'at the defaults'}, and --reward-set asks for "
+                    f"{changes or 'the defaults'}: one folder holds one grid (use another --out)")  # fmt: skip
         results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
-                           checkpoint_every=args.checkpoint_every)  # fmt: skip
-    md = f"# Table 2, preset `{args.preset}`\n\nMade by `python -m experiments.table2 --preset {args.preset}`.\n\n" + table(results) + "\n"
+                           checkpoint_every=args.checkpoint_every, reward_changes=changes or None)  # fmt: skip
+    flags = f" --reward-set{reward_flags(changes)}" if changes else ""
+    md = f"# Table 2, preset `{args.preset}`{flags and ', OSR with' + reward_flags(changes)}\n\nMade by `python -m experiments.table2 --preset {args.preset}{flags}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):
         curves = []  # (run, label, seed range): a sweep run's curve is its group's (PER: the best alpha's)

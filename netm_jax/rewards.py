@@ -98,6 +98,36 @@ def check_values(cfg: RewardConfig, values, where: str) -> dict:
     return {k: float(v) for k, v in values.items()}
 
 
+def parse_constant(text: str):
+    """``KEY=NUMBER`` (a command line's reward constant) -> (key, float); the key is checked by
+    :func:`replace_constants`. Raises ValueError with the text in the message (argparse types do)."""
+    key, sep, value = text.partition("=")
+    try:
+        if not (sep and key):
+            raise ValueError
+        return key, float(value)
+    except ValueError:
+        raise ValueError(f"{text!r} is not KEY=NUMBER (e.g. phi=0.05)") from None
+
+
+def replace_constants(cfg: RewardConfig, changes: dict, where: str) -> RewardConfig:
+    """``cfg`` with the constants ``changes`` (any field but the name), checked; errors name ``where``."""
+    fields = {f.name for f in dataclasses.fields(RewardConfig)} - {"name"}
+    unknown = sorted(set(changes) - fields)
+    if unknown:
+        raise validation.ConfigError(f"{where}: unknown reward constant(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}")
+    try:
+        return dataclasses.replace(cfg, **changes)
+    except validation.ConfigError as err:
+        raise validation.ConfigError(f"{where}: {err}") from None
+
+
+def changed_constants(cfg_dict: dict) -> dict:
+    """The constants of a saved reward config (``config_io.to_dict``) that differ from the defaults."""
+    default = dataclasses.asdict(RewardConfig(name=cfg_dict.get("name", "osr")))
+    return {k: v for k, v in cfg_dict.items() if k != "name" and k in default and v != default[k]}
+
+
 def local_repulsion(cfg: RewardConfig, weight, d_obstacle):
     """OSR's repulsion, signed: -weight (phi / max(dO, floor) - 1) inside phi of an obstacle, else 0."""
     d = jnp.maximum(d_obstacle, cfg.distance_floor)

@@ -2,7 +2,10 @@
 
 import json
 
+import pytest
+
 from experiments import table2
+from netm_jax.validation import ConfigError
 
 
 def test_grid_has_every_method_scenario_and_per_alpha():
@@ -16,6 +19,16 @@ def test_grid_has_every_method_scenario_and_per_alpha():
     assert c.scenario_sweep == ("static", "dynamic") and c.gail.demos == ""
     per = cfgs["ddpg-per-sweep-osr-both"]
     assert per.replay.alpha_per_sweep == (0.4, 0.6, 0.8) and per.seeds == 18 and per.groups() == 6
+    # --reward-set: the same constants in every run, read back from the saved configs.
+    phi = [cfg for _, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"], {"phi": 0.05, "delta": 8.0})]
+    assert {(c.env.reward.phi, c.env.reward.delta) for c in phi} == {(0.05, 8.0)}
+    from netm_jax import config_io
+
+    saved = {"runs": {"a": {"config": config_io.to_dict(phi[0])}, "b": {"config": config_io.to_dict(phi[1])}}}
+    assert table2.reward_changes_of(saved) == {"phi": 0.05, "delta": 8.0}
+    saved["runs"]["b"]["config"] = config_io.to_dict(cfgs["sac-netm-osr-both"])
+    with pytest.raises(ConfigError, match="the runs' reward constants differ"):
+        table2.reward_changes_of(saved)
 
 
 def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path):
@@ -34,4 +47,9 @@ def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path):
     assert (tmp_path / "figure6_scenario1.png").is_file() and (tmp_path / "figure7_scenario2.png").is_file()
     stamp = (tmp_path / "sac-per-sweep-osr-both" / "summary.json").stat().st_mtime_ns
     table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])  # nothing left to run
+    assert (tmp_path / "sac-per-sweep-osr-both" / "summary.json").stat().st_mtime_ns == stamp
+    # Other reward constants into a folder of default-constant runs: refused before anything runs.
+    with pytest.raises(SystemExit) as err:
+        table2.main(["--preset", "smoke", "--out", str(tmp_path), "--reward-set", "phi=0.05", "--quiet"])
+    assert err.value.code == 2
     assert (tmp_path / "sac-per-sweep-osr-both" / "summary.json").stat().st_mtime_ns == stamp
