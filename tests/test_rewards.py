@@ -124,3 +124,20 @@ def test_swept_phi_matches_the_constant_and_is_checked_against_the_floor():
     assert np.isclose(swept(0.03), -2.5)  # dO = 0.04 is outside a 0.03 m range: attraction only
     with pytest.raises(ConfigError, match=r"reward_sweep\[1\]: reward.phi=0.005 is below reward.distance_floor=0.01"):
         rewards.check_values(OSR, {"phi": 0.005}, "reward_sweep[1]")
+
+
+def test_command_line_constants_parse_check_and_read_back():
+    from netm_jax import config_io
+
+    assert rewards.parse_constant("phi=0.05") == ("phi", 0.05)
+    for bad in ("phi", "=1", "phi=x"):
+        with pytest.raises(ValueError, match="is not KEY=NUMBER"):
+            rewards.parse_constant(bad)
+    cfg = rewards.replace_constants(OSR, {"phi": 0.05, "delta": 8.0}, "--reward-set")
+    assert (cfg.phi, cfg.delta, cfg.name) == (0.05, 8.0, "osr")
+    with pytest.raises(ConfigError, match="--reward-set: unknown reward constant.*phii.*allowed: c1"):
+        rewards.replace_constants(OSR, {"phii": 1.0}, "--reward-set")
+    with pytest.raises(ConfigError, match="--reward-set: reward.c2_local"):
+        rewards.replace_constants(OSR, {"c2_local": 1.0}, "--reward-set")
+    assert rewards.changed_constants(config_io.to_dict(cfg)) == {"phi": 0.05, "delta": 8.0}
+    assert rewards.changed_constants(config_io.to_dict(GSR)) == {}
