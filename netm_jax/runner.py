@@ -518,10 +518,13 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     if any(resume):
         held = [set(checkpoint.steps(pathlib.Path(o))) if r else {0} for o, r in zip(outs, resume)]
         at = max(set.intersection(*[h | {0} for h in held]))  # 0: from the start (a fresh run, or none in common)
-    folders = []
+    folders, setup_s = [], []  # setup_s: each folder's seconds (states; NETM's demonstrations and BC-warmed generator)
+    t_setup = time.perf_counter()
     try:
         for c, o, r in zip(configs, outs, resume):
+            t0 = time.perf_counter()
             folders.append(RunFolder(c, o, overwrite, r, devices=1, progress=False, stop_after=stop_after, resume_at=at if r else None))
+            setup_s.append(time.perf_counter() - t0)
         cfgs = [f.config for f in folders]
         lockstep.check_trainable_together(cfgs)
         learners = [make_learner(c, c.env.observation_size, f.pipeline) for c, f in zip(cfgs, folders)]
@@ -530,15 +533,21 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         _, run = lockstep.make_lockstep(cfgs, learners=learners)
         episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
         done, total = folders[0].done, cfgs[0].episodes
+        start = done
         if done < total and compile_ahead:
             # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
             first = block_length(next_chunk(cfgs[0], every, done), every)
             episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first), log=_stderr if progress else None)
         with _ctrl_c_stops(folders):
+            t_prefill = time.perf_counter()
             for i in rounds:
                 if folders[i].done == 0:
                     folders[i].ts, _ = prefill_expert_pool(cfgs[i], learners[i], folders[i].ts, folders[i].run_dir, progress, rounds=rounds[i])
             tss = tuple(f.ts for f in folders)
+            if progress:  # where the time before the first chunk goes (issue 7, target 4: a grid's setup is a third of it)
+                runs = ", ".join(f"{pathlib.Path(o).name} {t:.1f}" for o, t in zip(outs, setup_s))
+                print(f"lockstep: setup {t_prefill - t_setup:.1f} s (run folders: {runs}; learners and program {t_prefill - t_setup - sum(setup_s):.1f}), "
+                      f"GAIL pre-fill {time.perf_counter() - t_prefill:.1f} s", file=sys.stderr)  # fmt: skip
 
             def all_rounds(tss, k):  # each refreshing NETM run's GAIL round after a block, as run_blocks calls one run's
                 return tuple(rounds[i](ts, k)[0] if i in refresh else ts for i, ts in enumerate(tss)), None
@@ -553,8 +562,9 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                 if progress:
                     now = time.perf_counter()
                     accs = " ".join(f"{100 * float(np.mean(m['accuracy'])):.0f}" for m in per_run)
+                    first = f" | first chunk {now - t_last:.1f} s, compile included" if done - n == start else ""
                     print(f"lockstep: episode {done}/{total} | {n * cfgs[0].env.episode_length * agents / (now - t_last):,.0f} steps/s "
-                          f"| {len(cfgs)} runs, {agents} agents | acc % by run: {accs}", file=sys.stderr)  # fmt: skip
+                          f"| {len(cfgs)} runs, {agents} agents | acc % by run: {accs}{first}", file=sys.stderr)  # fmt: skip
                     t_last = now
                 if any(stops):
                     for f, ts in zip(folders, tss):  # the guard stopped one: the others keep this chunk

@@ -1,5 +1,8 @@
 """Runs in one program (netm_jax.lockstep): each run's agents train as in a program of their own."""
 
+import contextlib
+import io
+
 import numpy as np
 import pytest
 
@@ -32,10 +35,20 @@ def runs(tmp_path_factory):
     # The first call compiles its program ahead in a thread (netm_jax/compile_ahead.py, off by default), the resumed one not.
     first = runner.train_lockstep(cfgs, outs, [False, False], progress=False, stop_after=1, compile_ahead=True)
     (tmp / "a" / "summary.json").unlink()  # as the grid sees a cut run: no summary
-    last = runner.train_lockstep([None, None], outs, [True, True], progress=False)
+    log = io.StringIO()
+    with contextlib.redirect_stderr(log):  # the resumed call prints its progress: its setup and first-chunk lines are checked
+        last = runner.train_lockstep([None, None], outs, [True, True], progress=True)
     _, run_b = make_episodes(B)
     alone_b = sharding.jit_chunk(run_b)(initial_state(B), B.episodes)
-    return (first, last), [logger.read_metrics(o) for o in outs], alone_b
+    return (first, last, log.getvalue()), [logger.read_metrics(o) for o in outs], alone_b
+
+
+def test_progress_says_where_the_setup_time_went(runs):
+    (_, _, log), _, _ = runs
+    setup = next(line for line in log.splitlines() if line.startswith("lockstep: setup "))
+    assert "run folders: a " in setup and ", b " in setup and "GAIL pre-fill" in setup
+    chunks = [line for line in log.splitlines() if line.startswith("lockstep: episode ")]
+    assert chunks and "first chunk" in chunks[0] and all("first chunk" not in line for line in chunks[1:])
 
 
 def test_each_run_trains_as_in_a_program_of_its_own(runs):
@@ -47,7 +60,7 @@ def test_each_run_trains_as_in_a_program_of_its_own(runs):
 
 
 def test_train_lockstep_cuts_and_resumes_like_train(runs, tmp_path):
-    (first, last), _, _ = runs
+    (first, last, _), _, _ = runs
     assert [s["episodes"] for s in first] == [1, 1] and [s["episodes"] for s in last] == [A.episodes, B.episodes]
     assert all(s["wall_s_earlier"] > 0 for s in last)  # the first call's time, carried over
     from netm_jax import runner
