@@ -20,6 +20,7 @@ import pathlib
 import zipfile
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from netm_jax.envs.config import EnvConfig
@@ -59,43 +60,65 @@ def generate(env_cfg: EnvConfig, episodes: int = 20, seed: int = 0, env=None) ->
     per (environment config, episodes, seed), its arrays read-only: the expert and its keys are
     deterministic, and a study or notebook training several NETM runs would otherwise roll and
     compile the same demonstrations again for each (about 30 s a run on a CPU)."""
+    return generate_scenarios(env_cfg, (env_cfg.scenario,), episodes, seed, env)[env_cfg.scenario]
+
+
+def generate_scenarios(env_cfg: EnvConfig, scenarios, episodes: int = 20, seed: int = 0, env=None) -> dict:
+    """{scenario: Demos} for each of ``scenarios``, each as :func:`generate` makes it alone (same
+    keys, same memo). Those not memoised yet are rolled in one program: the scenarios' episodes
+    vmapped together, each reset with its scenario's flag (``env.reset(key, dynamic=...)``, the
+    same episode a run of that scenario plays), so a scenario sweep's NETM run compiles the
+    expert's rollout once, not once a scenario (on a CPU: 39 s for the two, half of it the
+    second compile). ``env``: any env of ``env_cfg`` (its reset takes the flag)."""
     if episodes < 1:
         raise ConfigError(f"demo episodes={episodes} must be at least 1")
-    key = (env_cfg.replace(backend="mjx"), episodes, seed)
-    if key not in _MEMO:
-        d = _roll(env_cfg, episodes, seed, env)
-        for a in (d.obs, d.action, d.reward, d.next_obs):
-            a.setflags(write=False)
-        _MEMO[key] = d
-        while len(_MEMO) > _MEMO_SIZE:
-            _MEMO.pop(next(iter(_MEMO)))
-    return _MEMO[key]
+    keys = {sc: (env_cfg.replace(backend="mjx", scenario=sc), episodes, seed) for sc in dict.fromkeys(scenarios)}
+    todo = [sc for sc, k in keys.items() if k not in _MEMO]
+    if todo:
+        for sc, d in _roll(env_cfg, todo, episodes, seed, env).items():
+            for a in (d.obs, d.action, d.reward, d.next_obs):
+                a.setflags(write=False)
+            _MEMO[keys[sc]] = d
+    made = {sc: _MEMO[k] for sc, k in keys.items()}
+    while len(_MEMO) > _MEMO_SIZE:
+        _MEMO.pop(next(iter(_MEMO)))
+    return made
 
 
-def _roll(env_cfg: EnvConfig, episodes: int, seed: int, env=None) -> Demos:
+def _roll(env_cfg: EnvConfig, scenarios, episodes: int, seed: int, env=None) -> dict:
     from netm_jax import envs, expert
 
     env = envs.from_config(env_cfg.replace(backend="mjx")) if env is None else env
     policy = expert.make_policy(env.cfg)
 
-    def episode(key):
+    def episode(key, dynamic=None):
         def body(state, _):
             action = policy(state.obs)
             nxt = env.step(state, action)
             return nxt, (state.obs, action, nxt.reward, nxt.obs)
 
-        final, (obs, action, reward, next_obs) = jax.lax.scan(body, env.reset(key), None, length=env.cfg.episode_length)
+        start = env.reset(key) if dynamic is None else env.reset(key, dynamic=dynamic)
+        final, (obs, action, reward, next_obs) = jax.lax.scan(body, start, None, length=env.cfg.episode_length)
         return final.metrics["success"], obs, action, reward, next_obs
 
-    success, *arrays = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(seed), episodes))
-    keep = np.asarray(success) > 0.5
-    if not keep.any():
-        raise ConfigError(
-            f"the scripted expert succeeded in none of {episodes} {env_cfg.scenario} episodes: no demonstrations "
-            "to imitate (raise the demo episodes, or check the scenario's settings)"
-        )
-    obs, action, reward, next_obs = (np.asarray(a)[keep].astype(np.float32) for a in arrays)
-    return Demos(obs, action, reward, next_obs, _env_dict(env_cfg), episodes, seed)
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    if list(scenarios) == [env.cfg.scenario]:  # the env's own scenario, compiled in
+        rolled = [np.asarray(a) for a in jax.jit(jax.vmap(episode))(keys)]
+    else:  # every scenario's episodes in one batch, the same keys for each
+        flags = np.repeat([sc == "dynamic" for sc in scenarios], episodes)
+        rolled = [np.asarray(a) for a in jax.jit(jax.vmap(episode))(jnp.concatenate([keys] * len(scenarios)), jnp.asarray(flags))]
+    made = {}
+    for i, sc in enumerate(scenarios):
+        success, *arrays = (a[i * episodes:(i + 1) * episodes] for a in rolled)
+        keep = success > 0.5
+        if not keep.any():
+            raise ConfigError(
+                f"the scripted expert succeeded in none of {episodes} {sc} episodes: no demonstrations "
+                "to imitate (raise the demo episodes, or check the scenario's settings)"
+            )
+        obs, action, reward, next_obs = (a[keep].astype(np.float32) for a in arrays)
+        made[sc] = Demos(obs, action, reward, next_obs, _env_dict(env_cfg.replace(scenario=sc)), episodes, seed)
+    return made
 
 
 def _env_dict(env_cfg: EnvConfig) -> dict:

@@ -77,7 +77,8 @@ def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
         if g.demos:
             per_scenario = {sc: demos_lib.load(g.demos, e.cfg) for sc, e in expert_envs.items()}
         else:
-            per_scenario = {sc: demos_lib.generate(e.cfg, g.demo_episodes, config.seed, e) for sc, e in expert_envs.items()}
+            first = expert_envs[scenarios[0]]  # its reset takes each scenario's flag: one rollout program for all
+            per_scenario = demos_lib.generate_scenarios(first.cfg, list(expert_envs), g.demo_episodes, config.seed, first)
     except ConfigError as err:
         if g.fallback != "ntm":
             raise

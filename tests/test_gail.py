@@ -297,10 +297,10 @@ def test_demos_round_trip_and_validation(tmp_path):
 def test_generated_demos_are_memoised_per_config_episodes_and_seed(monkeypatch):
     rolls = []
 
-    def roll(env_cfg, episodes, seed, env=None):
-        rolls.append((env_cfg.scenario, episodes, seed))
+    def roll(env_cfg, scenarios, episodes, seed, env=None):
+        rolls.append((tuple(scenarios) if len(scenarios) > 1 else scenarios[0], episodes, seed))
         d = _fake_demos(2)
-        return demos.Demos(d.obs.copy(), d.action.copy(), d.reward.copy(), d.next_obs.copy(), {}, episodes, seed)
+        return {sc: demos.Demos(d.obs.copy(), d.action.copy(), d.reward.copy(), d.next_obs.copy(), {}, episodes, seed) for sc in scenarios}
 
     monkeypatch.setattr(demos, "_roll", roll)
     monkeypatch.setattr(demos, "_MEMO", {})
@@ -316,6 +316,13 @@ def test_generated_demos_are_memoised_per_config_episodes_and_seed(monkeypatch):
     for seed in range(2, 12):  # at most _MEMO_SIZE kept, oldest out first
         demos.generate(static, 20, seed)
     assert len(demos._MEMO) == demos._MEMO_SIZE and demos.generate(static, 20, 11) is demos._MEMO[(static, 20, 11)]
+    # Several scenarios: only those not memoised are rolled, together; each is then memoised alone.
+    rolls.clear()
+    both = demos.generate_scenarios(static, ["static", "dynamic"], 20, 11)
+    assert rolls == [("dynamic", 20, 11)] and both["static"] is demos._MEMO[(static, 20, 11)]
+    rolls.clear()
+    demos.generate_scenarios(dynamic, ["dynamic", "static"], 20, 12)
+    assert rolls == [(("dynamic", "static"), 20, 12)] and demos.generate(static, 20, 12) is demos._MEMO[(static, 20, 12)]
 
 
 # -- end to end: demos file from the CLI, then NETM training with pre-fill and GAIL rounds -------

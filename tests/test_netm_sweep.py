@@ -87,15 +87,32 @@ def test_the_learner_gives_each_seed_its_groups_pipeline():
 def test_make_pipeline_rolls_each_scenarios_demos(monkeypatch):
     rolled, made = [], {}
 
-    def generate(env_cfg, episodes, seed, env):
-        rolled.append((env_cfg.scenario, env.cfg.scenario, seed))
-        return _demos(4, len(rolled))
+    def generate_scenarios(env_cfg, scenarios, episodes, seed, env):
+        rolled.append((env_cfg.scenario, env.cfg.scenario, tuple(scenarios), seed))
+        return {sc: _demos(4, i) for i, sc in enumerate(scenarios)}
 
-    monkeypatch.setattr(demos_lib, "generate", generate)
+    monkeypatch.setattr(demos_lib, "generate_scenarios", generate_scenarios)
     monkeypatch.setattr(gail_pipeline, "make", lambda g, a, env, demos, batch, dynamic=None: made.update(demos=demos, dynamic=dynamic))
     env_cfg = envs.make_config("static", "osr", "mjx")
     cfg = TrainConfig(env=env_cfg, replay=ReplayConfig(name="netm", capacity=100, expert_capacity=100), gail=GailConfig(prefill=16),
                       seeds=4, seed=7, scenario_sweep=("static", "dynamic"))  # fmt: skip
     train.make_pipeline(cfg)
-    assert rolled == [("static", "static", 7), ("dynamic", "dynamic", 7)]
+    assert rolled == [("static", "static", ("static", "dynamic"), 7)]  # one rollout program for both scenarios
     assert made["dynamic"] == [False, True] and len(made["demos"]) == 2
+    assert not np.array_equal(made["demos"][0].obs, made["demos"][1].obs)  # each group its own scenario's
+
+
+def test_demos_of_two_scenarios_in_one_program_equal_each_rolled_alone(monkeypatch):
+    """demos.generate_scenarios (one vmapped rollout, each episode reset with its scenario's flag)
+    against each scenario rolled alone by its own env: the same episodes, the same ones kept."""
+    monkeypatch.setattr(demos_lib, "_MEMO", {})
+    cfg = envs.make_config("static", "osr", "mjx", episode_length=LENGTH, success_window=2)
+    env = _FlagEnv(cfg)
+    both = demos_lib.generate_scenarios(cfg, ["static", "dynamic"], 12, 5, env)
+    monkeypatch.setattr(demos_lib, "_MEMO", {})
+    alone = {"static": demos_lib.generate(cfg, 12, 5, env), "dynamic": demos_lib.generate(cfg.replace(scenario="dynamic"), 12, 5, _Dynamic(env))}
+    for sc in ("static", "dynamic"):
+        for f in demos_lib.FIELDS:
+            np.testing.assert_allclose(getattr(both[sc], f), getattr(alone[sc], f), rtol=1e-6, atol=1e-7, err_msg=f"{sc} {f}")
+        assert both[sc].env_config["scenario"] == sc and both[sc].episodes_tried == 12
+    assert 0 < both["static"].episodes < 12 and both["dynamic"].episodes == 12  # the flag's +1 makes every dynamic one succeed
