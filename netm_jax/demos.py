@@ -68,8 +68,8 @@ def generate_scenarios(env_cfg: EnvConfig, scenarios, episodes: int = 20, seed: 
     keys, same memo). Those not memoised yet are rolled in one program: the scenarios' episodes
     vmapped together, each reset with its scenario's flag (``env.reset(key, dynamic=...)``, the
     same episode a run of that scenario plays), so a scenario sweep's NETM run compiles the
-    expert's rollout once, not once a scenario (on a CPU: 39 s for the two, half of it the
-    second compile). ``env``: any env of ``env_cfg`` (its reset takes the flag)."""
+    expert's rollout once, not once a scenario (on a 2-core CPU the two took 24 s instead of
+    39 s). ``env``: any env of ``env_cfg`` (its reset takes the flag)."""
     if episodes < 1:
         raise ConfigError(f"demo episodes={episodes} must be at least 1")
     keys = {sc: (env_cfg.replace(backend="mjx", scenario=sc), episodes, seed) for sc in dict.fromkeys(scenarios)}

@@ -562,9 +562,9 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                 if progress:
                     now = time.perf_counter()
                     accs = " ".join(f"{100 * float(np.mean(m['accuracy'])):.0f}" for m in per_run)
-                    first = f" | first chunk {now - t_last:.1f} s, compile included" if done - n == start else ""
+                    first_chunk = f" | first chunk {now - t_last:.1f} s, compile included" if done - n == start else ""
                     print(f"lockstep: episode {done}/{total} | {n * cfgs[0].env.episode_length * agents / (now - t_last):,.0f} steps/s "
-                          f"| {len(cfgs)} runs, {agents} agents | acc % by run: {accs}{first}", file=sys.stderr)  # fmt: skip
+                          f"| {len(cfgs)} runs, {agents} agents | acc % by run: {accs}{first_chunk}", file=sys.stderr)  # fmt: skip
                     t_last = now
                 if any(stops):
                     for f, ts in zip(folders, tss):  # the guard stopped one: the others keep this chunk
