@@ -88,7 +88,10 @@ def solve(num_envs: int, updates: int, args) -> dict:
     t0 = time.perf_counter()
     ts = jax.jit(jax.vmap(init))(seed_keys(cfg))
     acc, safe, first_call, done, solved_at = [], [], None, 0, None
-    best, best_safe, trace = 0.0, 0.0, []
+    best, best_safe = 0.0, 0.0
+    # Per chunk: the last-100 figures and the chunk's learning signals (means over seeds and episodes), to
+    # see what goes with a fall in accuracy past its peak (benchmarks/results/time_to_solve_r2.md).
+    trace = {k: [] for k in ("episodes", "s", "accuracy", "safe_rate", "reward", "critic_loss", "actor_loss", "temperature")}
     while done < args.episodes and time.perf_counter() - t0 < args.budget_s:
         n = min(args.chunk, args.episodes - done)
         c0 = time.perf_counter()
@@ -101,7 +104,10 @@ def solve(num_envs: int, updates: int, args) -> dict:
         if done >= min(100, args.episodes):
             best = max(best, float(a))
             best_safe = max(best_safe, float(a)) if s >= SAFE else best_safe
-        trace.append([done, round(time.perf_counter() - t0, 2), round(float(a), 4), round(float(s), 5)])
+        row = {"episodes": done, "s": round(time.perf_counter() - t0, 2), "accuracy": round(float(a), 4), "safe_rate": round(float(s), 5)}
+        row.update({k: float(np.nanmean(np.asarray(m[k]))) for k in ("reward", "critic_loss", "actor_loss", "temperature") if k in m})
+        for k in trace:
+            trace[k].append(row.get(k))
         if done >= min(100, args.episodes) and a >= PAPER_BEST and s >= SAFE:
             solved_at = time.perf_counter() - t0
             break
@@ -113,7 +119,7 @@ def solve(num_envs: int, updates: int, args) -> dict:
         "episodes": done, "env_steps_per_agent": done * num_envs * 100,
         "last100_accuracy": float(a_all[:, -100:].mean()), "last100_safe_rate": float(s_all[:, -100:].mean()),
         "best_last100_accuracy": best, "best_last100_accuracy_while_safe": best_safe,
-        "trace_episodes_s_accuracy_safe": trace,
+        "trace": trace,
     }  # fmt: skip
 
 
