@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+from typing import Optional
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
 
@@ -84,13 +85,13 @@ def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=No
     return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every)
 
 
-def reward_changes_of(results: dict) -> dict:
-    """The OSR constants the results' runs were made with, where they differ from the defaults
-    (every run's the same, or a ConfigError: a folder of one grid holds one reward)."""
+def reward_changes_of(results: dict) -> Optional[dict]:
+    """The OSR constants the results' runs were made with, where they differ from the defaults;
+    None without runs (every run's the same, or a ConfigError: a folder of one grid holds one reward)."""
     seen = {name: rewards.changed_constants(r["config"]["env"]["reward"]) for name, r in results["runs"].items() if "config" in r}
     if len({tuple(sorted(c.items())) for c in seen.values()}) > 1:
         raise ConfigError(f"the runs' reward constants differ: {seen}")
-    return next(iter(seen.values()), {})
+    return next(iter(seen.values()), None)
 
 
 def reward_flags(changes: dict) -> str:
@@ -163,19 +164,23 @@ def main(argv=None):
     changes = dict(args.reward_set)
     try:
         rewards.replace_constants(RewardConfig(name="osr"), changes, "--reward-set")
-        before = reward_changes_of(grid.read_results(out, "table2.json")) if (out / "table2.json").is_file() else None
     except ConfigError as err:
-        p.error(f"{err} (in {out})" if "differ" in str(err) else str(err))
+        p.error(str(err))
+    existing = grid.read_results(out, "table2.json") if (out / "table2.json").is_file() else None
+    try:
+        before = reward_changes_of(existing) if existing else None  # None: no runs there yet
+    except ConfigError as err:
+        p.error(f"{err} (in {out})")
     if args.no_run:
-        if before is None:
+        if existing is None:
             p.error(f"--no-run: {out / 'table2.json'} does not exist (nothing to write the table from)")
-        results = grid.read_results(out, "table2.json")
+        results = existing
         args.preset = grid.preset_of(results) or args.preset  # the header names the preset its runs were made at
-        changes = before
+        changes = before or {}
     else:
         if args.lockstep and PRESETS[args.preset].backend != "mjx":
             p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {PRESETS[args.preset].backend!r} (use --preset paper)")
-        if before is not None and before != changes and grid.read_results(out, "table2.json")["runs"]:
+        if before is not None and before != changes:
             p.error(f"{out} holds runs made with reward constants {before or 'at the defaults'}, and --reward-set asks for "
                     f"{changes or 'the defaults'}: one folder holds one grid (use another --out)")  # fmt: skip
         results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,

@@ -91,10 +91,7 @@ def check_values(cfg: RewardConfig, values, where: str) -> dict:
     for k in values:
         if k not in SWEEPABLE:
             raise validation.ConfigError(f"{where}: {k!r} cannot vary within a run; allowed: {', '.join(SWEEPABLE)}")
-    try:
-        dataclasses.replace(cfg, **values)
-    except validation.ConfigError as err:
-        raise validation.ConfigError(f"{where}: {err}") from None
+    replace_constants(cfg, values, where)  # the group's whole config valid (phi against the floor, ...)
     return {k: float(v) for k, v in values.items()}
 
 
