@@ -29,7 +29,7 @@ import jax  # noqa: E402
 from experiments import grid, table2  # noqa: E402
 from netm_jax import lockstep, sharding  # noqa: E402
 from netm_jax.runner import initial_state  # noqa: E402
-from netm_jax.train import make_episodes  # noqa: E402
+from netm_jax.train import make_env, make_episodes, make_learner  # noqa: E402
 from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timing.py)
 
 DEFAULT_RUNS = ("sac:uniform", "ddpg:uniform", "sac:per", "ddpg:per", "sac:ntm", "ddpg:ntm")
@@ -50,6 +50,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=3, help="seeds per group (Table 2: 3; a run holds 2 scenarios x this, PER x3 alphas)")
     p.add_argument("--capacity", type=int, default=grid.PRESETS["paper"].capacity, help="replay capacity per agent")
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call (100 steps each)")
+    p.add_argument("--skip-alone", action="store_true", help="time the one program only (shared and, where it differs, unshared)")
     p.add_argument("--out", default="lockstep_throughput.json")
     args = p.parse_args(argv)
     if args.seeds < 1 or args.episodes < 1 or args.capacity < 64:
@@ -57,31 +58,45 @@ def main(argv=None):
     cfgs = configs(args.runs, args.seeds, args.capacity)
     steps = cfgs[0].env.episode_length * args.episodes  # sequential env steps per timed call
     rows = []
-    for name, cfg in zip(args.runs, cfgs):
+    for name, cfg in zip([] if args.skip_alone else args.runs, cfgs):
         _, run = make_episodes(cfg)
         _, first, dt = first_and_steady(sharding.jit_chunk(run), initial_state(cfg), args.episodes)
         rows.append({"run": name, "agents": cfg.seeds, "compile_and_first_s": first, "ms_per_step": 1000 * dt / steps})
         print(f"{name} alone: {rows[-1]['ms_per_step']:.3f} ms a step ({cfg.seeds} agents), first call {first:.1f} s", file=sys.stderr)
-    _, run = lockstep.make_lockstep(cfgs)
-    states = tuple(initial_state(c) for c in cfgs)
-    _, first, dt = first_and_steady(jax.jit(run, static_argnums=1, donate_argnums=0), states, args.episodes)
-    together = {"run": "one program", "agents": sum(c.seeds for c in cfgs), "compile_and_first_s": first, "ms_per_step": 1000 * dt / steps}
+    def time_lockstep(label, share):
+        _, run = lockstep.make_lockstep(cfgs, share=share)
+        states = tuple(initial_state(c) for c in cfgs)
+        _, first, dt = first_and_steady(jax.jit(run, static_argnums=1, donate_argnums=0), states, args.episodes)
+        print(f"{label}: {1000 * dt / steps:.3f} ms a step, first call {first:.1f} s", file=sys.stderr)
+        return {"run": label, "agents": sum(c.seeds for c in cfgs), "compile_and_first_s": first, "ms_per_step": 1000 * dt / steps}
+
+    together = time_lockstep("one program", True)
+    # Runs of one algorithm share one act and one update (lockstep.share_groups); the same program
+    # with each run on its own measures what that sharing is worth, in the same process.
+    learners = [make_learner(c, make_env(c).observation_size, None) for c in cfgs]
+    n_groups = len(lockstep.share_groups(learners))
+    unshared = time_lockstep("one program, each run its own act and update", False) if n_groups < len(cfgs) else None
     alone = sum(r["ms_per_step"] for r in rows)
     device = jax.devices()[0]
     card = getattr(device, "device_kind", device.platform) if device.platform != "cpu" else f"cpu ({cpu_machine()})"
     result = {"meta": {"card": card, "jax": jax.__version__, "episodes_per_call": args.episodes, "capacity": args.capacity,
                        "seeds_per_group": args.seeds, "dynamics": cfgs[0].env.dynamics},
-              "alone": rows, "lockstep": together, "sum_alone_ms_per_step": alone,
-              "speedup_over_one_after_another": alone / together["ms_per_step"],
+              "alone": rows, "lockstep": together, "lockstep_unshared": unshared, "share_groups": n_groups,
+              "sum_alone_ms_per_step": alone, "speedup_over_one_after_another": alone / together["ms_per_step"] if rows else None,
+              "sharing_speedup": unshared["ms_per_step"] / together["ms_per_step"] if unshared else None,
               "compile_sum_alone_s": sum(r["compile_and_first_s"] for r in rows)}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
     print(f"# Runs in one program vs one after another, on {card} ({cfgs[0].env.dynamics}, {args.episodes} episodes a call)\n")
     print("| run | agents | ms per env step | first call (compile) s |\n|---|---|---|---|")
-    for r in rows + [together]:
+    for r in rows + [together] + ([unshared] if unshared else []):
         print(f"| {r['run']} | {r['agents']} | {r['ms_per_step']:.3f} | {r['compile_and_first_s']:.1f} |")
-    print(f"| **one after another (sum)** | {sum(r['agents'] for r in rows)} | **{alone:.3f}** | {result['compile_sum_alone_s']:.1f} |")
-    print(f"\nOne program: {result['speedup_over_one_after_another']:.2f}x the steps/s of the runs one after another.")
+    if rows:
+        print(f"| **one after another (sum)** | {sum(r['agents'] for r in rows)} | **{alone:.3f}** | {result['compile_sum_alone_s']:.1f} |")
+        print(f"\nOne program: {result['speedup_over_one_after_another']:.2f}x the steps/s of the runs one after another.")
+    if unshared:
+        print(f"\nSharing one act and one update among each algorithm's runs ({n_groups} groups of {len(cfgs)} runs): "
+              f"{result['sharing_speedup']:.2f}x the steps/s of the same program with each run on its own.")
 
 
 if __name__ == "__main__":

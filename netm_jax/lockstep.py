@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from netm_jax import config_io
 from netm_jax.agents.base import Transition
-from netm_jax.train import make_env, make_learner, make_pipeline, reset_kwargs_of
+from netm_jax.train import LOSSES, make_env, make_learner, make_pipeline, reset_kwargs_of
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -68,11 +68,28 @@ def _concat(trees):
     return jax.tree.map(lambda *x: jnp.concatenate(x, axis=0), *trees)
 
 
-def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] = None, env=None, learners: Optional[Sequence] = None):
+def share_groups(learners) -> list[list[int]]:
+    """The runs, by index, in groups whose learners share one act and one update (``StepParts.share``:
+    the same algorithm, agent config, batch, updates a step and warm-up), in order of first appearance."""
+    groups: dict[str, list[int]] = {}
+    for i, lr in enumerate(learners):
+        groups.setdefault(lr.parts.share, []).append(i)
+    return list(groups.values())
+
+
+def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] = None, env=None, learners: Optional[Sequence] = None,
+                  share: bool = True):
     """(init() -> tuple of TrainStates, run(tss, n_episodes static) -> (tss, tuple of metrics
     (seeds_i, n))) for the runs ``configs``, their agents stepping one environment together.
     ``pipelines``: each run's NETM pipeline (``train.make_pipeline``; built when not given);
-    ``learners``: each run's ``train.make_learner`` (reuse the runner's; built when not given)."""
+    ``learners``: each run's ``train.make_learner`` (reuse the runner's; built when not given).
+
+    Runs whose learners share an algorithm and its settings (:func:`share_groups`: Table 2's four
+    SAC runs, whatever their replay) act and update as one batch: one ``vmap`` of the policy and one
+    of the gradient update over all their agents, each run drawing its batch from its own replay.
+    During an episode their agent states are held concatenated, so a step launches one act's and
+    one update's kernels a group, not a run. ``share=False``: each run acts and updates on its own
+    (the same results up to float rounding; ``benchmarks/lockstep_throughput.py`` times both)."""
     from netm_jax.runner import seed_keys  # the runner's keys, so each run's agents match a run of their own
 
     configs = list(configs)
@@ -84,9 +101,16 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     resets = [reset_kwargs_of(c) for c in configs]
     sizes = [c.seeds for c in configs]
     offsets = [sum(sizes[:i]) for i in range(len(sizes))]
+    groups = share_groups(learners) if share else [[i] for i in range(len(learners))]
+    parts = [learners[g[0]].parts for g in groups]  # one group's pieces serve all its runs' agents
+    n_updates = [p.updates_per_step for p in parts]
 
     def take(tree, i):  # run i's agents of a tree over all agents
         return jax.tree.map(lambda x: x[offsets[i]:offsets[i] + sizes[i]], tree)
+
+    def pieces(tree, members):  # a group's tree, concatenated in its runs' order, back into each run's
+        bounds = [sum(sizes[j] for j in members[:k]) for k in range(len(members) + 1)]
+        return [jax.tree.map(lambda x: x[bounds[k]:bounds[k + 1]], tree) for k in range(len(members))]
 
     def init():
         return tuple(jax.vmap(lr.init)(seed_keys(c), jnp.arange(c.seeds)) for lr, c in zip(learners, configs))
@@ -94,29 +118,73 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     def reset(ts, reset_keys, reset_kwargs):  # one agent's envs
         return jax.vmap(lambda k: env.reset(k, **reset_kwargs(ts.seed_index)))(reset_keys)
 
+    def learn_group(g, tss, agents, transitions, learn_keys):
+        """Group g's step: each run stores its transitions and draws its batches; one update for all."""
+        members, p = groups[g], parts[g]
+        guards, dos = {}, {}
+        for i in members:
+            ts, guards[i] = jax.vmap(learners[i].store)(tss[i], transitions[i])
+            tss[i], dos[i] = jax.vmap(learners[i].parts.begin_update)(ts)
+        do = jnp.concatenate([dos[i] for i in members])
+        if n_updates[g] == 0:
+            return tss, agents, {i: jax.vmap(p.step_info)(None, dos[i], guards[i]) for i in members}
+
+        def one(carry, keys):  # one update of every agent in the group; keys: each run's (seeds_i, key)
+            agents, replays = carry
+            drawn = [jax.vmap(learners[i].parts.draw)(r, k) for i, r, k in zip(members, replays, keys)]
+            batch, weights = (_concat([d[j] for d in drawn]) for j in (1, 2))
+            agents, info = jax.vmap(p.agent_update)(agents, batch, weights, do)
+            replays = [jax.vmap(learners[i].parts.after_update)(d[0], d[3], inf, dos[i])
+                       for i, d, inf in zip(members, drawn, pieces(info, members))]  # fmt: skip
+            return (agents, replays), {k: info[k] for k in LOSSES}
+
+        # Each agent's update keys as its own program splits them: (updates, seeds_i, key) for the scan.
+        keys = tuple(jnp.swapaxes(jax.vmap(lambda k: jax.random.split(k, n_updates[g]))(learn_keys[i]), 0, 1) for i in members)
+        (agents, replays), losses = jax.lax.scan(one, (agents, [tss[i].replay for i in members]), keys)
+        for i, r in zip(members, replays):
+            tss[i] = tss[i].replace(replay=r)
+        losses = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), losses)  # (agents, updates)
+        infos = {i: jax.vmap(p.step_info)(lo, dos[i], guards[i]) for i, lo in zip(members, pieces(losses, members))}
+        return tss, agents, infos
+
     def episode(tss, _):
         keyed = [jax.vmap(lr.episode_keys)(ts) for lr, ts in zip(learners, tss)]
         tss = [k[0] for k in keyed]
         es = _concat([jax.vmap(lambda ts, rk, a=a: reset(ts, rk, a))(ts, k[1]) for ts, k, a in zip(tss, keyed, resets)])
         step_keys = tuple(jnp.swapaxes(k[2], 0, 1) for k in keyed)  # (T, seeds_i, key): scanned over T
+        # Each group's agents, concatenated once an episode and held so through its steps.
+        agents = [_concat([tss[i].agent for i in members]) for members in groups]
+        tss = [ts.replace(agent=None) for ts in tss]
 
         def step(carry, keys):
-            tss, es = carry
+            tss, es, agents = carry
+            tss = list(tss)
             split = [jax.vmap(jax.random.split)(k) for k in keys]  # each agent's (k_act, k_learn), as in train
+            actions = [None] * len(tss)
             with jax.named_scope("agent_act"):  # labels for benchmarks/kernel_census.py
-                actions = [jax.vmap(lr.act)(ts, take(es.obs, i), s[:, 0]) for i, (lr, ts, s) in enumerate(zip(learners, tss, split))]
+                for members, p, a in zip(groups, parts, agents):
+                    cat = lambda xs: jnp.concatenate(xs, axis=0)  # noqa: E731
+                    acts = jax.vmap(p.act)(a, cat([tss[i].env_steps for i in members]), cat([take(es.obs, i) for i in members]),
+                                           cat([split[i][:, 0] for i in members]))  # fmt: skip
+                    for i, piece in zip(members, pieces(acts, members)):
+                        actions[i] = piece
             with jax.named_scope("env_step"):
                 nxt = jax.vmap(jax.vmap(env.step))(es, jnp.concatenate(actions, axis=0))
-            out_ts, infos = [], []
+            transitions = [Transition(take(es.obs, i), actions[i], take(nxt.reward, i), take(nxt.obs, i), jnp.zeros_like(take(nxt.reward, i)))
+                           for i in range(len(tss))]  # fmt: skip
+            infos = [None] * len(tss)
             with jax.named_scope("learn"):
-                for i, (lr, ts, s, a) in enumerate(zip(learners, tss, split, actions)):
-                    o, r, n = take(es.obs, i), take(nxt.reward, i), take(nxt.obs, i)
-                    ts, info = jax.vmap(lr.learn)(ts, Transition(o, a, r, n, jnp.zeros_like(r)), s[:, 1])
-                    out_ts.append(ts)
-                    infos.append(info)
-            return (out_ts, nxt), infos
+                for g in range(len(groups)):
+                    tss, agents[g], group_infos = learn_group(g, tss, agents[g], transitions, [s[:, 1] for s in split])
+                    for i, info in group_infos.items():
+                        infos[i] = info
+            return (tss, nxt, agents), infos
 
-        (tss, es), infos = jax.lax.scan(step, (tss, es), step_keys)
+        (tss, es, agents), infos = jax.lax.scan(step, (tss, es, agents), step_keys)
+        tss = list(tss)
+        for members, a in zip(groups, agents):
+            for i, piece in zip(members, pieces(a, members)):
+                tss[i] = tss[i].replace(agent=piece)
         ends = [jax.vmap(lr.end_episode)(ts, take(es.metrics, i), jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), info))
                 for i, (lr, ts, info) in enumerate(zip(learners, tss, infos))]  # fmt: skip
         return [e[0] for e in ends], [e[1] for e in ends]
@@ -128,4 +196,4 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     return init, run
 
 
-__all__ = ["make_lockstep", "check_shared_env", "check_trainable_together"]
+__all__ = ["make_lockstep", "share_groups", "check_shared_env", "check_trainable_together"]

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from netm_jax import agents, envs, gail_pipeline, replay
+from netm_jax import agents, config_io, envs, gail_pipeline, replay
 from netm_jax.agents.base import Transition
 from netm_jax.replay.base import EpisodeEnd
 from netm_jax.train_config import TrainConfig
@@ -45,6 +45,24 @@ class TrainState:
     gail: Any = None  # NETM: the expert pipeline's state (gail_pipeline.GailState); None otherwise
 
 
+LOSSES = ("critic_loss", "actor_loss", "temperature")  # what a step's info keeps of its updates' info
+
+
+class StepParts(NamedTuple):
+    """``learn``'s pieces, each on one agent, for a program that runs several learners' agents as one
+    batch (:mod:`netm_jax.lockstep`): learners with equal ``share`` act and update through one
+    ``vmap`` of the first one's ``act`` and ``agent_update`` over all their agents."""
+
+    share: str  # the learner's algorithm, agent config, batch, updates a step, warm-up, envs and action box
+    updates_per_step: int
+    act: Any  # (agent state, env_steps, obs (num_envs, O), key) -> actions (num_envs, 3)
+    begin_update: Any  # TrainState after store -> (TrainState with the step's env steps counted, keep-updates flag)
+    draw: Any  # (replay, key) -> (replay, batch, weights, sample_info): one update's batch
+    agent_update: Any  # (agent state, batch, weights, keep flag) -> (agent state, info): kept only where the flag is
+    after_update: Any  # (replay, sample_info, update info, keep flag) -> replay (PER's priorities)
+    step_info: Any  # (losses, leading axis the step's updates, keep flag, guard flags) -> the step's info
+
+
 class Learner(NamedTuple):
     init: Any  # key -> TrainState
     episode_keys: Any  # TrainState -> (TrainState, reset keys (num_envs,), step keys (T,))
@@ -58,6 +76,7 @@ class Learner(NamedTuple):
     gail_round_parts: Any = None
     store: Any = None  # (TrainState, Transition) -> (TrainState, guard flags): learn's first half
     update: Any = None  # (TrainState, guard flags, key) -> (TrainState, step info): learn's second half
+    parts: Optional[StepParts] = None  # learn's pieces (lockstep.py)
 
 
 def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
@@ -118,11 +137,14 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         key, k_reset, k_steps = jax.random.split(ts.key, 3)
         return ts.replace(key=key), jax.random.split(k_reset, n_envs), jax.random.split(k_steps, length)
 
-    def act(ts: TrainState, obs, key):
+    def act_agent(agent_state, env_steps, obs, key):
         k_act, k_rand = jax.random.split(key)
-        policy = agent.act(ts.agent, obs, k_act, True)
+        policy = agent.act(agent_state, obs, k_act, True)
         random = jax.random.uniform(k_rand, policy.shape, minval=low, maxval=high)
-        return jnp.where(ts.env_steps < config.warmup_steps, random, policy)
+        return jnp.where(env_steps < config.warmup_steps, random, policy)
+
+    def act(ts: TrainState, obs, key):
+        return act_agent(ts.agent, ts.env_steps, obs, key)
 
     def store(ts: TrainState, transitions: Transition):
         """One env step's transitions into the replay; the step's guard flags beside."""
@@ -137,38 +159,53 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         with jax.named_scope("replay_add"):
             return ts.replace(replay=mech.add_step(ts.replay, transitions)), guard
 
-    def update(ts: TrainState, guard, key):
-        """The step's gradient updates from the replay as it stands (after :func:`store`)."""
+    def begin_update(ts: TrainState):
+        """The step's env steps counted; whether its updates are kept: past the warm-up, and with a pool
+        to draw from (NTM/NETM hold the running episode in a cache, not in a pool: with a warm-up
+        shorter than the first episode their pools are still empty and a batch would be all zeros)."""
         env_steps = ts.env_steps + n_envs
+        do = (env_steps >= config.warmup_steps) & (mech.stats(ts.replay)["replay_size"] > 0)
+        return ts.replace(env_steps=env_steps), do
+
+    def draw(replay, key):
+        with jax.named_scope("replay_sample"):  # labels for benchmarks/kernel_census.py
+            return mech.sample(replay, key, config.batch_size)
+
+    def agent_update(agent_state, batch, weights, do):
         # No lax.cond around the updates: under vmap it becomes a select over its whole operand,
         # the replay buffer included (a full copy of up to 1e6 transitions every step). The
         # updates always run and their results are kept only past the warm-up; the waste is the
         # warm-up's share of training (1 % at the paper's protocol).
-        do = env_steps >= config.warmup_steps
-        z = jnp.zeros(())
+        with jax.named_scope("agent_update"):
+            new_agent, info = agent.update(agent_state, batch, weights)
+            return jax.tree.map(lambda n, o: jnp.where(do, n, o), new_agent, agent_state), info
+
+    def after_update(replay, sample_info, info, do):
+        with jax.named_scope("replay_after_update"):
+            return mech.after_update(replay, sample_info, info, do)
+
+    def step_info(losses, do, guard):
+        """One step's info from its updates' losses (leading axis: the step's updates; None without updates)."""
         if config.updates_per_step == 0:
-            info = {"critic_loss": z, "actor_loss": z, "temperature": z, "updated": z, **guard}
-            return ts.replace(env_steps=env_steps), info
+            z = jnp.zeros(())
+            return {**{k: z for k in LOSSES}, "updated": z, **guard}
+        info = jax.tree.map(lambda x: jnp.where(do, jnp.mean(x), 0.0), losses)
+        return {**info, "updated": do.astype(jnp.float32), **guard}
+
+    def update(ts: TrainState, guard, key):
+        """The step's gradient updates from the replay as it stands (after :func:`store`)."""
+        ts, do = begin_update(ts)
+        if config.updates_per_step == 0:
+            return ts, step_info(None, do, guard)
 
         def one(carry, k):
             agent_state, r = carry
-            with jax.named_scope("replay_sample"):  # labels for benchmarks/kernel_census.py
-                r, batch, weights, sample_info = mech.sample(r, k, config.batch_size)
-            with jax.named_scope("agent_update"):
-                new_agent, info = agent.update(agent_state, batch, weights)
-                agent_state = jax.tree.map(lambda n, o: jnp.where(do, n, o), new_agent, agent_state)
-            with jax.named_scope("replay_after_update"):
-                r = mech.after_update(r, sample_info, info, do)
-            return (agent_state, r), {k2: info[k2] for k2 in ("critic_loss", "actor_loss", "temperature")}
+            r, batch, weights, sample_info = draw(r, k)
+            agent_state, info = agent_update(agent_state, batch, weights, do)
+            return (agent_state, after_update(r, sample_info, info, do)), {k2: info[k2] for k2 in LOSSES}
 
-        # NTM/NETM hold the running episode in a cache, not in a pool: with a warm-up shorter
-        # than the first episode their pools are still empty and a batch would be all zeros.
-        do = do & (mech.stats(ts.replay)["replay_size"] > 0)
-        (agent_state, rep), infos = jax.lax.scan(one, (ts.agent, ts.replay), jax.random.split(key, config.updates_per_step))
-        info = jax.tree.map(lambda x: jnp.where(do, jnp.mean(x), 0.0), infos)
-        info["updated"] = do.astype(jnp.float32)
-        info.update(guard)
-        return ts.replace(agent=agent_state, replay=rep, env_steps=env_steps), info
+        (agent_state, rep), losses = jax.lax.scan(one, (ts.agent, ts.replay), jax.random.split(key, config.updates_per_step))
+        return ts.replace(agent=agent_state, replay=rep), step_info(losses, do, guard)
 
     def learn(ts: TrainState, transitions: Transition, key):
         # One program: the add writes the buffer in place, one seed included (ring_buffer.add's
@@ -208,7 +245,11 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
             out.update({k: jnp.asarray(v, jnp.float32) for k, v in pipeline.stats(ts.gail).items()})
         return ts, out
 
-    return Learner(init, episode_keys, act, learn, end_episode, store=store, update=update,
+    # What two learners must agree on for one vmapped act and update to serve both (lockstep.py).
+    share = repr((config.agent.algo, config_io.to_dict(config.agent), obs_size, config.batch_size, config.updates_per_step,
+                  config.warmup_steps, n_envs, tuple(cfg_env.action_low), tuple(cfg_env.action_high)))  # fmt: skip
+    parts = StepParts(share, config.updates_per_step, act_agent, begin_update, draw, agent_update, after_update, step_info)
+    return Learner(init, episode_keys, act, learn, end_episode, store=store, update=update, parts=parts,
                    gail_round_parts=None if pipeline is None else pipeline.round)  # fmt: skip
 
 

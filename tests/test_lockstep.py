@@ -20,6 +20,9 @@ from test_train import tiny  # the same tiny run (chain FK, MJX backend by defau
 A = tiny(seeds=2)
 B = tiny(agent=AgentConfig(algo="ddpg", hidden=(16,)), replay=ReplayConfig(name="per", capacity=200), seeds=4,
          scenario_sweep=("static", "dynamic"))  # fmt: skip
+# A third run with A's algorithm and settings but its own replay and seed count: its agents act and
+# update in one batch with A's (lockstep.share_groups), though B's agents sit between them.
+C = tiny(replay=ReplayConfig(name="per", capacity=200), seeds=3)
 
 
 @pytest.fixture(scope="module")
@@ -30,17 +33,19 @@ def runs(tmp_path_factory):
     from netm_jax import logger, runner
 
     tmp = tmp_path_factory.mktemp("lockstep")
-    cfgs = [c.replace(chunk_episodes=1, checkpoint_every=1) for c in (A, B)]
-    outs = [str(tmp / "a"), str(tmp / "b")]
+    cfgs = [c.replace(chunk_episodes=1, checkpoint_every=1) for c in (A, B, C)]
+    outs = [str(tmp / "a"), str(tmp / "b"), str(tmp / "c")]
     # The first call compiles its program ahead in a thread (netm_jax/compile_ahead.py, off by default), the resumed one not.
-    first = runner.train_lockstep(cfgs, outs, [False, False], progress=False, stop_after=1, compile_ahead=True)
+    first = runner.train_lockstep(cfgs, outs, [False] * 3, progress=False, stop_after=1, compile_ahead=True)
     (tmp / "a" / "summary.json").unlink()  # as the grid sees a cut run: no summary
     log = io.StringIO()
     with contextlib.redirect_stderr(log):  # the resumed call prints its progress: its setup and first-chunk lines are checked
-        last = runner.train_lockstep([None, None], outs, [True, True], progress=True)
-    _, run_b = make_episodes(B)
-    alone_b = sharding.jit_chunk(run_b)(initial_state(B), B.episodes)
-    return (first, last, log.getvalue()), [logger.read_metrics(o) for o in outs], alone_b
+        last = runner.train_lockstep([None] * 3, outs, [True] * 3, progress=True)
+    alone = []
+    for cfg in (B, C):
+        _, run = make_episodes(cfg)
+        alone.append(sharding.jit_chunk(run)(initial_state(cfg), cfg.episodes)[1])
+    return (first, last, log.getvalue()), [logger.read_metrics(o) for o in outs], alone
 
 
 def test_progress_says_where_the_setup_time_went(runs):
@@ -52,16 +57,27 @@ def test_progress_says_where_the_setup_time_went(runs):
 
 
 def test_each_run_trains_as_in_a_program_of_its_own(runs):
-    _, (m_a, m_b), (ts_b, alone) = runs
-    assert m_a["accuracy"].shape == (A.seeds, A.episodes) and m_b["accuracy"].shape == (B.seeds, B.episodes)
-    for k in ("reward", "accuracy", "safe_rate", "critic_loss", "actor_loss", "updates"):
-        np.testing.assert_allclose(m_b[k], alone[k], rtol=1e-4, atol=1e-5, err_msg=k)
-    assert m_a["updates"].sum() > 0 and m_b["updates"].sum() > 0  # both learned, not only stepped
+    """B alone in its group, C sharing one act and one update with A: each as in a program of its own."""
+    _, (m_a, m_b, m_c), alone = runs
+    for m, cfg in ((m_a, A), (m_b, B), (m_c, C)):
+        assert m["accuracy"].shape == (cfg.seeds, cfg.episodes)
+        assert m["updates"].sum() > 0  # learned, not only stepped
+    for name, m, ref in (("B", m_b, alone[0]), ("C", m_c, alone[1])):
+        for k in ("reward", "accuracy", "safe_rate", "critic_loss", "actor_loss", "temperature", "updates", "per_max_priority"):
+            if k in ref:
+                np.testing.assert_allclose(m[k], ref[k], rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}")
+
+
+def test_runs_of_one_algorithm_share_their_act_and_update():
+    from netm_jax.train import make_learner
+
+    learners = [make_learner(c, 40) for c in (A, B, C, tiny(batch_size=4), tiny(agent=AgentConfig(algo="sac", hidden=(8,))))]
+    assert lockstep.share_groups(learners) == [[0, 2], [1], [3], [4]]
 
 
 def test_train_lockstep_cuts_and_resumes_like_train(runs, tmp_path):
     (first, last, _), _, _ = runs
-    assert [s["episodes"] for s in first] == [1, 1] and [s["episodes"] for s in last] == [A.episodes, B.episodes]
+    assert [s["episodes"] for s in first] == [1] * 3 and [s["episodes"] for s in last] == [A.episodes, B.episodes, C.episodes]
     assert all(s["wall_s_earlier"] > 0 for s in last)  # the first call's time, carried over
     from netm_jax import runner
 
