@@ -1,10 +1,12 @@
 """Does compiling the lockstep program during NETM's pre-fill pay? The time from the start of
 ``runner.train_lockstep`` to the end of its first chunk, for Table 2's runs, with the program
-compiled ahead in a thread during the pre-fill (netm_jax/compile_ahead.py) and compiled at its
-first call after it, and (GPU) ahead with XLA's autotuning off, the compile's suspected bulk.
+compiled ahead in a thread during the pre-fill (netm_jax/compile_ahead.py), compiled at its
+first call after it, (GPU) ahead with XLA's autotuning off, the compile's suspected bulk, and
+compiled in a sibling process from the start (``precompile``, netm_jax/precompile.py).
 
     python benchmarks/compile_ahead_ab.py --preset paper --out $OUT/compile_ahead_ab.json   # GPU
     python benchmarks/compile_ahead_ab.py --preset smoke-mjx --legs sequential ahead        # CPU, a few minutes
+    python benchmarks/compile_ahead_ab.py --legs sequential precompile --out $OUT/precompile_ab.json  # GPU, the sibling process
     python benchmarks/compile_ahead_ab.py --render compile_ahead_ab.json                    # the table of a cut call's legs
 
 Each leg runs in a fresh subprocess (no program cached in memory) with JAX's persistent
@@ -25,7 +27,9 @@ import sys
 import tempfile
 import time
 
-LEGS = {"sequential": (False, ""), "ahead": (True, ""), "ahead-no-autotune": (True, "--xla_gpu_autotune_level=0")}
+# leg -> (where the program compiles ahead: "" not at all, "thread" netm_jax.compile_ahead, "process" netm_jax.precompile; XLA flags)
+LEGS = {"sequential": ("", ""), "ahead": ("thread", ""), "ahead-no-autotune": ("thread", "--xla_gpu_autotune_level=0"),
+        "precompile": ("process", "")}
 
 
 def configs(preset: str, only=None):
@@ -39,7 +43,7 @@ def configs(preset: str, only=None):
     return [(n, c) for n, _, c in table2.runs(p, alphas) if only is None or n in only]
 
 
-def one_leg(preset: str, only, ahead: bool, folder: str) -> dict:
+def one_leg(preset: str, only, ahead: str, folder: str) -> dict:
     """In this process: the runs in one lockstep program, stopped after the first chunk."""
     from netm_jax.xla_flags import apply_cpu_flags
 
@@ -55,7 +59,8 @@ def one_leg(preset: str, only, ahead: bool, folder: str) -> dict:
     lines = []
     real = runner._stderr
     runner._stderr = lambda line: (lines.append(line), real(line))  # the compile-ahead's lines (used or not, fallbacks), kept
-    runner.train_lockstep([c for _, c in named], dirs, [False] * len(named), overwrite=True, stop_after=1, compile_ahead=ahead)
+    runner.train_lockstep([c for _, c in named], dirs, [False] * len(named), overwrite=True, stop_after=1,
+                          compile_ahead=ahead == "thread", precompile=ahead == "process")  # fmt: skip
     wall = time.perf_counter() - t0
     prefill = [json.load(open(os.path.join(d, "gail_prefill.json")))["wall_s_incl_compile"] for d in dirs
                if os.path.exists(os.path.join(d, "gail_prefill.json"))]  # fmt: skip

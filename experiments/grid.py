@@ -162,7 +162,8 @@ def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
 
 
 def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,
-            only: Optional[Sequence[str]] = None, lockstep: bool = False, checkpoint_every: Optional[int] = None) -> dict:  # fmt: skip
+            only: Optional[Sequence[str]] = None, lockstep: bool = False, checkpoint_every: Optional[int] = None,
+            precompile: bool = False) -> dict:  # fmt: skip
     """Train each ``(name, key, config)`` into ``out/name``; the results file ``out/results_name``
     holds, per name, its key, summary, wall-clock, card and config, and is updated after every
     run. ``only``: run just the names containing one of these substrings. Returns the results
@@ -175,7 +176,8 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
     ``lockstep``: the runs still to do train together, their agents in one program
     (``runner.train_lockstep``: one environment step for all), then any left (a failed one, one
     that cannot share the program) one by one. A group's entries share its wall-clock
-    (``shared_with``), which :func:`wall_clock_line` counts once.
+    (``shared_with``), which :func:`wall_clock_line` counts once. ``precompile``: the group's
+    program compiles in a sibling process meanwhile (``runner.train_lockstep(precompile=True)``).
 
     ``checkpoint_every``: each new run's episodes between checkpoints (None: its config's). A run
     always saves at its end. A GPU session's study keeps only complete runs, so there the checkpoints
@@ -188,7 +190,7 @@ def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, r
     if lockstep:
         failed_before = failures(read_results(out, results_name))
         group = [(n, k, c) for n, k, c in todo if n not in failed_before]
-        if len(group) > 1 and _run_lockstep(group, out, path, progress):
+        if len(group) > 1 and _run_lockstep(group, out, path, progress, precompile):
             todo = [t for t in todo if t not in group]
     for name, key, cfg in todo:
         run_dir = out / name
@@ -228,7 +230,7 @@ def _partial(run_dir: pathlib.Path) -> bool:
     return (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
 
 
-def _run_lockstep(group, out: pathlib.Path, path: pathlib.Path, progress: bool) -> bool:
+def _run_lockstep(group, out: pathlib.Path, path: pathlib.Path, progress: bool, precompile: bool = False) -> bool:
     """Train ``group``'s runs in one program; record each. False when they cannot share one (the
     caller then runs them one by one); a run that raises marks every run of the group failed, so
     the next call runs them alone, where each error is its own."""
@@ -244,7 +246,7 @@ def _run_lockstep(group, out: pathlib.Path, path: pathlib.Path, progress: bool) 
     t0 = time.perf_counter()
     print(f"lockstep: {len(names)} runs in one program: {', '.join(names)}", file=sys.stderr)
     try:
-        summaries = runner.train_lockstep(configs, [str(d) for d in dirs], resume, overwrite=True, progress=progress)
+        summaries = runner.train_lockstep(configs, [str(d) for d in dirs], resume, overwrite=True, progress=progress, precompile=precompile)
     except Exception as e:  # noqa: BLE001  (recorded; the next call runs them alone)
         traceback.print_exc()
         with _locked_results(path) as results:

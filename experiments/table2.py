@@ -80,9 +80,9 @@ def runs(preset: grid.Preset, alphas=ALPHAS["paper"], reward_changes=None):
 
 
 def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False,
-             checkpoint_every=None, reward_changes=None) -> dict:  # fmt: skip
+             checkpoint_every=None, reward_changes=None, precompile: bool = False) -> dict:  # fmt: skip
     named = runs(PRESETS[preset_name], ALPHAS[preset_name], reward_changes)
-    return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every)
+    return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every, precompile=precompile)
 
 
 def reward_changes_of(results: dict) -> Optional[dict]:
@@ -154,6 +154,8 @@ def main(argv=None):
     p.add_argument("--no-run", action="store_true", help="train nothing: rewrite table2.md and the figures from the results file")
     p.add_argument("--lockstep", action="store_true",
                    help="the runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only)")
+    p.add_argument("--precompile", action="store_true",
+                   help="with --lockstep: the program compiles in a sibling process while the runs are set up (netm_jax.precompile)")
     p.add_argument("--reward-set", type=_reward_constant, nargs="+", default=[], metavar="KEY=VALUE",
                    help="OSR constants over the defaults for every run, e.g. phi=0.05 (netm_jax.rewards.RewardConfig; "
                         "a folder holds one grid: its runs must have been made with the same)")  # fmt: skip
@@ -178,13 +180,15 @@ def main(argv=None):
         args.preset = grid.preset_of(results) or args.preset  # the header names the preset its runs were made at
         changes = before or {}
     else:
+        if args.precompile and not args.lockstep:
+            p.error("--precompile compiles a lockstep program: add --lockstep")
         if args.lockstep and PRESETS[args.preset].backend != "mjx":
             p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {PRESETS[args.preset].backend!r} (use --preset paper)")
         if before is not None and before != changes:
             p.error(f"{out} holds runs made with reward constants {before or 'at the defaults'}, and --reward-set asks for "
                     f"{changes or 'the defaults'}: one folder holds one grid (use another --out)")  # fmt: skip
         results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
-                           checkpoint_every=args.checkpoint_every, reward_changes=changes or None)  # fmt: skip
+                           checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile)  # fmt: skip
     flags = f" --reward-set{reward_flags(changes)}" if changes else ""
     md = f"# Table 2, preset `{args.preset}`{flags and ', OSR with' + reward_flags(changes)}\n\nMade by `python -m experiments.table2 --preset {args.preset}{flags}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)

@@ -79,14 +79,16 @@ def mismatch(state, shapes) -> str | None:
     return None
 
 
-def calling_compiled(jitted, ahead: CompileAhead, log=None):
+def calling_compiled(jitted, ahead: CompileAhead, log=None, label: str = "compile-ahead"):
     """``f(state, *static)`` that calls ``ahead``'s compiled program where the static arguments and
     the state's shapes, dtypes and shardings are the ones it was compiled for, and ``jitted``
     (compiling as usual) otherwise: a compiled program refuses any other input.
 
     ``log`` (a function of one line): at the first call, whether the compiled program was used
     (with its lower, compile and wait seconds) or why not, and at the first later call that does
-    not use it, why: a fallback compiles the program a second time, which is invisible otherwise."""
+    not use it, why: a fallback compiles the program a second time, which is invisible otherwise.
+    ``ahead``: anything with ``static``, ``shapes``, ``get`` and ``get_times`` (also
+    :class:`netm_jax.precompile.Precompile`, ``label`` "precompile")."""
     said = {"first": False, "fallback": False}
 
     def call(state, *static):
@@ -95,11 +97,11 @@ def calling_compiled(jitted, ahead: CompileAhead, log=None):
         why = mismatch(state, ahead.shapes)
         if log is not None and not said["first"]:
             said["first"], said["fallback"] = True, why is not None
-            log("compile-ahead: used (" + ", ".join(f"{k} {v:.1f}" for k, v in ahead.get_times().items()) + ")" if why is None
-                else f"compile-ahead: NOT used at the first call, the jitted function compiles again: {why}")  # fmt: skip
+            log(f"{label}: used (" + ", ".join(f"{k} {v:.1f}" for k, v in ahead.get_times().items()) + ")" if why is None
+                else f"{label}: NOT used at the first call, the jitted function compiles again: {why}")  # fmt: skip
         elif log is not None and why is not None and not said["fallback"]:
             said["fallback"] = True
-            log(f"compile-ahead: a later call does not use it, the jitted function compiles: {why}")
+            log(f"{label}: a later call does not use it, the jitted function compiles: {why}")
         return ahead.get()(state) if why is None else jitted(state, *static)
 
     return call

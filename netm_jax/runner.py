@@ -494,8 +494,26 @@ def lockstep_gail_schedule(configs, pipelines):
     return max(everys, default=0), {i for i, e in enumerate(everys) if e > 0}
 
 
+def _start_precompile(configs, outs, resume, done: int):
+    """``netm_jax.precompile.Precompile`` for the runs' program and their first call's episodes, or
+    None where a run's config cannot be read yet (its folder's own error comes next, from RunFolder)."""
+    from netm_jax.precompile import Precompile
+
+    try:
+        cfgs = [config_io.from_dict(json.loads((pathlib.Path(o) / "config.json").read_text())) if r else c
+                for c, o, r in zip(configs, outs, resume)]  # fmt: skip
+    except (OSError, ValueError, ConfigError):
+        return None
+    if any(c is None for c in cfgs):
+        return None
+    # A NETM run has a pipeline unless its demonstrations fail (then its state has no GAIL part and
+    # calling_compiled falls back to the jitted program): the schedule reads only which runs have one.
+    every, _ = lockstep_gail_schedule(cfgs, [object() if c.replay.name == "netm" else None for c in cfgs])
+    return Precompile(cfgs, block_length(next_chunk(cfgs[0], every, done), every))
+
+
 def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str], resume: Sequence[bool], overwrite: bool = False,
-                   progress: bool = True, stop_after: Optional[int] = None, compile_ahead: bool = False) -> list:  # fmt: skip
+                   progress: bool = True, stop_after: Optional[int] = None, compile_ahead: bool = False, precompile: bool = False) -> list:  # fmt: skip
     """Train several runs with their agents in one program (:mod:`netm_jax.lockstep`: one shared
     environment step), each into its own folder, as :func:`train` would one by one. Returns the
     summaries, in order.
@@ -509,9 +527,14 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     (:mod:`netm_jax.compile_ahead`) instead of at its first call. Off by default: on an H200 it
     made two runs' first chunk later, 243.7 s against 197.2 s, for the thread's Python lowering
     slows the pre-fill (benchmarks/compile_ahead_ab.py, benchmarks/NOTES.md).
+    ``precompile=True``: the program compiles in a sibling process from the start, while this one
+    builds the runs and fills M_e (:mod:`netm_jax.precompile`: its own GIL), and the first chunk
+    loads it; where the sibling fails, a line on stderr says so and the program compiles as usual.
     """
     from netm_jax import lockstep
 
+    if compile_ahead and precompile:
+        raise ConfigError("train_lockstep: compile_ahead and precompile both compile the program ahead; choose one")
     if not (len(configs) == len(outs) == len(resume)) or not configs:
         raise ConfigError(f"train_lockstep: {len(configs)} configs, {len(outs)} folders, {len(resume)} resume flags: expected as many of each, >= 1")
     at = None
@@ -520,6 +543,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         at = max(set.intersection(*[h | {0} for h in held]))  # 0: from the start (a fresh run, or none in common)
     folders, setup_s = [], []  # setup_s: each folder's seconds (states; NETM's demonstrations and BC-warmed generator)
     t_setup = time.perf_counter()
+    sibling = _start_precompile(configs, outs, resume, at or 0) if precompile else None
     try:
         for c, o, r in zip(configs, outs, resume):
             t0 = time.perf_counter()
@@ -544,6 +568,15 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                 if folders[i].done == 0:
                     folders[i].ts, _ = prefill_expert_pool(cfgs[i], learners[i], folders[i].ts, folders[i].run_dir, progress, rounds=rounds[i])
             tss = tuple(f.ts for f in folders)
+            if sibling is not None and done < total:
+                if sibling.static != (block_length(next_chunk(cfgs[0], every, done), every),):
+                    _stderr(f"precompile: its program is for {sibling.static[0]} episodes a call, this run's first is another: not used")
+                else:
+                    try:
+                        sibling.get()
+                        episodes = calling_compiled(episodes, sibling, log=_stderr if progress else None, label="precompile")
+                    except RuntimeError as e:  # the sibling failed: compile here, as without it
+                        _stderr(f"{e}; the program compiles here instead")
             if progress:  # where the time before the first chunk goes (issue 7, target 4: a grid's setup is a third of it)
                 runs = ", ".join(f"{pathlib.Path(o).name} {t:.1f}" for o, t in zip(outs, setup_s))
                 print(f"lockstep: setup {t_prefill - t_setup:.1f} s (run folders: {runs}; learners and program {t_prefill - t_setup - sum(setup_s):.1f}), "
@@ -574,6 +607,8 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     finally:
         for f in folders:
             f.close()
+        if sibling is not None:
+            sibling.close()
     bad = [f for f in folders if f.nonfinite is not None]
     if bad:
         raise NonFiniteError(bad[0].nonfinite)

@@ -79,9 +79,11 @@ class Learner(NamedTuple):
     parts: Optional[StepParts] = None  # learn's pieces (lockstep.py)
 
 
-def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
+def make_pipeline(config: TrainConfig, placeholder_demos: bool = False) -> Optional[gail_pipeline.Pipeline]:
     """NETM's GAIL pipeline (generator in the MJX env, whatever the learner's backend), or None
-    for the other mechanisms, or when the demonstrations fail and ``gail.fallback`` is "ntm"."""
+    for the other mechanisms, or when the demonstrations fail and ``gail.fallback`` is "ntm".
+    ``placeholder_demos``: zeros of the demonstrations' shape instead of the expert's (or the file's)
+    episodes, for a program that only lowers the learner's episodes (``netm_jax.precompile``)."""
     if config.replay.name != "netm":
         return None
     from netm_jax import demos as demos_lib
@@ -93,7 +95,9 @@ def make_pipeline(config: TrainConfig) -> Optional[gail_pipeline.Pipeline]:
     scenarios = config.scenario_sweep or (config.env.scenario,)
     expert_envs = {sc: envs.from_config(config.env.replace(backend="mjx", scenario=sc)) for sc in dict.fromkeys(scenarios)}
     try:
-        if g.demos:
+        if placeholder_demos:
+            per_scenario = {sc: demos_lib.placeholder(e.cfg, e.observation_size) for sc, e in expert_envs.items()}
+        elif g.demos:
             per_scenario = {sc: demos_lib.load(g.demos, e.cfg) for sc, e in expert_envs.items()}
         else:
             first = expert_envs[scenarios[0]]  # its reset takes each scenario's flag: one rollout program for all

@@ -40,7 +40,8 @@ def runs(tmp_path_factory):
     (tmp / "a" / "summary.json").unlink()  # as the grid sees a cut run: no summary
     log = io.StringIO()
     with contextlib.redirect_stderr(log):  # the resumed call prints its progress: its setup and first-chunk lines are checked
-        last = runner.train_lockstep([None] * 3, outs, [True] * 3, progress=True)
+        # Its program compiles in a sibling process (netm_jax/precompile.py) while it restores the runs.
+        last = runner.train_lockstep([None] * 3, outs, [True] * 3, progress=True, precompile=True)
     alone = []
     for cfg in (B, C):
         _, run = make_episodes(cfg)
@@ -54,6 +55,8 @@ def test_progress_says_where_the_setup_time_went(runs):
     assert "run folders: a " in setup and ", b " in setup and "GAIL pre-fill" in setup
     chunks = [line for line in log.splitlines() if line.startswith("lockstep: episode ")]
     assert chunks and "first chunk" in chunks[0] and all("first chunk" not in line for line in chunks[1:])
+    # The sibling's program served every chunk (its episodes are checked against the runs alone below).
+    assert "precompile: used (" in log and "compile_s" in log and "NOT used" not in log and "a later call" not in log, log
 
 
 def test_each_run_trains_as_in_a_program_of_its_own(runs):

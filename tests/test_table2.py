@@ -52,4 +52,7 @@ def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path):
     with pytest.raises(SystemExit) as err:
         table2.main(["--preset", "smoke", "--out", str(tmp_path), "--reward-set", "phi=0.05", "--quiet"])
     assert err.value.code == 2
+    with pytest.raises(SystemExit) as err:  # the sibling compiles a lockstep program: without --lockstep there is none
+        table2.main(["--preset", "smoke", "--out", str(tmp_path), "--precompile", "--quiet"])
+    assert err.value.code == 2
     assert (tmp_path / "sac-per-sweep-osr-both" / "summary.json").stat().st_mtime_ns == stamp

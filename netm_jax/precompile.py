@@ -1,0 +1,155 @@
+"""Compile a lockstep program in a sibling process while this one sets up its runs.
+
+Before a lockstep grid's first chunk its host spends a minute or more on the runs' set-up (NETM's
+demonstrations and behaviour-cloned generator) and NETM's GAIL pre-fill, then as long again
+lowering and compiling the training program (benchmarks/NOTES.md, sessions 15-18). The program
+needs neither: NETM's demonstrations enter the GAIL round's program, not the learner episodes'
+(``tests/test_precompile.py`` holds the lowered program equal for two different sets of
+demonstrations). Compiling it in a thread of this process did not pay: the lowering is Python
+and took turns with the pre-fill's at the GIL (``netm_jax/compile_ahead.py``). A process of its
+own has its own GIL:
+
+    ahead = Precompile(configs, n_episodes)      # starts `python -m netm_jax.precompile` now
+    ...                                          # the runs' set-up and pre-fill, meanwhile
+    episodes = compile_ahead.calling_compiled(jitted, ahead)   # its program, loaded, where the state fits
+
+The sibling builds the runs' learners with placeholder demonstrations of the real ones' shape,
+lowers and compiles ``lockstep.make_lockstep(configs)``'s ``run`` for ``n_episodes`` and the
+initial state's shapes on this process's first device, and writes the executable
+(``jax.experimental.serialize_executable``); ``get()`` waits for it and loads it. Where the
+sibling fails, ``get()`` raises and the caller compiles as usual; where the state's shapes differ
+(a NETM run whose demonstrations failed and fell back to NTM has no GAIL state),
+``calling_compiled`` calls the jitted function instead. The sibling inherits the environment
+(``XLA_FLAGS``, ``JAX_PLATFORMS``), so it compiles for the same flags; it does not preallocate
+device memory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import pickle
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Sequence
+
+
+class Precompile:
+    """Starts the sibling now; ``get()`` waits for it and returns the loaded program. The same
+    interface as :class:`netm_jax.compile_ahead.CompileAhead` (``static``, ``shapes``, ``get``,
+    ``get_times``), so :func:`netm_jax.compile_ahead.calling_compiled` takes either."""
+
+    def __init__(self, configs: Sequence, n_episodes: int):
+        from netm_jax import config_io
+
+        self.static = (n_episodes,)
+        self.shapes = None  # the state's abstract values the sibling compiled for, once get() has loaded them
+        self.times: dict = {}
+        self._loaded = None
+        self._dir = pathlib.Path(tempfile.mkdtemp(prefix="netm-precompile-"))
+        spec = {"configs": [config_io.to_dict(c) for c in configs], "n_episodes": n_episodes}
+        (self._dir / "spec.json").write_text(json.dumps(spec))
+        env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}  # it compiles; the parent holds the memory
+        self._t0 = time.perf_counter()
+        self._log = open(self._dir / "stderr.log", "wb")
+        self._proc = subprocess.Popen([sys.executable, "-m", "netm_jax.precompile", str(self._dir)], env=env,
+                                      stdout=subprocess.DEVNULL, stderr=self._log)  # fmt: skip
+
+    def get(self):
+        if self._loaded is None:
+            from jax.experimental import serialize_executable
+
+            t0 = time.perf_counter()
+            rc = self._proc.wait()
+            self._log.close()
+            self.times.setdefault("waited_s", time.perf_counter() - t0)
+            out = self._dir / "program.pkl"
+            if rc != 0 or not out.is_file():
+                tail = (self._dir / "stderr.log").read_text(errors="replace").strip().splitlines()[-5:]
+                self.close()
+                raise RuntimeError(f"precompile: the sibling process exited with {rc}: " + " | ".join(tail))
+            with open(out, "rb") as f:
+                payload, in_tree, out_tree, times, (leaves, treedef) = pickle.load(f)
+            self.times.update(times)
+            self.shapes = on_first_device(leaves, treedef)  # what the sibling compiled for, checked at each call
+            t1 = time.perf_counter()
+            self._loaded = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+            self.times["load_s"] = time.perf_counter() - t1
+            self.close()
+        return self._loaded
+
+    def get_times(self) -> dict:
+        self.get()
+        return self.times
+
+    def close(self):
+        """Stop the sibling if it still runs (the caller stopped early) and remove its folder."""
+        if self._proc.poll() is None:
+            self._proc.kill()
+            self._proc.wait()
+        self._log.close()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def on_first_device(leaves, treedef):
+    """Abstract values, from ``(shape, dtype name, weak type)`` leaves, placed on this process's first device."""
+    import jax
+
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    return jax.tree.unflatten(treedef, [jax.ShapeDtypeStruct(s, d, weak_type=w, sharding=device) for s, d, w in leaves])
+
+
+def placeholder_shapes(init):
+    """``init()``'s abstract values on this process's first device, as the parent's state has them."""
+    import jax
+
+    leaves, treedef = jax.tree.flatten(jax.eval_shape(init))
+    return on_first_device([(x.shape, x.dtype.name, x.weak_type) for x in leaves], treedef)
+
+
+def build(configs, n_episodes: int):
+    """(jitted run, abstract initial state) of ``configs``' lockstep program, NETM's pipelines
+    built on placeholder demonstrations (the program does not read them)."""
+    import jax
+
+    from netm_jax import lockstep
+    from netm_jax.train import make_env, make_learner, make_pipeline
+
+    env = make_env(configs[0])
+    learners = [make_learner(c, env.observation_size, make_pipeline(c, placeholder_demos=True)) for c in configs]
+    init, run = lockstep.make_lockstep(configs, env=env, learners=learners)
+    return jax.jit(run, static_argnums=1, donate_argnums=0), placeholder_shapes(init)
+
+
+def main(folder: str) -> None:
+    import jax
+    from jax.experimental import serialize_executable
+
+    from netm_jax import config_io
+
+    d = pathlib.Path(folder)
+    spec = json.loads((d / "spec.json").read_text())
+    configs = [config_io.from_dict(c) for c in spec["configs"]]
+    t0 = time.perf_counter()
+    jitted, shapes = build(configs, spec["n_episodes"])
+    lowered = jitted.lower(shapes, spec["n_episodes"])
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    times = {"lower_s": t1 - t0, "compile_s": time.perf_counter() - t1}
+    payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+    leaves, treedef = jax.tree.flatten(shapes)
+    tmp = d / "program.pkl.tmp"
+    with open(tmp, "wb") as f:
+        pickle.dump((payload, in_tree, out_tree, times, ([(x.shape, x.dtype.name, x.weak_type) for x in leaves], treedef)), f)
+    tmp.rename(d / "program.pkl")  # whole or absent: get() never reads half a file
+
+
+if __name__ == "__main__":
+    from netm_jax.xla_flags import apply_cpu_flags
+
+    apply_cpu_flags()
+    main(sys.argv[1])
