@@ -4,7 +4,8 @@
 
 Prints one row a program: its set-up (the run folders' own seconds), NETM's GAIL pre-fill, the first chunk (compile
 included), the steady chunks (their seconds summed, and their median pace) and the program's whole wall-clock on its
-runs' clock, as ``runner.train_lockstep`` and ``experiments.table2`` print them. A chunk's seconds are its steps (the
+runs' clock, as ``runner.train_lockstep`` and ``experiments.table2`` print them; the JSON also holds a program compiled
+ahead's seconds (``precompile`` / ``compile_ahead``: its lower, compile, wait and load seconds) where the log has them. A chunk's seconds are its steps (the
 program's agents x the chunk's episodes x the episode length) over its printed pace.
 """
 
@@ -21,6 +22,7 @@ SETUP = re.compile(r"lockstep: setup ([\d.]+) s \(run folders: (.*?); learners a
 SETUP_NO_GAIL = re.compile(r"lockstep: setup ([\d.]+) s \(run folders: (.*?); learners and program ([\d.]+)\)$")
 CHUNK = re.compile(r"lockstep: episode (\d+)/(\d+) \| ([\d,]+) steps/s \| (\d+) runs, (\d+) agents(.*)")
 FIRST = re.compile(r"first chunk ([\d.]+) s")
+AHEAD = re.compile(r"(precompile|compile-ahead): used \((.*)\)")  # the program compiled ahead: its seconds
 HEADER = re.compile(r"lockstep: \d+ runs in one program: (.*)")
 RUN_ROW = re.compile(r"\| `(\S+)` \| \d+ \| (\d+) s, one program")  # experiments.table2's table of runs
 
@@ -43,6 +45,8 @@ def parse(text: str, episode_length: int = 100) -> dict:
                 chunk["first_chunk_s"] = float(f.group(1))
             out["chunks"].append(chunk)
             out["agents"], out["runs"], previous, total = agents, int(m.group(4)), episode, int(m.group(2))
+        elif m := AHEAD.search(line):
+            out[m.group(1).replace("-", "_")] = {k: float(v) for k, v in (p.split(" ") for p in m.group(2).split(", "))}
         elif m := HEADER.search(line):
             out["run_names"] = m.group(1).split(", ")
         elif (m := RUN_ROW.search(line)) and m.group(1) in out.get("run_names", ()):

@@ -5,9 +5,9 @@ kernels it launches (``../shared/gpu/ANCHORS.md``). Run one after another, the T
 eight programs each launch the environment's kernels (IK, frames, distances, task) every step.
 Here the runs' agents share one ``vmap``-ed environment step: each time step, every learner acts
 on its own slice of the observations, the environment steps all agents at once, and every
-learner learns from its slice. The learners differ in shape (replay mechanism, algorithm,
-seed count), so they stay separate computations inside the program; only the environment, whose
-state has the same shape for every agent, is shared.
+learner learns from its slice. Runs of one algorithm and its settings go further and act and
+update as one batch (:func:`share_groups`): their replays differ in kind and shape, so each run
+stores into and draws from its own, but one policy and one gradient update serve all their agents.
 
     init, run = make_lockstep([cfg_a, cfg_b])          # configs that share their env config
     tss = init()                                       # one TrainState per run (seeds leading)
@@ -163,9 +163,8 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
             actions = [None] * len(tss)
             with jax.named_scope("agent_act"):  # labels for benchmarks/kernel_census.py
                 for members, p, a in zip(groups, parts, agents):
-                    cat = lambda xs: jnp.concatenate(xs, axis=0)  # noqa: E731
-                    acts = jax.vmap(p.act)(a, cat([tss[i].env_steps for i in members]), cat([take(es.obs, i) for i in members]),
-                                           cat([split[i][:, 0] for i in members]))  # fmt: skip
+                    acts = jax.vmap(p.act)(a, _concat([tss[i].env_steps for i in members]), _concat([take(es.obs, i) for i in members]),
+                                           _concat([split[i][:, 0] for i in members]))  # fmt: skip
                     for i, piece in zip(members, pieces(acts, members)):
                         actions[i] = piece
             with jax.named_scope("env_step"):

@@ -50,16 +50,18 @@ class Precompile:
         self.shapes = None  # the state's abstract values the sibling compiled for, once get() has loaded them
         self.times: dict = {}
         self._loaded = None
+        self._error = None  # the sibling's failure, raised again by a later get()
         self._dir = pathlib.Path(tempfile.mkdtemp(prefix="netm-precompile-"))
         spec = {"configs": [config_io.to_dict(c) for c in configs], "n_episodes": n_episodes}
         (self._dir / "spec.json").write_text(json.dumps(spec))
         env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}  # it compiles; the parent holds the memory
-        self._t0 = time.perf_counter()
         self._log = open(self._dir / "stderr.log", "wb")
         self._proc = subprocess.Popen([sys.executable, "-m", "netm_jax.precompile", str(self._dir)], env=env,
                                       stdout=subprocess.DEVNULL, stderr=self._log)  # fmt: skip
 
     def get(self):
+        if self._error is not None:
+            raise self._error
         if self._loaded is None:
             from jax.experimental import serialize_executable
 
@@ -71,7 +73,8 @@ class Precompile:
             if rc != 0 or not out.is_file():
                 tail = (self._dir / "stderr.log").read_text(errors="replace").strip().splitlines()[-5:]
                 self.close()
-                raise RuntimeError(f"precompile: the sibling process exited with {rc}: " + " | ".join(tail))
+                self._error = RuntimeError(f"precompile: the sibling process exited with {rc}: " + " | ".join(tail))
+                raise self._error
             with open(out, "rb") as f:
                 payload, in_tree, out_tree, times, (leaves, treedef) = pickle.load(f)
             self.times.update(times)

@@ -13,6 +13,7 @@ import grid_log  # noqa: E402
 LOG = """lockstep: 2 runs in one program: sac-uniform-osr-both, sac-netm-osr-both
 gail pre-fill: round 5 | M_e 1,200/10,000 (least-filled seed) | generator success 49%
 lockstep: setup 12.5 s (run folders: sac-uniform-osr-both 2.5, sac-netm-osr-both 9.8; learners and program 0.2), GAIL pre-fill 20.0 s
+precompile: used (waited_s 3.5, lower_s 30.1, compile_s 80.0, load_s 1.2)
 lockstep: episode 50/150 | 1,000 steps/s | 2 runs, 12 agents | acc % by run: 3 9 | first chunk 61.0 s, compile included
 lockstep: episode 100/150 | 12,000 steps/s | 2 runs, 12 agents | acc % by run: 7 24
 lockstep: episode 150/150 | 6,000 steps/s | 2 runs, 12 agents | acc % by run: 9 30
@@ -31,6 +32,7 @@ def test_a_log_by_hand():
     # 12 agents x 50 episodes x 100 steps = 60,000 steps a chunk: 5 s at 12,000 steps/s, 10 s at 6,000.
     assert [c["s"] for c in r["chunks"]] == [60.0, 5.0, 10.0]
     assert r["first_chunk_s"] == 61.0 and r["steady_s"] == 15.0 and r["steady_median_steps_per_s"] == 9000.0
+    assert r["precompile"] == {"waited_s": 3.5, "lower_s": 30.1, "compile_s": 80.0, "load_s": 1.2}
     assert r["wall_s"] == 131.0 and r["complete"]  # this program's runs only, not another program's row
     assert not grid_log.parse(LOG.replace("episode 150/150", "episode 150/1000"))["complete"]
 

@@ -49,5 +49,6 @@ def test_a_sibling_that_fails_says_why(tmp_path, monkeypatch):
     ahead = precompile.Precompile([A], 1)
     ahead._proc.kill()  # as a sibling that dies (out of memory, a bug): get() raises with its exit code
     ahead._proc.wait()
-    with pytest.raises(RuntimeError, match="precompile: the sibling process exited with"):
-        ahead.get()
+    for _ in range(2):  # and again at a later call, not a missing file
+        with pytest.raises(RuntimeError, match="precompile: the sibling process exited with"):
+            ahead.get()
