@@ -136,10 +136,12 @@ def chunk_hlo(agents: int, fk: str, dynamics: str, algo: str, replay_name: str, 
     return sharding.jit_chunk(run).lower(ts, 1).compile().as_text(), cfg.env.episode_length
 
 
-def lockstep_hlo(configs) -> str:
-    """One episode of ``configs``' runs in one program (netm_jax.lockstep: one shared env step)."""
-    init, run = lockstep.make_lockstep(configs)
-    return jax.jit(run, static_argnums=1).lower(jax.eval_shape(init), 1).compile().as_text(), configs[0].env.episode_length
+def lockstep_hlo(configs, share: bool = True) -> str:
+    """One episode of ``configs``' runs in one program (netm_jax.lockstep: one shared env step; ``share``:
+    runs of one algorithm act and update as one batch)."""
+    init, run = lockstep.make_lockstep(configs, share=share)
+    # Donated, as runner.train_lockstep calls it: without, the state's buffers are copied in and out of the call.
+    return jax.jit(run, static_argnums=1, donate_argnums=0).lower(jax.eval_shape(init), 1).compile().as_text(), configs[0].env.episode_length
 
 
 def row(label: str, hlo_and_length) -> dict:
@@ -192,8 +194,10 @@ def main(argv=None):
         alone = {k: sum(r["kernels_per_step"].get(k, 0.0) for r in rows) for k in set().union(*(r["kernels_per_step"] for r in rows))}
         rows.append({"label": "sum alone", "kernels_per_step": alone, "total_per_step": sum(alone.values()),
                      "loop_iterations_per_step": sum(r["loop_iterations_per_step"] for r in rows), "loops_without_trip_count": []})  # fmt: skip
+        rows.append(row("one program, each run its own update", lockstep_hlo(configs, share=False)))
         rows.append(row("one program", lockstep_hlo(configs)))
-        print(f"one program: {rows[-1]['total_per_step']:.0f} kernels a step (alone, summed: {rows[-2]['total_per_step']:.0f})", file=sys.stderr)
+        print(f"one program: {rows[-1]['total_per_step']:.0f} kernels a step (each run its own update: {rows[-2]['total_per_step']:.0f}; "
+              f"alone, summed: {rows[-3]['total_per_step']:.0f})", file=sys.stderr)  # fmt: skip
     for fk in [] if args.lockstep else args.fk:
         for n in args.num_envs:
             label = f"fk={fk}" + (f", {n} envs" if args.num_envs != [1] else "")
