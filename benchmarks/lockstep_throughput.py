@@ -73,7 +73,8 @@ def main(argv=None):
     together = time_lockstep("one program", True)
     # Runs of one algorithm share one act and one update (lockstep.share_groups); the same program
     # with each run on its own measures what that sharing is worth, in the same process.
-    learners = [make_learner(c, make_env(c).observation_size, None) for c in cfgs]
+    obs_size = make_env(cfgs[0]).observation_size  # one env: the runs share it (lockstep.check_shared_env)
+    learners = [make_learner(c, obs_size, None) for c in cfgs]
     n_groups = len(lockstep.share_groups(learners))
     unshared = time_lockstep("one program, each run its own act and update", False) if n_groups < len(cfgs) else None
     alone = sum(r["ms_per_step"] for r in rows)

@@ -557,10 +557,9 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         _, run = lockstep.make_lockstep(cfgs, learners=learners)
         episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
         done, total = folders[0].done, cfgs[0].episodes
-        start = done
+        start, first = done, block_length(next_chunk(cfgs[0], every, done), every)  # first: the first call's episodes
         if done < total and compile_ahead:
             # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
-            first = block_length(next_chunk(cfgs[0], every, done), every)
             episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first), log=_stderr if progress else None)
         with _ctrl_c_stops(folders):
             t_prefill = time.perf_counter()
@@ -568,8 +567,13 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                 if folders[i].done == 0:
                     folders[i].ts, _ = prefill_expert_pool(cfgs[i], learners[i], folders[i].ts, folders[i].run_dir, progress, rounds=rounds[i])
             tss = tuple(f.ts for f in folders)
-            if sibling is not None and done < total:
-                if sibling.static != (block_length(next_chunk(cfgs[0], every, done), every),):
+            if progress:  # where the time before the first chunk goes (issue 7, target 4: a grid's setup is a third of it)
+                runs = ", ".join(f"{pathlib.Path(o).name} {t:.1f}" for o, t in zip(outs, setup_s))
+                print(f"lockstep: setup {t_prefill - t_setup:.1f} s (run folders: {runs}; learners and program {t_prefill - t_setup - sum(setup_s):.1f}), "
+                      f"GAIL pre-fill {time.perf_counter() - t_prefill:.1f} s", file=sys.stderr)  # fmt: skip
+            if sibling is not None and done < total:  # after the line above: a wait for the sibling is its own figure (waited_s)
+                if sibling.static != (first,):
+                    sibling.close()  # it would only take cores from the training
                     _stderr(f"precompile: its program is for {sibling.static[0]} episodes a call, this run's first is another: not used")
                 else:
                     try:
@@ -577,10 +581,6 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                         episodes = calling_compiled(episodes, sibling, log=_stderr if progress else None, label="precompile")
                     except RuntimeError as e:  # the sibling failed: compile here, as without it
                         _stderr(f"{e}; the program compiles here instead")
-            if progress:  # where the time before the first chunk goes (issue 7, target 4: a grid's setup is a third of it)
-                runs = ", ".join(f"{pathlib.Path(o).name} {t:.1f}" for o, t in zip(outs, setup_s))
-                print(f"lockstep: setup {t_prefill - t_setup:.1f} s (run folders: {runs}; learners and program {t_prefill - t_setup - sum(setup_s):.1f}), "
-                      f"GAIL pre-fill {time.perf_counter() - t_prefill:.1f} s", file=sys.stderr)  # fmt: skip
 
             def all_rounds(tss, k):  # each refreshing NETM run's GAIL round after a block, as run_blocks calls one run's
                 return tuple(rounds[i](ts, k)[0] if i in refresh else ts for i, ts in enumerate(tss)), None
