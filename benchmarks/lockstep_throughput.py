@@ -51,6 +51,7 @@ def main(argv=None):
     p.add_argument("--capacity", type=int, default=grid.PRESETS["paper"].capacity, help="replay capacity per agent")
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call (100 steps each)")
     p.add_argument("--skip-alone", action="store_true", help="time the one program only (shared and, where it differs, unshared)")
+    p.add_argument("--shared-only", action="store_true", help="leave out the unshared program too (an A/B of flags needs one program a leg)")
     p.add_argument("--out", default="lockstep_throughput.json")
     args = p.parse_args(argv)
     if args.seeds < 1 or args.episodes < 1 or args.capacity < 64:
@@ -76,7 +77,7 @@ def main(argv=None):
     obs_size = make_env(cfgs[0]).observation_size  # one env: the runs share it (lockstep.check_shared_env)
     learners = [make_learner(c, obs_size, None) for c in cfgs]
     n_groups = len(lockstep.share_groups(learners))
-    unshared = time_lockstep("one program, each run its own act and update", False) if n_groups < len(cfgs) else None
+    unshared = time_lockstep("one program, each run its own act and update", False) if n_groups < len(cfgs) and not args.shared_only else None
     alone = sum(r["ms_per_step"] for r in rows)
     device = jax.devices()[0]
     card = getattr(device, "device_kind", device.platform) if device.platform != "cpu" else f"cpu ({cpu_machine()})"

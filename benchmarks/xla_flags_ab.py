@@ -9,7 +9,8 @@
 Each leg runs ``python <script> <its arguments> --out <a file of its own>`` with ``XLA_FLAGS`` set to the
 environment's flags followed by the leg's own, and JAX's persistent compilation cache off (a program compiled under
 other flags must not be read back). ``--metric`` is a dotted path into the script's JSON (``lockstep.ms_per_step``,
-``rows.0.steps_per_s``); each leg's value is printed beside the first leg's as a ratio. The legs run one after another,
+``rows.0.steps_per_s``), repeatable (one leg then gives a step time and a compile time, in the same process);
+each leg's values are printed beside the first leg's as ratios, the first metric deciding ``value``. The legs run one after another,
 in the order given, so the machine is the same; repeat the first leg last (``--leg default-again=``) to see the drift.
 Every script under ``benchmarks/`` that takes ``--out`` works. Prints a Markdown table and writes JSON (after each leg:
 a cut call keeps the legs it finished).
@@ -47,7 +48,7 @@ def dig(tree, path: str):
     return float(node)
 
 
-def run_leg(script: str, args, flags: str, metric: str) -> dict:
+def run_leg(script: str, args, flags: str, metrics) -> dict:
     env = dict(os.environ)
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flags).strip()
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
@@ -61,20 +62,27 @@ def run_leg(script: str, args, flags: str, metric: str) -> dict:
             return {"flags": flags, "error": f"exited with {done.returncode}", "wall_s": wall}
         with open(out) as f:
             result = json.load(f)
-    return {"flags": flags, "value": dig(result, metric), "wall_s": wall, "stdout": done.stdout[-2000:]}
+    values = {m: dig(result, m) for m in metrics}
+    return {"flags": flags, "value": values[metrics[0]], "values": values, "wall_s": wall, "stdout": done.stdout[-2000:]}
 
 
 def table(meta: dict, rows: list) -> str:
     better = "lower" if meta["lower_is_better"] else "higher"
-    lines = [f"# `{meta['script']}` under several XLA flags ({meta['metric']}, {better} is better)\n",
-             "| leg | XLA flags added | value | over the first leg | leg's wall-clock |", "|---|---|---|---|---|"]  # fmt: skip
-    base = next((r["value"] for r in rows if "value" in r), None)
+    metrics = meta["metrics"]
+    lines = [f"# `{meta['script']}` under several XLA flags ({', '.join(metrics)}; {better} is better)\n",
+             "| leg | XLA flags added | " + " | ".join(f"{m} | over the first leg" for m in metrics) + " | leg's wall-clock |",
+             "|---|---|" + "---|---|" * len(metrics) + "---|"]  # fmt: skip
+    first = next((r["values"] for r in rows if "values" in r), None)
     for r in rows:
-        if "value" not in r:
-            lines.append(f"| {r['leg']} | {r['flags'] or '-'} | {r['error']} | - | {r['wall_s']:.0f} s |")
+        if "values" not in r:
+            lines.append(f"| {r['leg']} | {r['flags'] or '-'} | {r['error']} |" + " - |" * (2 * len(metrics) - 1) + f" {r['wall_s']:.0f} s |")
             continue
-        gain = (base / r["value"] if meta["lower_is_better"] else r["value"] / base) if base else float("nan")
-        lines.append(f"| {r['leg']} | {r['flags'] or '-'} | {r['value']:.4g} | {gain:.2f}x | {r['wall_s']:.0f} s |")
+        cells = []
+        for m in metrics:
+            v, b = r["values"][m], first[m]
+            gain = (b / v if meta["lower_is_better"] else v / b) if b and v else float("nan")
+            cells.append(f"{v:.4g} | {gain:.2f}x")
+        lines.append(f"| {r['leg']} | {r['flags'] or '-'} | " + " | ".join(cells) + f" | {r['wall_s']:.0f} s |")
     return "\n".join(lines)
 
 
@@ -85,7 +93,7 @@ def main(argv=None) -> None:
     cut = argv.index("--")
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--leg", type=parse_leg, action="append", required=True, metavar="NAME=FLAGS")
-    p.add_argument("--metric", required=True, help="dotted path into the script's JSON, e.g. lockstep.ms_per_step")
+    p.add_argument("--metric", action="append", required=True, help="dotted path into the script's JSON, e.g. lockstep.ms_per_step (repeatable)")
     p.add_argument("--lower-is-better", action="store_true", help="the metric is a time, not a rate")
     p.add_argument("--out", default="xla_flags_ab.json")
     args = p.parse_args(argv[:cut])
@@ -97,7 +105,7 @@ def main(argv=None) -> None:
     names = [n for n, _ in args.leg]
     if len(set(names)) != len(names):
         p.error(f"--leg names must differ: {names}")
-    meta = {"script": " ".join([script, *script_args]), "metric": args.metric, "lower_is_better": args.lower_is_better,
+    meta = {"script": " ".join([script, *script_args]), "metric": args.metric[0], "metrics": args.metric, "lower_is_better": args.lower_is_better,
             "base_xla_flags": os.environ.get("XLA_FLAGS", "")}  # fmt: skip
     rows = []
     for name, flags in args.leg:

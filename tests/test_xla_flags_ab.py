@@ -29,6 +29,17 @@ def test_legs_get_their_flags_and_a_ratio_to_the_first(tmp_path, capsys, monkeyp
     assert "| two | --a=1 --b=2 | 3 | 3.00x |" in table
 
 
+def test_several_metrics_get_a_column_each(tmp_path, capsys, monkeypatch):
+    script, out = tmp_path / "bench.py", tmp_path / "ab.json"
+    script.write_text(SCRIPT)
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    xla_flags_ab.main(["--metric", "rows.0.rate", "--metric", "rows.0.rate", "--lower-is-better", "--leg", "one=--a=1",
+                       "--leg", "two=--a=1 --b=2", "--out", str(out), "--", str(script), "x"])  # fmt: skip
+    rows = json.loads(out.read_text())["rows"]
+    assert rows[1]["values"] == {"rows.0.rate": 2.0} and rows[1]["value"] == 2.0
+    assert "| two | --a=1 --b=2 | 2 | 0.50x | 2 | 0.50x |" in capsys.readouterr().out  # lower is better: 1 / 2
+
+
 def test_bad_invocations_name_what_is_wrong(tmp_path, capsys):
     script = tmp_path / "bench.py"
     script.write_text(SCRIPT)
