@@ -88,11 +88,19 @@ def calling_compiled(jitted, ahead: CompileAhead, log=None, label: str = "compil
     (with its lower, compile and wait seconds) or why not, and at the first later call that does
     not use it, why: a fallback compiles the program a second time, which is invisible otherwise.
     ``ahead``: anything with ``static``, ``shapes``, ``get`` and ``get_times`` (also
-    :class:`netm_jax.precompile.Precompile`, ``label`` "precompile")."""
-    said = {"first": False, "fallback": False}
+    :class:`netm_jax.precompile.Precompile`, ``label`` "precompile"). Where its ``get`` raises (the
+    compile, or the sibling process, failed), ``log`` says so and ``jitted`` serves every call."""
+    said = {"first": False, "fallback": False, "failed": False}
 
     def call(state, *static):
-        if static != ahead.static:  # another block length (a shorter last block): no program was compiled for it
+        if static != ahead.static or said["failed"]:  # another block length (a shorter last block): no program was compiled for it
+            return jitted(state, *static)
+        try:
+            ahead.get()  # waits for it; loads a sibling's program (and its shapes)
+        except Exception as e:  # noqa: BLE001  (any failure of the compile: compile here instead, as without it)
+            said["failed"] = True
+            if log is not None:
+                log(f"{label}: failed, the jitted function compiles instead: {e}")
             return jitted(state, *static)
         why = mismatch(state, ahead.shapes)
         if log is not None and not said["first"]:

@@ -48,13 +48,14 @@ class Demos:
         return self.obs.shape[0] * self.obs.shape[1]
 
 
-def placeholder(env_cfg: EnvConfig, obs_size: int, episodes: int = 2) -> Demos:
-    """Zeros of the demonstrations' shape (``episodes`` of the env's length): for a program that
-    is only lowered, never fed them (``netm_jax.precompile``)."""
+def placeholder(env_cfg: EnvConfig, obs_size: int, episodes: int = 2, tried: int = 0) -> Demos:
+    """Zeros of the demonstrations' shape (``episodes`` of the env's length, as if kept of
+    ``tried`` rolled: the GAIL pipeline pads to that many): for a program that is only lowered,
+    never fed them (``netm_jax.precompile``)."""
     length = env_cfg.episode_length
     obs = np.zeros((episodes, length, obs_size), np.float32)
     return Demos(obs, np.zeros((episodes, length, env_cfg.action_size), np.float32), np.zeros((episodes, length), np.float32), obs,
-                 {}, episodes, 0)  # fmt: skip
+                 {}, max(tried, episodes), 0)  # fmt: skip
 
 
 # generate's results in this process, newest last: (MJX env config, episodes, seed) -> Demos.

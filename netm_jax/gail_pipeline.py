@@ -3,6 +3,7 @@ self-increasing expert pool M_e (the paper's section 3.1.1 and its Figure 2).
 
     pipe = gail_pipeline.make(config.gail, train_config, env, demos)
     gs = pipe.init(key)                                   # BC warm start of the generator on the demos
+    gs = jax.jit(pipe.init)(key, 0, pipe.demos)           # the same, the demos an argument, not constants
     gs, expert_pool = pipe.round(gs, expert_pool)         # one GAIL round (below)
     gs = pipe.add_learner_successes(gs, cache, success)   # the learner's successes become positives
 
@@ -25,6 +26,11 @@ One round, all of it pure JAX (jit/vmap/scan):
 M_e is fed only by the filter on the generator's episodes (the paper's Figure 2). The learner's
 successful episodes reach M_e through GAIL: they join the discriminator's positives and so pull
 the generator towards them; ``positives_learner_share`` logs how much of the positives they are.
+
+The demonstrations are data, not part of any program: padded to the most the expert's rollout (or
+the demos file) could give (:func:`padded_episodes`), they are ``init``'s argument and then live
+in the GAIL state, so the warm start's and the round's programs are the same whatever the
+expert's successes and can be compiled before they are known (``netm_jax.precompile``).
 """
 
 from __future__ import annotations
@@ -156,28 +162,51 @@ class GailState:
     rounds: jax.Array  # int32
     admitted_total: jax.Array  # int32 transitions the filter has put into M_e
     stats: dict  # the latest round's figures (STATS), plus bc_loss from the warm start
-    group: jax.Array  # int32: which group's demonstrations and scenario (a scenario sweep's; 0 otherwise)
+    group: jax.Array  # int32: which group's scenario (a scenario sweep's; 0 otherwise)
+    demos: Any  # this agent's group's demonstrations: a GroupDemos without the group axis
 
 
 class Pipeline(NamedTuple):
-    init: Any  # (key, group=0) -> GailState
+    init: Any  # (key, group=0, demos=None) -> GailState; demos: a GroupDemos (None: the pipeline's own, as constants)
     round: Any  # (GailState, expert pool RingBuffer) -> (GailState, expert pool)
     add_learner_successes: Any  # (GailState, episode cache data (E, T, ...), success (E,)) -> GailState
     stats: Any  # GailState -> dict of scalars
+    demos: Any = None  # the GroupDemos it was made with (init's argument, for a program that must not hold them)
 
 
-def split_demos(demos, held_out: float):
-    """(training, held-out) demo episodes; at least one held out when there are two or more."""
-    n = demos.episodes
+def _split(n: int, held_out: float):
+    """(training, held-out) episodes of ``n`` demonstrations; at least one held out when there are two or more."""
     n_out = 0 if n < 2 else max(1, int(round(held_out * n))) if held_out > 0 else 0
     n_out = min(n_out, n - 1)
     return n - n_out, n_out
 
 
+def split_demos(demos, held_out: float):
+    """(training, held-out) demo episodes; at least one held out when there are two or more."""
+    return _split(demos.episodes, held_out)
+
+
+def padded_episodes(capacity: int, held_out: float):
+    """(training, held-out) episodes the padded arrays hold for up to ``capacity`` demonstrations:
+    the most :func:`split_demos` gives any count from 1 to ``capacity`` (without a held-out
+    episode the held-out arrays are the training ones)."""
+    sizes = [_split(n, held_out) for n in range(1, capacity + 1)]
+    return max(t for t, _ in sizes), max(o or t for t, o in sizes)
+
+
+def demo_capacity(demos) -> int:
+    """The most episodes ``demos`` could have held: the expert's rollout keeps its successes of
+    ``episodes_tried`` episodes; a file's count is its own."""
+    return max(demos.episodes, demos.episodes_tried)
+
+
 @struct.dataclass
 class GroupDemos:
-    """Each group's training and held-out demonstrations, flattened to transitions and padded to
-    the longest group's (leading axis: group); ``*_n``: each group's real count."""
+    """Each group's training and held-out demonstrations, flattened to transitions and padded
+    (leading axis: group; :func:`padded_episodes` of the largest :func:`demo_capacity`, so the
+    shapes do not depend on how many of the expert's episodes succeeded); ``*_n``: each group's
+    real count. Indexed by a group (``jax.tree.map(lambda x: x[g], gd)``), one agent's, as the
+    GAIL state holds it."""
 
     train_obs: jax.Array  # (G, N, O)
     train_act: jax.Array  # (G, N, A)
@@ -190,6 +219,8 @@ class GroupDemos:
 def group_demos(demos_per_group, held_out: float) -> GroupDemos:
     """Split each group's :class:`netm_jax.demos.Demos` (:func:`split_demos`) and stack them.
     Without a held-out episode the expert accuracy is measured on the training demos (the docs say so)."""
+    length = demos_per_group[0].obs.shape[1]
+    cap_train, cap_out = (length * e for e in padded_episodes(max(demo_capacity(d) for d in demos_per_group), held_out))
     parts = []
     for d in demos_per_group:
         n_train, n_out = split_demos(d, held_out)
@@ -197,13 +228,12 @@ def group_demos(demos_per_group, held_out: float) -> GroupDemos:
         tr = (flat(d.obs[:n_train]), flat(d.action[:n_train]))
         parts.append((tr, (flat(d.obs[n_train:]), flat(d.action[n_train:])) if n_out else tr))
 
-    def stack(arrays):
-        n = max(a.shape[0] for a in arrays)
+    def stack(arrays, n):
         return jnp.asarray(np.stack([np.pad(a, [(0, n - a.shape[0])] + [(0, 0)] * (a.ndim - 1)) for a in arrays]))
 
     count = lambda xs: jnp.asarray([x.shape[0] for x in xs], jnp.int32)  # noqa: E731
-    return GroupDemos(stack([p[0][0] for p in parts]), stack([p[0][1] for p in parts]), count([p[0][0] for p in parts]),
-                      stack([p[1][0] for p in parts]), stack([p[1][1] for p in parts]), count([p[1][0] for p in parts]))  # fmt: skip
+    return GroupDemos(stack([p[0][0] for p in parts], cap_train), stack([p[0][1] for p in parts], cap_train), count([p[0][0] for p in parts]),
+                      stack([p[1][0] for p in parts], cap_out), stack([p[1][1] for p in parts], cap_out), count([p[1][0] for p in parts]))  # fmt: skip
 
 
 def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 64, dynamic=None) -> Pipeline:
@@ -227,25 +257,26 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
     flags = None if dynamic is None else jnp.asarray(dynamic, bool)
     disc_cfg = cfg.disc_config()
 
-    def demo_batch(g, k, n):
-        """n random training transitions of group g's demonstrations."""
-        idx = jax.random.randint(k, (n,), 0, gd.train_n[g])
-        return gd.train_obs[g][idx], gd.train_act[g][idx]
+    def demo_batch(d: GroupDemos, k, n):
+        """n random training transitions of one agent's demonstrations ``d``."""
+        idx = jax.random.randint(k, (n,), 0, d.train_n)
+        return d.train_obs[idx], d.train_act[idx]
 
-    def init(key, group=0) -> GailState:
+    def init(key, group=0, demos=None) -> GailState:
         k_disc, k_gen, k_bc, k_loop = jax.random.split(key, 4)
         g_idx = jnp.asarray(group, jnp.int32)
+        d = jax.tree.map(lambda x: x[g_idx], gd if demos is None else demos)  # the group's own
         generator = agent.init(k_gen, obs_size, act_size, agent_cfg, low, high)
 
         def bc(g, k):
-            return agent.behaviour_clone(g, *demo_batch(g_idx, k, cfg.bc_batch_size), cfg.bc_lr)
+            return agent.behaviour_clone(g, *demo_batch(d, k, cfg.bc_batch_size), cfg.bc_lr)
 
         generator, bc_losses = jax.lax.scan(bc, generator, jax.random.split(k_bc, cfg.bc_steps))
         obs = jnp.zeros(obs_size)
         example = Transition(obs, jnp.zeros(act_size), jnp.zeros(()), obs, jnp.zeros(()))
         positives = ring_buffer.init(cfg.positive_capacity, Positive(obs, jnp.zeros(act_size), jnp.zeros(())))
-        real = jnp.arange(gd.train_obs.shape[1]) < gd.train_n[g_idx]  # the group's own, not the padding
-        positives = ring_buffer.add_masked(positives, Positive(gd.train_obs[g_idx], gd.train_act[g_idx], jnp.zeros(real.shape)), real)
+        real = jnp.arange(d.train_obs.shape[0]) < d.train_n  # the group's own, not the padding
+        positives = ring_buffer.add_masked(positives, Positive(d.train_obs, d.train_act, jnp.zeros(real.shape)), real)
         z = jnp.zeros(())
         stats = {k: z for k in STATS}
         stats["bc_loss"] = bc_losses[-1] if cfg.bc_steps else z
@@ -260,6 +291,7 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
             admitted_total=jnp.zeros((), jnp.int32),
             stats=stats,
             group=g_idx,
+            demos=d,
         )
 
     def generator_episode(gs: GailState, key):
@@ -284,7 +316,7 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
                 new = agent.update(g, batch)[0]
                 new_opt = anchor_opt
                 if cfg.generator_bc_lr > 0:
-                    d_obs, d_act = demo_batch(gs.group, k_demo, cfg.bc_batch_size)
+                    d_obs, d_act = demo_batch(gs.demos, k_demo, cfg.bc_batch_size)
                     bc = lambda p: agent.bc_loss(new, p, d_obs, d_act)  # noqa: E731, B023
                     params, new_opt, _ = adam_step(new.actor_params, anchor_opt, bc, cfg.generator_bc_lr)
                     new = new.replace(actor_params=params)
@@ -312,8 +344,8 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
             succ.append(jnp.mean(success.astype(jnp.float32)))
         fresh = (trs.obs.reshape(-1, obs_size), trs.action.reshape(-1, act_size))  # the last episode, unseen by D
         # D's accuracy as gail.accuracy has it, over the group's held-out demos only (not the padding).
-        real = jnp.arange(gd.out_obs.shape[1]) < gd.out_n[gs.group]
-        expert_right = gail.logit(gs.disc, gs.disc.params, gd.out_obs[gs.group], gd.out_act[gs.group]) > 0
+        real = jnp.arange(gs.demos.out_obs.shape[0]) < gs.demos.out_n
+        expert_right = gail.logit(gs.disc, gs.disc.params, gs.demos.out_obs, gs.demos.out_act) > 0
         acc_expert = jnp.sum(jnp.where(real, expert_right, False).astype(jnp.float32)) / jnp.maximum(jnp.sum(real), 1)
         acc_gen = jnp.mean((gail.logit(gs.disc, gs.disc.params, *fresh) < 0).astype(jnp.float32))
 
@@ -350,7 +382,7 @@ def make(cfg: GailConfig, agent_cfg: AgentConfig, env, demos, batch_size: int = 
                    gail_expert_pool_admitted_total=gs.admitted_total)  # fmt: skip
         return out
 
-    return Pipeline(init, round_, add_learner_successes, stats)
+    return Pipeline(init, round_, add_learner_successes, stats, gd)
 
 
 def add_episodes(buf: ring_buffer.RingBuffer, episodes, success):

@@ -1,27 +1,30 @@
-"""Compile a lockstep program in a sibling process while this one sets up its runs.
+"""Compile a lockstep grid's programs in sibling processes while this one sets up its runs.
 
 Before a lockstep grid's first chunk its host spends a minute or more on the runs' set-up (NETM's
 demonstrations and behaviour-cloned generator) and NETM's GAIL pre-fill, then as long again
-lowering and compiling the training program (benchmarks/NOTES.md, sessions 15-18). The program
-needs neither: NETM's demonstrations enter the GAIL round's program, not the learner episodes'
-(``tests/test_precompile.py`` holds the lowered program equal for two different sets of
-demonstrations). Compiling it in a thread of this process did not pay: the lowering is Python
-and took turns with the pre-fill's at the GIL (``netm_jax/compile_ahead.py``). A process of its
-own has its own GIL:
+lowering and compiling the training program (benchmarks/NOTES.md, sessions 15-18); most of the
+set-up and the pre-fill are compiles too. None of these programs needs the expert's
+demonstrations, only their shapes: the learner episodes' program does not read them, and the
+GAIL pipeline's init (the generator's behaviour cloning) and its round take them as data, padded
+to the most the expert could give (``gail_pipeline.padded_episodes``; ``tests/test_precompile.py``
+holds each lowered program equal for two different sets). Compiling them in a thread of this
+process did not pay: the lowering is Python and took turns with the pre-fill's at the GIL
+(``netm_jax/compile_ahead.py``). A process of its own has its own GIL, and each program here gets
+one, so they compile side by side:
 
-    ahead = Precompile(configs, n_episodes)      # starts `python -m netm_jax.precompile` now
-    ...                                          # the runs' set-up and pre-fill, meanwhile
+    ahead = Precompile(configs, "chunk", n_episodes=n)   # starts `python -m netm_jax.precompile` now
+    init = Precompile(configs, "init", run=3)            # NETM run 3's init program; "round": its GAIL round
+    ...                                                  # the runs' set-up and pre-fill, meanwhile
     episodes = compile_ahead.calling_compiled(jitted, ahead)   # its program, loaded, where the state fits
 
-The sibling builds the runs' learners with placeholder demonstrations of the real ones' shape,
-lowers and compiles ``lockstep.make_lockstep(configs)``'s ``run`` for ``n_episodes`` and the
-initial state's shapes on this process's first device, and writes the executable
-(``jax.experimental.serialize_executable``); ``get()`` waits for it and loads it. Where the
-sibling fails, ``get()`` raises and the caller compiles as usual; where the state's shapes differ
-(a NETM run whose demonstrations failed and fell back to NTM has no GAIL state),
-``calling_compiled`` calls the jitted function instead. The sibling inherits the environment
-(``XLA_FLAGS``, ``JAX_PLATFORMS``), so it compiles for the same flags; it does not preallocate
-device memory.
+The sibling builds the runs' learners with placeholder demonstrations of the real ones' padded
+shape, lowers and compiles the program for the abstract arguments on this process's first device,
+and writes the executable (``jax.experimental.serialize_executable``); ``get()`` waits for it and
+loads it. Where the sibling fails, ``get()`` raises and the caller compiles as usual; where the
+arguments' shapes differ (a NETM run whose demonstrations failed and fell back to NTM has no
+GAIL state), ``calling_compiled`` calls the jitted function instead. The sibling inherits the
+environment (``XLA_FLAGS``, ``JAX_PLATFORMS``), so it compiles for the same flags; it does not
+preallocate device memory.
 """
 
 from __future__ import annotations
@@ -38,21 +41,31 @@ import time
 from typing import Sequence
 
 
+PROGRAMS = ("chunk", "init", "round")  # the learner episodes of all runs; one NETM run's init, its GAIL round
+
+
 class Precompile:
     """Starts the sibling now; ``get()`` waits for it and returns the loaded program. The same
     interface as :class:`netm_jax.compile_ahead.CompileAhead` (``static``, ``shapes``, ``get``,
-    ``get_times``), so :func:`netm_jax.compile_ahead.calling_compiled` takes either."""
+    ``get_times``), so :func:`netm_jax.compile_ahead.calling_compiled` takes either.
 
-    def __init__(self, configs: Sequence, n_episodes: int):
+    ``program``: "chunk", the lockstep program of all ``configs`` for ``n_episodes`` a call; "init",
+    run ``run``'s init over its seeds (``runner.jit_init``); "round", run ``run``'s GAIL round, one a
+    call (``runner.jit_gail_rounds``)."""
+
+    def __init__(self, configs: Sequence, program: str = "chunk", n_episodes: int = 1, run: int = 0):
         from netm_jax import config_io
 
-        self.static = (n_episodes,)
-        self.shapes = None  # the state's abstract values the sibling compiled for, once get() has loaded them
+        if program not in PROGRAMS:
+            raise ValueError(f"precompile: program {program!r}: expected one of {PROGRAMS}")
+        self.program = program if program == "chunk" else f"{program} of run {run}"
+        self.static = {"chunk": (n_episodes,), "init": (), "round": (1,)}[program]
+        self.shapes = None  # the arguments' abstract values the sibling compiled for, once get() has loaded them
         self.times: dict = {}
         self._loaded = None
         self._error = None  # the sibling's failure, raised again by a later get()
         self._dir = pathlib.Path(tempfile.mkdtemp(prefix="netm-precompile-"))
-        spec = {"configs": [config_io.to_dict(c) for c in configs], "n_episodes": n_episodes}
+        spec = {"configs": [config_io.to_dict(c) for c in configs], "program": program, "n_episodes": n_episodes, "run": run}
         (self._dir / "spec.json").write_text(json.dumps(spec))
         env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}  # it compiles; the parent holds the memory
         self._log = open(self._dir / "stderr.log", "wb")
@@ -73,7 +86,7 @@ class Precompile:
             if rc != 0 or not out.is_file():
                 tail = (self._dir / "stderr.log").read_text(errors="replace").strip().splitlines()[-5:]
                 self.close()
-                self._error = RuntimeError(f"precompile: the sibling process exited with {rc}: " + " | ".join(tail))
+                self._error = RuntimeError(f"precompile ({self.program}): the sibling process exited with {rc}: " + " | ".join(tail))
                 raise self._error
             with open(out, "rb") as f:
                 payload, in_tree, out_tree, times, (leaves, treedef) = pickle.load(f)
@@ -114,18 +127,26 @@ def placeholder_shapes(init):
     return on_first_device([(x.shape, x.dtype.name, x.weak_type) for x in leaves], treedef)
 
 
-def build(configs, n_episodes: int):
-    """(jitted run, abstract initial state) of ``configs``' lockstep program, NETM's pipelines
-    built on placeholder demonstrations (the program does not read them)."""
+def build(configs, program: str = "chunk", n_episodes: int = 1, run: int = 0):
+    """(jitted function, abstract arguments, static arguments) of one program of ``configs``
+    (:class:`Precompile`'s), NETM's pipelines built on placeholder demonstrations."""
     import jax
 
-    from netm_jax import lockstep
-    from netm_jax.train import make_env, make_learner, make_pipeline
+    from netm_jax import lockstep, runner, sharding
+    from netm_jax.train import gail_parts, gail_rounds, make_env, make_learner, make_pipeline
 
-    env = make_env(configs[0])
-    learners = [make_learner(c, env.observation_size, make_pipeline(c, placeholder_demos=True)) for c in configs]
-    init, run = lockstep.make_lockstep(configs, env=env, learners=learners)
-    return jax.jit(run, static_argnums=1, donate_argnums=0), placeholder_shapes(init)
+    if program == "chunk":
+        env = make_env(configs[0])
+        learners = [make_learner(c, env.observation_size, make_pipeline(c, placeholder_demos=True)) for c in configs]
+        init, run_fn = lockstep.make_lockstep(configs, env=env, learners=learners)
+        return jax.jit(run_fn, static_argnums=1, donate_argnums=0), placeholder_shapes(init), (n_episodes,)
+    config = configs[run]
+    pipeline = make_pipeline(config, placeholder_demos=True)
+    jitted_init, args = runner.jit_init(config, pipeline)
+    if program == "init":
+        return jitted_init, placeholder_shapes(lambda: args), ()
+    rounds = sharding.jit_chunk(gail_rounds(make_learner(config, config.env.observation_size, pipeline)))  # as runner.jit_gail_rounds
+    return rounds, placeholder_shapes(lambda: gail_parts(jitted_init(args))), (1,)
 
 
 def main(folder: str) -> None:
@@ -138,8 +159,8 @@ def main(folder: str) -> None:
     spec = json.loads((d / "spec.json").read_text())
     configs = [config_io.from_dict(c) for c in spec["configs"]]
     t0 = time.perf_counter()
-    jitted, shapes = build(configs, spec["n_episodes"])
-    lowered = jitted.lower(shapes, spec["n_episodes"])
+    jitted, shapes, static = build(configs, spec["program"], spec["n_episodes"], spec["run"])
+    lowered = jitted.lower(shapes, *static)
     t1 = time.perf_counter()
     compiled = lowered.compile()
     times = {"lower_s": t1 - t0, "compile_s": time.perf_counter() - t1}

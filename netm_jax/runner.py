@@ -110,12 +110,28 @@ class Progress:
         self.stream.flush()
 
 
-def initial_state(config: TrainConfig, pipeline="auto", mesh=None):
+def initial_state(config: TrainConfig, pipeline="auto", mesh=None, ahead=None, log=None):
     """The seeds' fresh training state (also the template a checkpoint restores into), split
-    over ``mesh``'s devices when one is given (:mod:`netm_jax.sharding`)."""
+    over ``mesh``'s devices when one is given (:mod:`netm_jax.sharding`). ``ahead``: the init
+    program compiled elsewhere (a ``netm_jax.precompile.Precompile``), called where it fits;
+    ``log``: where :func:`netm_jax.compile_ahead.calling_compiled` says whether it was."""
     pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
+    jitted, args = jit_init(config, pipeline, mesh)
+    if ahead is not None:
+        jitted = calling_compiled(jitted, ahead, log=log, label=f"precompile ({ahead.program})")
+    return jitted(args)
+
+
+def jit_init(config: TrainConfig, pipeline, mesh=None):
+    """(jitted init over the seeds, its one argument: a tuple of seed keys, seed indices and NETM's
+    demonstrations). The demonstrations are an argument, not constants: the program (the
+    generator's behaviour cloning) is the same whatever the expert's successes, so it can be
+    compiled before they are known (``netm_jax.precompile``)."""
     init = make_learner(config, config.env.observation_size, pipeline).init
-    return jax.jit(vmap_seeds(init, mesh))(seed_keys(config), jnp.arange(config.seeds))
+    args = (seed_keys(config), jnp.arange(config.seeds))
+    if pipeline is None:
+        return jax.jit(lambda a: vmap_seeds(init, mesh)(*a)), args
+    return jax.jit(lambda a: vmap_seeds(init, mesh, in_axes=(0, 0, None))(*a)), args + (pipeline.demos,)
 
 
 def chunk_length(config: TrainConfig, every: int) -> int:
@@ -137,13 +153,16 @@ class PrefillError(RuntimeError):
     """GAIL's pre-fill of M_e fell short of its target within its round budget."""
 
 
-def jit_gail_rounds(learner, mesh=None):
+def jit_gail_rounds(learner, mesh=None, ahead=None, log=None):
     """``rounds(ts, n) -> (ts, generator success (seeds, n))``: :func:`train.gail_rounds` jitted
-    over the seeds, the parts it changes donated. The program sees only the GAIL state and M_e, so
-    a lockstep grid's NETM-DDPG and NETM-SAC lower to the same one: with JAX's persistent
-    compilation cache on (``JAX_COMPILATION_CACHE_DIR``), the second is read from the cache
-    instead of compiled again."""
+    over the seeds, the parts it changes donated. The program sees only the GAIL state (its
+    demonstrations included, as data) and M_e, so a lockstep grid's NETM-DDPG and NETM-SAC lower
+    to the same one: with JAX's persistent compilation cache on (``JAX_COMPILATION_CACHE_DIR``),
+    the second is read from the cache instead of compiled again. ``ahead``, ``log``: the program
+    compiled elsewhere, as for :func:`initial_state`."""
     jitted = sharding.jit_chunk(gail_rounds(learner), mesh)
+    if ahead is not None:
+        jitted = calling_compiled(jitted, ahead, log=log, label=f"precompile ({ahead.program})")
 
     def rounds(ts, n: int):
         parts, success = jitted(gail_parts(ts), n)
@@ -300,7 +319,10 @@ class RunFolder:
 
     def __init__(self, config: Optional[TrainConfig], out: str, overwrite: bool = False, resume: bool = False,
                  devices: Optional[int] = None, episodes: Optional[int] = None, progress: bool = True,
-                 stop_accuracy: Optional[float] = None, stop_after: Optional[int] = None, resume_at: Optional[int] = None):  # fmt: skip
+                 stop_accuracy: Optional[float] = None, stop_after: Optional[int] = None, resume_at: Optional[int] = None,
+                 init_ahead=None, init_log=None):  # fmt: skip
+        """``init_ahead``, ``init_log``: the init program compiled elsewhere, and where to say whether
+        it was used (:func:`initial_state`'s ``ahead`` and ``log``)."""
         self.t_call = time.perf_counter()
         self.mngr = None
         try:
@@ -312,7 +334,7 @@ class RunFolder:
                 mesh = sharding.seed_mesh(config.seeds, devices)
                 pipeline = make_pipeline(config)
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-                fresh = initial_state(config, pipeline, mesh)
+                fresh = initial_state(config, pipeline, mesh, init_ahead, init_log)
                 done, ts = checkpoint.restore_latest(self.mngr, fresh, resume_at)
                 ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
                 if ts is None:  # stopped before its first checkpoint: the same config and seed start again
@@ -334,7 +356,7 @@ class RunFolder:
                 checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
                 pipeline = make_pipeline(config)
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-                done, ts = 0, initial_state(config, pipeline, mesh)
+                done, ts = 0, initial_state(config, pipeline, mesh, init_ahead, init_log)
                 earlier = 0.0
             checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
         except BaseException:  # a refused resume or a full disk: the manager opened so far is closed, nothing else changes
@@ -494,22 +516,29 @@ def lockstep_gail_schedule(configs, pipelines):
     return max(everys, default=0), {i for i, e in enumerate(everys) if e > 0}
 
 
-def _start_precompile(configs, outs, resume, done: int):
-    """``netm_jax.precompile.Precompile`` for the runs' program and their first call's episodes, or
-    None where a run's config cannot be read yet (its folder's own error comes next, from RunFolder)."""
+def _start_precompile(configs, outs, resume, done: int) -> dict:
+    """``netm_jax.precompile.Precompile`` siblings, each started now: "chunk", the runs' program for
+    their first call's episodes, and for each NETM run i ("init", i), its init (the generator's
+    behaviour cloning) and ("round", i), its GAIL round. Empty where a run's config cannot be read
+    yet (its folder's own error comes next, from RunFolder)."""
     from netm_jax.precompile import Precompile
 
     try:
         cfgs = [config_io.from_dict(json.loads((pathlib.Path(o) / "config.json").read_text())) if r else c
                 for c, o, r in zip(configs, outs, resume)]  # fmt: skip
     except (OSError, ValueError, ConfigError):
-        return None
+        return {}
     if any(c is None for c in cfgs):
-        return None
+        return {}
     # A NETM run has a pipeline unless its demonstrations fail (then its state has no GAIL part and
     # calling_compiled falls back to the jitted program): the schedule reads only which runs have one.
     every, _ = lockstep_gail_schedule(cfgs, [object() if c.replay.name == "netm" else None for c in cfgs])
-    return Precompile(cfgs, block_length(next_chunk(cfgs[0], every, done), every))
+    siblings = {"chunk": Precompile(cfgs, "chunk", n_episodes=block_length(next_chunk(cfgs[0], every, done), every))}
+    for i, c in enumerate(cfgs):
+        if c.replay.name == "netm":
+            siblings["init", i] = Precompile(cfgs, "init", run=i)
+            siblings["round", i] = Precompile(cfgs, "round", run=i)
+    return siblings
 
 
 def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str], resume: Sequence[bool], overwrite: bool = False,
@@ -529,7 +558,9 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     slows the pre-fill (benchmarks/compile_ahead_ab.py, benchmarks/NOTES.md).
     ``precompile=True``: the program compiles in a sibling process from the start, while this one
     builds the runs and fills M_e (:mod:`netm_jax.precompile`: its own GIL), and the first chunk
-    loads it; where the sibling fails, a line on stderr says so and the program compiles as usual.
+    loads it; so do each NETM run's init (its generator's behaviour cloning) and GAIL round, each
+    in a sibling of its own, loaded by its run folder and its pre-fill. Where a sibling fails, a
+    line on stderr says so and its program compiles as usual.
     """
     from netm_jax import lockstep
 
@@ -543,17 +574,21 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         at = max(set.intersection(*[h | {0} for h in held]))  # 0: from the start (a fresh run, or none in common)
     folders, setup_s = [], []  # setup_s: each folder's seconds (states; NETM's demonstrations and BC-warmed generator)
     t_setup = time.perf_counter()
-    sibling = _start_precompile(configs, outs, resume, at or 0) if precompile else None
+    log = _stderr if progress else None
+    siblings = _start_precompile(configs, outs, resume, at or 0) if precompile else {}
+    sibling = siblings.get("chunk")
     try:
-        for c, o, r in zip(configs, outs, resume):
+        for i, (c, o, r) in enumerate(zip(configs, outs, resume)):
             t0 = time.perf_counter()
-            folders.append(RunFolder(c, o, overwrite, r, devices=1, progress=False, stop_after=stop_after, resume_at=at if r else None))
+            folders.append(RunFolder(c, o, overwrite, r, devices=1, progress=False, stop_after=stop_after, resume_at=at if r else None,
+                                     init_ahead=siblings.get(("init", i)), init_log=log))  # fmt: skip
             setup_s.append(time.perf_counter() - t0)
         cfgs = [f.config for f in folders]
         lockstep.check_trainable_together(cfgs)
         learners = [make_learner(c, c.env.observation_size, f.pipeline) for c, f in zip(cfgs, folders)]
         every, refresh = lockstep_gail_schedule(cfgs, [f.pipeline for f in folders])
-        rounds = {i: jit_gail_rounds(lr) for i, (lr, f) in enumerate(zip(learners, folders)) if f.pipeline is not None}
+        rounds = {i: jit_gail_rounds(lr, ahead=siblings.get(("round", i)), log=log) for i, (lr, f) in enumerate(zip(learners, folders))
+                  if f.pipeline is not None}  # fmt: skip
         _, run = lockstep.make_lockstep(cfgs, learners=learners)
         episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
         done, total = folders[0].done, cfgs[0].episodes
@@ -607,8 +642,8 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     finally:
         for f in folders:
             f.close()
-        if sibling is not None:
-            sibling.close()
+        for s in siblings.values():
+            s.close()
     bad = [f for f in folders if f.nonfinite is not None]
     if bad:
         raise NonFiniteError(bad[0].nonfinite)

@@ -64,7 +64,7 @@ class StepParts(NamedTuple):
 
 
 class Learner(NamedTuple):
-    init: Any  # key -> TrainState
+    init: Any  # (key, seed index=0, demos=None) -> TrainState
     episode_keys: Any  # TrainState -> (TrainState, reset keys (num_envs,), step keys (T,))
     act: Any  # (TrainState, obs (num_envs, O), key) -> actions (num_envs, 3)
     learn: Any  # (TrainState, Transition (num_envs, ...), key) -> (TrainState, step info)
@@ -95,8 +95,8 @@ def make_pipeline(config: TrainConfig, placeholder_demos: bool = False) -> Optio
     scenarios = config.scenario_sweep or (config.env.scenario,)
     expert_envs = {sc: envs.from_config(config.env.replace(backend="mjx", scenario=sc)) for sc in dict.fromkeys(scenarios)}
     try:
-        if placeholder_demos:
-            per_scenario = {sc: demos_lib.placeholder(e.cfg, e.observation_size) for sc, e in expert_envs.items()}
+        if placeholder_demos and not g.demos:  # a file is read as it is: its shapes are its own
+            per_scenario = {sc: demos_lib.placeholder(e.cfg, e.observation_size, tried=g.demo_episodes) for sc, e in expert_envs.items()}
         elif g.demos:
             per_scenario = {sc: demos_lib.load(g.demos, e.cfg) for sc, e in expert_envs.items()}
         else:
@@ -124,7 +124,9 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
     low, high = jnp.asarray(cfg_env.action_low), jnp.asarray(cfg_env.action_high)
     length = cfg_env.episode_length
 
-    def init(key, seed_index=0) -> TrainState:
+    def init(key, seed_index=0, demos=None) -> TrainState:
+        """``demos``: NETM's demonstrations as an argument (``pipeline.demos``), so the program
+        does not hold them; None: the pipeline's own, compiled in."""
         k_agent, k_loop = jax.random.split(key)
         agent_state = agent.init(k_agent, obs_size, cfg_env.action_size, config.agent, low, high)
         obs = jnp.zeros(obs_size)
@@ -133,7 +135,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         # The pipeline's key is derived from the seed's, apart from the learner's own stream.
         # A scenario sweep's agent gets its group's demonstrations and scenario (group 0 otherwise).
         group = seed_index // config.per_group() if config.scenario_sweep else 0
-        g = None if pipeline is None else pipeline.init(jax.random.fold_in(key, 0x6A11), group)
+        g = None if pipeline is None else pipeline.init(jax.random.fold_in(key, 0x6A11), group, demos)
         return TrainState(agent=agent_state, replay=mech.init(example, seed_index), key=k_loop, env_steps=zero, episode=zero,
                           seed_index=jnp.asarray(seed_index, jnp.int32), gail=g)  # fmt: skip
 

@@ -55,7 +55,15 @@ def test_a_sweep_group_equals_its_pipeline_made_alone():
         gs_sweep, pool_s = round_sweep(gs_sweep, pool_s)
         gs_alone, pool_a = round_alone(gs_alone, pool_a)
     same = lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)  # noqa: E731
-    jax.tree.map(same, gs_sweep.replace(group=gs_alone.group), gs_alone)
+    jax.tree.map(same, gs_sweep.replace(group=gs_alone.group, demos=None), gs_alone.replace(demos=None))
+    # Its demonstrations: the same transitions, padded to the sweep's larger group (8 episodes, 2 held out).
+    ds, da = gs_sweep.demos, gs_alone.demos
+    assert ds.train_obs.shape[0] == 6 * LENGTH and da.train_obs.shape[0] == 3 * LENGTH
+    for field in ("train", "out"):
+        n = int(getattr(da, f"{field}_n"))
+        assert int(getattr(ds, f"{field}_n")) == n
+        same(getattr(ds, f"{field}_obs")[:n], getattr(da, f"{field}_obs")[:n])
+        same(getattr(ds, f"{field}_act")[:n], getattr(da, f"{field}_act")[:n])
     jax.tree.map(same, pool_s, pool_a)
     assert float(gs_sweep.gen_buffer.data.obs[0, 0]) > 0.5  # its generator started in the dynamic scenario's states
 

@@ -1,5 +1,6 @@
-"""netm_jax.precompile: the lockstep program does not read NETM's demonstrations, so a sibling
-process may compile it on placeholders (tests/test_lockstep.py runs the whole path)."""
+"""netm_jax.precompile: the lockstep program does not read NETM's demonstrations, and NETM's init and
+GAIL round take them as padded data, so a sibling process may compile each on placeholders
+(tests/test_lockstep.py runs the chunk's whole path, tests/test_netm_precompile.py NETM's)."""
 
 import hashlib
 
@@ -7,7 +8,7 @@ import jax
 import numpy as np
 import pytest
 
-from netm_jax import demos, gail_pipeline, lockstep, precompile, train
+from netm_jax import demos, gail_pipeline, lockstep, precompile, sharding, train
 from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.validation import ConfigError
@@ -19,23 +20,49 @@ N = tiny(seeds=2, replay=ReplayConfig(name="netm", capacity=200, expert_capacity
                          generator_capacity=32, positive_capacity=64))  # fmt: skip
 
 
-def _lowered_hash(env, d):
-    pipe = gail_pipeline.make(N.gail, N.agent, env, d, batch_size=N.batch_size)
-    learners = [train.make_learner(c, env.observation_size, p) for c, p in ((A, None), (N, pipe))]
-    init, run = lockstep.make_lockstep([A, N], env=env, learners=learners)
-    text = jax.jit(run, static_argnums=1, donate_argnums=0).lower(precompile.placeholder_shapes(init), 2).as_text()
+def _hash(text: str) -> str:
     return hashlib.sha1(text.encode()).hexdigest()
 
 
-def test_the_program_is_the_same_whatever_the_demonstrations():
+def _lowered_hashes(env, d):
+    """The lowered text's hash of each program a sibling compiles ahead (netm_jax.precompile.build):
+    the lockstep chunk of A and N, N's init (behaviour cloning), N's GAIL round."""
+    from netm_jax import runner
+
+    pipe = gail_pipeline.make(N.gail, N.agent, env, d, batch_size=N.batch_size)
+    learners = [train.make_learner(c, env.observation_size, p) for c, p in ((A, None), (N, pipe))]
+    init, run = lockstep.make_lockstep([A, N], env=env, learners=learners)
+    chunk = jax.jit(run, static_argnums=1, donate_argnums=0).lower(precompile.placeholder_shapes(init), 2).as_text()
+    jitted_init, args = runner.jit_init(N, pipe)
+    rounds = sharding.jit_chunk(train.gail_rounds(learners[1]))
+    parts = precompile.placeholder_shapes(lambda: train.gail_parts(jitted_init(args)))
+    return {"chunk": _hash(chunk), "init": _hash(jitted_init.lower(args).as_text()), "round": _hash(rounds.lower(parts, 1).as_text())}
+
+
+def test_the_programs_are_the_same_whatever_the_demonstrations():
     env = train.make_env(A)
     rng = np.random.default_rng(1)
     length, obs = A.env.episode_length, env.observation_size
+    # 5 of 9 rolled episodes kept, against a placeholder of 2 "kept of 9": padded alike, values and counts differ.
     real_like = demos.Demos(rng.normal(size=(5, length, obs)).astype(np.float32), rng.uniform(-0.1, 0.1, (5, length, 3)).astype(np.float32),
                             rng.normal(size=(5, length)).astype(np.float32), rng.normal(size=(5, length, obs)).astype(np.float32), {}, 9, 3)  # fmt: skip
-    placeholder = demos.placeholder(A.env, obs)
-    assert placeholder.obs.shape == (2, length, obs) and not placeholder.obs.any()
-    assert _lowered_hash(env, real_like) == _lowered_hash(env, placeholder)
+    placeholder = demos.placeholder(A.env, obs, tried=9)
+    assert placeholder.obs.shape == (2, length, obs) and not placeholder.obs.any() and placeholder.episodes_tried == 9
+    assert _lowered_hashes(env, real_like) == _lowered_hashes(env, placeholder)
+    # The padding is to the most the rollout could keep: 9 episodes, 2 held out (gail.held_out 0.2).
+    assert gail_pipeline.padded_episodes(9, 0.2) == (7, 2)
+    gd = gail_pipeline.group_demos([real_like], 0.2)
+    assert gd.train_obs.shape == (1, 7 * length, obs) and gd.out_obs.shape == (1, 2 * length, obs)
+    assert gd.train_n.tolist() == [4 * length] and gd.out_n.tolist() == [length]  # 5 kept: 4 to train on, 1 held out
+
+
+def test_padded_episodes_cover_every_count_up_to_the_capacity():
+    for held_out in (0.0, 0.2, 0.5, 0.99):
+        for cap in (1, 2, 3, 10, 37):
+            train_cap, out_cap = gail_pipeline.padded_episodes(cap, held_out)
+            for n in range(1, cap + 1):
+                n_train, n_out = gail_pipeline._split(n, held_out)
+                assert n_train <= train_cap and (n_out or n_train) <= out_cap, (held_out, cap, n)
 
 
 def test_precompile_and_compile_ahead_are_exclusive(tmp_path):
@@ -46,9 +73,9 @@ def test_precompile_and_compile_ahead_are_exclusive(tmp_path):
 
 
 def test_a_sibling_that_fails_says_why(tmp_path, monkeypatch):
-    ahead = precompile.Precompile([A], 1)
+    ahead = precompile.Precompile([A], "chunk", n_episodes=1)
     ahead._proc.kill()  # as a sibling that dies (out of memory, a bug): get() raises with its exit code
     ahead._proc.wait()
     for _ in range(2):  # and again at a later call, not a missing file
-        with pytest.raises(RuntimeError, match="precompile: the sibling process exited with"):
+        with pytest.raises(RuntimeError, match=r"precompile \(chunk\): the sibling process exited with"):
             ahead.get()
