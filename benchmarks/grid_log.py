@@ -5,7 +5,9 @@
 Prints one row a program: its set-up (the run folders' own seconds), NETM's GAIL pre-fill, the first chunk (compile
 included), the steady chunks (their seconds summed, and their median pace) and the program's whole wall-clock on its
 runs' clock, as ``runner.train_lockstep`` and ``experiments.table2`` print them; the JSON also holds a program compiled
-ahead's seconds (``precompile`` / ``compile_ahead``: its lower, compile, wait and load seconds) where the log has them. A chunk's seconds are its steps (the
+ahead's seconds (``precompile`` / ``compile_ahead``: its lower, compile, wait and load seconds) where the log has them,
+and NETM's init and GAIL round compiled in siblings (``precompiled``: by program). The wait for the precompiled chunk
+program comes between the set-up line and the first chunk and is in neither. A chunk's seconds are its steps (the
 program's agents x the chunk's episodes x the episode length) over its printed pace.
 """
 
@@ -23,8 +25,13 @@ SETUP_NO_GAIL = re.compile(r"lockstep: setup ([\d.]+) s \(run folders: (.*?); le
 CHUNK = re.compile(r"lockstep: episode (\d+)/(\d+) \| ([\d,]+) steps/s \| (\d+) runs, (\d+) agents(.*)")
 FIRST = re.compile(r"first chunk ([\d.]+) s")
 AHEAD = re.compile(r"(precompile|compile-ahead): used \((.*)\)")  # the program compiled ahead: its seconds
+SIBLING = re.compile(r"precompile \((.*?)\): used \((.*)\)")  # NETM's init or GAIL round compiled in a sibling
 HEADER = re.compile(r"lockstep: \d+ runs in one program: (.*)")
 RUN_ROW = re.compile(r"\| `(\S+)` \| \d+ \| (\d+) s, one program")  # experiments.table2's table of runs
+
+
+def _seconds(text: str) -> dict:
+    return {k: float(v) for k, v in (p.split(" ") for p in text.split(", "))}
 
 
 def parse(text: str, episode_length: int = 100) -> dict:
@@ -46,7 +53,9 @@ def parse(text: str, episode_length: int = 100) -> dict:
             out["chunks"].append(chunk)
             out["agents"], out["runs"], previous, total = agents, int(m.group(4)), episode, int(m.group(2))
         elif m := AHEAD.search(line):
-            out[m.group(1).replace("-", "_")] = {k: float(v) for k, v in (p.split(" ") for p in m.group(2).split(", "))}
+            out[m.group(1).replace("-", "_")] = _seconds(m.group(2))
+        elif m := SIBLING.search(line):
+            out.setdefault("precompiled", {})[m.group(1)] = _seconds(m.group(2))
         elif m := HEADER.search(line):
             out["run_names"] = m.group(1).split(", ")
         elif (m := RUN_ROW.search(line)) and m.group(1) in out.get("run_names", ()):
@@ -75,15 +84,16 @@ def main(argv=None) -> None:
             rows[log.name] = parse(log.read_text(), args.episode_length)
         except ValueError as err:
             p.error(f"logs: {log}: {err}")
-    print("| log | agents | set-up | of it NETM's folder | GAIL pre-fill | first chunk (compile) | steady chunks | "
-          "steady pace | wall-clock | complete |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| log | agents | set-up | of it NETM's folder | GAIL pre-fill | waited for the precompiled program | first chunk (compile) | "
+          "steady chunks | steady pace | wall-clock | complete |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
         netm = max((s for n, s in r.get("run_folders_s", {}).items() if "netm" in n), default=None)
         seconds = lambda x, f=".1f": "-" if x is None else f"{x:{f}} s"  # noqa: E731  (older logs lack the set-up line)
         pace = r["steady_median_steps_per_s"]
+        waited = r.get("precompile", {}).get("waited_s")
         print(f"| {name} | {r['agents']} | {seconds(r.get('setup_s'))} | {seconds(netm)} | {seconds(r.get('gail_prefill_s'))} "
-              f"| {seconds(r['first_chunk_s'])} | {seconds(r['steady_s'])} | {pace:,.0f} steps/s | {seconds(r.get('wall_s'), '.0f')} "
+              f"| {seconds(waited)} | {seconds(r['first_chunk_s'])} | {seconds(r['steady_s'])} | {pace:,.0f} steps/s | {seconds(r.get('wall_s'), '.0f')} "
               f"| {'yes' if r['complete'] else 'no'} |")  # fmt: skip
     if args.out:
         args.out.write_text(json.dumps(rows, indent=1) + "\n")

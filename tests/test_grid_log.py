@@ -11,6 +11,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks
 import grid_log  # noqa: E402
 
 LOG = """lockstep: 2 runs in one program: sac-uniform-osr-both, sac-netm-osr-both
+precompile (init of run 1): used (waited_s 0.0, lower_s 2.1, compile_s 11.4, load_s 0.7)
+precompile (round of run 1): used (waited_s 27.2, lower_s 18.4, compile_s 60.6, load_s 2.5)
 gail pre-fill: round 5 | M_e 1,200/10,000 (least-filled seed) | generator success 49%
 lockstep: setup 12.5 s (run folders: sac-uniform-osr-both 2.5, sac-netm-osr-both 9.8; learners and program 0.2), GAIL pre-fill 20.0 s
 precompile: used (waited_s 3.5, lower_s 30.1, compile_s 80.0, load_s 1.2)
@@ -33,6 +35,7 @@ def test_a_log_by_hand():
     assert [c["s"] for c in r["chunks"]] == [60.0, 5.0, 10.0]
     assert r["first_chunk_s"] == 61.0 and r["steady_s"] == 15.0 and r["steady_median_steps_per_s"] == 9000.0
     assert r["precompile"] == {"waited_s": 3.5, "lower_s": 30.1, "compile_s": 80.0, "load_s": 1.2}
+    assert r["precompiled"]["round of run 1"]["waited_s"] == 27.2 and r["precompiled"]["init of run 1"]["compile_s"] == 11.4
     assert r["wall_s"] == 131.0 and r["complete"]  # this program's runs only, not another program's row
     assert not grid_log.parse(LOG.replace("episode 150/150", "episode 150/1000"))["complete"]
 
@@ -41,7 +44,7 @@ def test_the_command_line(tmp_path, capsys):
     log, out = tmp_path / "g-sac.log", tmp_path / "g.json"
     log.write_text(LOG)
     grid_log.main([str(log), "--out", str(out)])
-    assert "| g-sac.log | 12 | 12.5 s | 9.8 s | 20.0 s | 61.0 s | 15.0 s | 9,000 steps/s | 131 s | yes |" in capsys.readouterr().out
+    assert "| g-sac.log | 12 | 12.5 s | 9.8 s | 20.0 s | 3.5 s | 61.0 s | 15.0 s | 9,000 steps/s | 131 s | yes |" in capsys.readouterr().out
     assert json.loads(out.read_text())["g-sac.log"]["agents"] == 12
     (tmp_path / "empty.log").write_text("nothing here\n")
     for bad, message in ((tmp_path / "missing.log", "is not a file"), (tmp_path / "empty.log", "not a lockstep grid's log")):
