@@ -137,8 +137,10 @@ class GailConfig:
         return gail.DiscConfig(tuple(self.disc_hidden), self.disc_lr, self.grad_penalty)
 
     def n_transitions(self, episode_length: int = 100) -> int:
-        """Transitions of memory the pipeline allocates (for the up-front memory check)."""
-        return self.generator_capacity + self.positive_capacity + self.num_envs * episode_length
+        """Transitions of memory the pipeline allocates (for the up-front memory check): its buffers,
+        its generator's episode, and its padded demonstrations (at most ``demo_episodes`` episodes;
+        a demos file of more is not counted)."""
+        return self.generator_capacity + self.positive_capacity + (self.num_envs + self.demo_episodes) * episode_length
 
 
 STATS = ("generator_success", "disc_acc_expert", "disc_acc_generator", "disc_loss", "expert_pool_admitted")

@@ -1,5 +1,5 @@
 """NETM in a scenario sweep: each group's pipeline clones, anchors to and judges against its own
-scenario's demonstrations (padded to the longest group's, the padding never used) and its
+scenario's demonstrations (padded to the most the expert could give, the padding never used) and its
 generator plays its own scenario; equal to the same group's pipeline made alone. On a pure-jnp
 stand-in env (compiles in seconds)."""
 
