@@ -186,11 +186,12 @@ def test_bad_replay_configs(kw, message):
 
 
 def test_memory_is_estimated_before_allocating():
-    # (2 pools x 5e7 + cache 100 + M_e 1e4 + GAIL's generator buffer 1e5, positives 5e4 and
-    # generator cache 1,600) transitions x 65 float32 x 3 seeds = 78.2e9 bytes = 72.8 GiB.
+    # (2 pools x 5e7 + cache 100 + M_e 1e4 + GAIL's generator buffer 1e5, positives 5e4, generator
+    # cache 1,600 and padded demonstrations 2e4) transitions x 65 float32 x 3 seeds = 78.2e9 bytes = 72.8 GiB.
     with pytest.raises(ConfigError, match=r"replay.capacity=50000000 needs 72.8 GiB for 3 seeds"):
         TrainConfig(replay=ReplayConfig(name="netm", capacity=50_000_000))
-    # NETM holds two pools, the expert pool, the cache and GAIL's buffers (161,700 transitions).
+    # NETM holds two pools, the expert pool, the cache and GAIL's buffers (151,600 transitions) and
+    # its demonstrations, padded to gail.demo_episodes = 200 episodes of 100 steps.
     uni = TrainConfig(replay=ReplayConfig(name="uniform")).replay_bytes()
     netm = TrainConfig(replay=ReplayConfig(name="netm")).replay_bytes()
-    assert np.isclose(netm / uni, (2e6 + 100 + 10_000 + 151_600) / 1e6)
+    assert np.isclose(netm / uni, (2e6 + 100 + 10_000 + 151_600 + 20_000) / 1e6)
