@@ -7,7 +7,8 @@
 # aheadab: the lockstep program compiled during the pre-fill or after it, and without XLA's autotuning (benchmarks/compile_ahead_ab.py).
 # flagsab: one benchmark under several XLA_FLAGS, each leg a fresh process (benchmarks/xla_flags_ab.py; FLAGS_AB_ARGS holds
 # its arguments, e.g. CUDA graphs for loops: --metric lockstep.ms_per_step --lower-is-better --leg default= --leg
-# graphs-loops=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL -- benchmarks/lockstep_throughput.py --skip-alone ...).
+# graphs-loops=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL -- benchmarks/lockstep_throughput.py --skip-alone --shared-only ...;
+# --metric repeats: add --metric lockstep.compile_and_first_s for each leg's compile beside its step time).
 # gailcache: the two NETM runs' first GAIL round call with the compilation cache and without (benchmarks/gail_round_compile.py).
 # solve: SOLVE_NAME (default time_to_solve) names its files, so one call can run it for several rewards (SOLVE_ARGS="--reward gsr --reward-set c2_local=15").
 # census1: the census at one agent (the one-seed program: whether a replay copy shows there).
