@@ -79,3 +79,18 @@ def test_a_sibling_that_fails_says_why(tmp_path, monkeypatch):
     for _ in range(2):  # and again at a later call, not a missing file
         with pytest.raises(RuntimeError, match=r"precompile \(chunk\): the sibling process exited with"):
             ahead.get()
+
+
+def test_a_failed_sibling_leaves_the_program_to_this_process():
+    """initial_state (and jit_gail_rounds alike) given a sibling that died: one line says so, and the
+    program compiled here gives the state as without one."""
+    from netm_jax import runner
+
+    ahead = precompile.Precompile([A], "init", run=0)
+    ahead._proc.kill()
+    ahead._proc.wait()
+    lines = []
+    got = runner.initial_state(A, None, ahead=ahead, log=lines.append)
+    assert len(lines) == 1 and lines[0].startswith("precompile (init of run 0): failed, the jitted function compiles instead"), lines
+    want = runner.initial_state(A, None)
+    jax.tree.map(lambda a, b: np.testing.assert_array_equal(np.asarray(a), np.asarray(b)), got, want)
