@@ -115,8 +115,23 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     def init():
         return tuple(jax.vmap(lr.init)(seed_keys(c), jnp.arange(c.seeds)) for lr, c in zip(learners, configs))
 
-    def reset(ts, reset_keys, reset_kwargs):  # one agent's envs
-        return jax.vmap(lambda k: env.reset(k, **reset_kwargs(ts.seed_index)))(reset_keys)
+    # Runs whose resets take the same keyword arguments (a scenario sweep's flag, a reward sweep's
+    # constants) reset as one batch: traced once a run, the reset (forward kinematics and the first
+    # distances) was two fifths of a four-run program's operations (benchmarks/program_size.py).
+    reset_groups: dict = {}
+    for i, kw in enumerate(resets):
+        reset_groups.setdefault(jax.tree.structure(kw(0)), []).append(i)
+
+    def reset_all(tss, reset_keys):
+        """Every agent's envs reset, in run order; reset_keys: each run's (seeds_i, num_envs, key)."""
+        per_run = [None] * len(tss)
+        for members in reset_groups.values():
+            kw = _concat([jax.vmap(lambda ts, f=resets[i]: f(ts.seed_index))(tss[i]) for i in members])
+            keys = _concat([reset_keys[i] for i in members])
+            es = jax.vmap(lambda rk, k: jax.vmap(lambda key: env.reset(key, **k))(rk))(keys, kw)
+            for i, piece in zip(members, pieces(es, members)):
+                per_run[i] = piece
+        return _concat(per_run)
 
     def learn_group(g, tss, agents, transitions, learn_keys):
         """Group g's step: each run stores its transitions and draws its batches; one update for all."""
@@ -150,7 +165,7 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     def episode(tss, _):
         keyed = [jax.vmap(lr.episode_keys)(ts) for lr, ts in zip(learners, tss)]
         tss = [k[0] for k in keyed]
-        es = _concat([jax.vmap(lambda ts, rk, a=a: reset(ts, rk, a))(ts, k[1]) for ts, k, a in zip(tss, keyed, resets)])
+        es = reset_all(tss, [k[1] for k in keyed])
         step_keys = tuple(jnp.swapaxes(k[2], 0, 1) for k in keyed)  # (T, seeds_i, key): scanned over T
         # Each group's agents, concatenated once an episode and held so through its steps.
         agents = [_concat([tss[i].agent for i in members]) for members in groups]

@@ -1,0 +1,97 @@
+"""How much of a lockstep chunk program each run is: the size of the lowered program (what XLA is
+given to compile) for each run alone and for all of them in one program, and the seconds to lower it.
+
+    python benchmarks/program_size.py --runs sac:uniform sac:per sac:ntm sac:netm --out program_size.json
+
+Before a lockstep grid's first chunk its program's compile is the critical path (benchmarks/NOTES.md,
+session 19: 97 s on an H200, ready 124 s after the start). Compile time grows with the program, so
+this says which run's part to shrink first. It lowers only (no compile, no device work), on
+placeholder demonstrations as ``netm_jax.precompile`` does; ``--unroll`` lowers the environment's
+fixed loops unrolled, as on a GPU (``netm_jax/envs/loops.py``), so a CPU gives the GPU's program. Counted
+in the StableHLO text: every operation, the ``stablehlo.while`` loops, the matrix products
+(``dot_general``, each one autotuned by XLA's GPU compiler) and the gathers and scatters. Each run is
+a Table 2 program at ``--seeds`` seeds a group (``experiments.table2.runs``, the paper preset).
+Prints a Markdown table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import re
+import sys
+import time
+
+from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+
+apply_cpu_flags()
+
+import jax  # noqa: E402
+
+from lockstep_throughput import configs  # noqa: E402  (benchmarks/lockstep_throughput.py: Table 2's runs by ALGO:REPLAY)
+from netm_jax import precompile  # noqa: E402
+from netm_jax.envs import loops  # noqa: E402
+
+OP = re.compile(r"=\s*(?:\"?)(stablehlo\.[a-z_]+|func\.call|call)\b|^\s*(stablehlo\.[a-z_]+)\b")
+
+
+def count_ops(text: str) -> collections.Counter:
+    """Operations of a StableHLO module's text, by name (one a line that defines or runs one)."""
+    ops = collections.Counter()
+    for line in text.splitlines():
+        m = OP.search(line)
+        if m:
+            ops[(m.group(1) or m.group(2)).removeprefix("stablehlo.")] += 1
+    return ops
+
+
+def lower(cfgs, n_episodes: int = 1, compile: bool = False) -> dict:
+    t0 = time.perf_counter()
+    jitted, shapes, static = precompile.build(cfgs, "chunk", n_episodes)
+    lowered = jitted.lower(shapes, *static)
+    ops = count_ops(lowered.as_text())
+    out = {"lower_s": round(time.perf_counter() - t0, 2), "ops": sum(ops.values()), "while": ops["while"],
+           "dot_general": ops["dot_general"], "gather": ops["gather"], "scatter": ops["scatter"], "by_op": dict(ops.most_common(12))}  # fmt: skip
+    if compile:
+        t1 = time.perf_counter()
+        lowered.compile()
+        out["compile_s"] = round(time.perf_counter() - t1, 2)
+    return out
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", nargs="+", default=["sac:uniform", "sac:per", "sac:ntm", "sac:netm"], metavar="ALGO:REPLAY")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per group (Table 2: 3)")
+    p.add_argument("--capacity", type=int, default=10_000, help="replay capacity per agent (shapes only: the op counts do not depend on it)")
+    p.add_argument("--unroll", action="store_true", help="the IK's and the distance search's loops unrolled, as on a GPU (netm_jax/envs/loops.py)")
+    p.add_argument("--compile", action="store_true", help="also compile the one program of all the runs, on this backend, and time it")
+    p.add_argument("--out", default="program_size.json")
+    args = p.parse_args(argv)
+    if args.unroll:
+        loops.unrolled = lambda: True
+    cfgs = configs(args.runs, args.seeds, args.capacity)
+    rows = []
+    for name, cfg in zip(args.runs, cfgs):
+        rows.append({"program": f"{name} alone", **lower([cfg])})
+        print(f"{name}: {rows[-1]['ops']} ops, lowered in {rows[-1]['lower_s']} s", file=sys.stderr)
+    rows.append({"program": "all in one program", **lower(cfgs, compile=args.compile)})
+    result = {"meta": {"runs": args.runs, "seeds_per_group": args.seeds, "jax": jax.__version__, "unrolled": loops.unrolled()}, "rows": rows,
+              "sum_alone_ops": sum(r["ops"] for r in rows[:-1])}  # fmt: skip
+    with open(args.out, "w") as f:
+        json.dump(result, f, indent=2)
+    form = "the environment's loops unrolled, as on a GPU" if loops.unrolled() else "the environment's loops kept, as on a CPU"
+    print(f"# The lockstep chunk program's size by run ({', '.join(args.runs)}; {args.seeds} seeds a group; lowered, not compiled; {form})\n")
+    print("| program | operations | while loops | dot_general | gather | scatter | lowered in |\n|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['program']} | {r['ops']:,} | {r['while']} | {r['dot_general']} | {r['gather']} | {r['scatter']} | {r['lower_s']:.1f} s |")
+    print(f"\nThe runs alone sum to {result['sum_alone_ops']:,} operations; in one program (one environment step, each "
+          f"algorithm's act and update shared): {rows[-1]['ops']:,}.")
+    if args.compile:
+        device = jax.devices()[0]
+        print(f"\nThe one program compiled in {rows[-1]['compile_s']:.1f} s on {getattr(device, 'device_kind', device.platform)}.")
+
+
+if __name__ == "__main__":
+    main()
