@@ -117,7 +117,7 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
 
     # Runs whose resets take the same keyword arguments (a scenario sweep's flag, a reward sweep's
     # constants) reset as one batch: traced once a run, the reset (forward kinematics and the first
-    # distances) was two fifths of a four-run program's operations (benchmarks/program_size.py).
+    # distances) was about a third of a four-run program's operations (benchmarks/program_size.py).
     reset_groups: dict = {}
     for i, kw in enumerate(resets):
         reset_groups.setdefault(jax.tree.structure(kw(0)), []).append(i)
