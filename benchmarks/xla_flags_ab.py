@@ -7,7 +7,8 @@
         --out $OUT/flags_ab.json -- benchmarks/lockstep_throughput.py --runs sac:uniform sac:per sac:ntm --skip-alone --episodes 5
 
 Each leg runs ``python <script> <its arguments> --out <a file of its own>`` with ``XLA_FLAGS`` set to the
-environment's flags followed by the leg's own, and JAX's persistent compilation cache off (a program compiled under
+environment's flags followed by the leg's own (a leg's ``VAR=value`` words set environment variables instead:
+``--leg kept=NETM_ENV_LOOPS=keep --xla_gpu_enable_command_buffer=...`` keeps the environment's loops, envs/loops.py), and JAX's persistent compilation cache off (a program compiled under
 other flags must not be read back). ``--metric`` is a dotted path into the script's JSON (``lockstep.ms_per_step``,
 ``rows.0.steps_per_s``), repeatable (one leg then gives a step time and a compile time, in the same process);
 each leg's values are printed beside the first leg's as ratios, the first metric deciding ``value``. The legs run one after another,
@@ -21,17 +22,31 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
 import time
 
 
+ENV_ASSIGNMENT = re.compile(r"^[A-Z_][A-Z0-9_]*=")  # a leg's VAR=value: an environment variable, not an XLA flag
+
+
 def parse_leg(text: str):
     name, sep, flags = text.partition("=")
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"--leg {text!r}: expected NAME=FLAGS (FLAGS may be empty: 'default=')")
+    bad = [t for t in flags.split() if not t.startswith("-") and not ENV_ASSIGNMENT.match(t)]
+    if bad:
+        raise argparse.ArgumentTypeError(f"--leg {text!r}: {' '.join(bad)} is neither an XLA flag (--name=value) nor VAR=value")
     return name, flags.strip()
+
+
+def split_flags(flags: str):
+    """(XLA flags, environment variables) of a leg's FLAGS."""
+    tokens = flags.split()
+    env = dict(t.split("=", 1) for t in tokens if ENV_ASSIGNMENT.match(t))
+    return " ".join(t for t in tokens if not ENV_ASSIGNMENT.match(t)), env
 
 
 def dig(tree, path: str):
@@ -49,8 +64,9 @@ def dig(tree, path: str):
 
 
 def run_leg(script: str, args, flags: str, metrics) -> dict:
-    env = dict(os.environ)
-    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flags).strip()
+    xla, variables = split_flags(flags)
+    env = {**os.environ, **variables}
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + xla).strip()
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
     with tempfile.TemporaryDirectory() as d:

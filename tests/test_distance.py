@@ -109,3 +109,17 @@ def _quat_to_mat(q):
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, q)
     return m.reshape(3, 3)
+
+
+def test_env_loops_override_names_its_choices(monkeypatch):
+    """NETM_ENV_LOOPS overrides the backend's choice (envs/loops.py); a bad value names the variable."""
+    from netm_jax.validation import ConfigError
+
+    for value, want in (("unroll", True), ("keep", False), ("auto", jax.default_backend() != "cpu"), ("", jax.default_backend() != "cpu")):
+        monkeypatch.setenv("NETM_ENV_LOOPS", value)
+        assert loops.unrolled() is want, value
+        text = jax.jit(lambda x: loops.repeat(3, lambda c: c * 2.0, x)).lower(1.0).as_text()
+        assert ("stablehlo.while" in text) is (not want), value
+    monkeypatch.setenv("NETM_ENV_LOOPS", "fast")
+    with pytest.raises(ConfigError, match="NETM_ENV_LOOPS='fast': expected one of auto, unroll, keep"):
+        loops.unrolled()

@@ -14,7 +14,8 @@ import xla_flags_ab  # noqa: E402
 SCRIPT = """import json, os, sys
 out = sys.argv[sys.argv.index("--out") + 1]
 flags = os.environ.get("XLA_FLAGS", "").split()
-json.dump({"rows": [{"rate": len(flags) or 0.5, "cache": os.environ.get("JAX_ENABLE_COMPILATION_CACHE")}], "tag": sys.argv[1]}, open(out, "w"))
+json.dump({"rows": [{"rate": len(flags) or 0.5, "cache": os.environ.get("JAX_ENABLE_COMPILATION_CACHE"),
+                     "loops": float(os.environ.get("NETM_TEST_VAR", "0"))}], "tag": sys.argv[1]}, open(out, "w"))
 """
 
 
@@ -56,3 +57,15 @@ def test_bad_invocations_name_what_is_wrong(tmp_path, capsys):
         assert message in capsys.readouterr().err, argv
     with pytest.raises(SystemExit, match="usage"):
         xla_flags_ab.main(["--metric", "x", "--leg", "a="])
+
+
+def test_a_legs_var_words_set_the_environment_not_xla_flags(tmp_path, monkeypatch):
+    script, out = tmp_path / "bench.py", tmp_path / "ab.json"
+    script.write_text(SCRIPT)
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    xla_flags_ab.main(["--metric", "rows.0.loops", "--metric", "rows.0.rate", "--leg", "plain=", "--leg", "var=NETM_TEST_VAR=7 --a=1",
+                       "--out", str(out), "--", str(script), "x"])  # fmt: skip
+    rows = json.loads(out.read_text())["rows"]
+    assert rows[1]["values"] == {"rows.0.loops": 7.0, "rows.0.rate": 1.0}  # the variable set, one XLA flag only
+    with pytest.raises(SystemExit):
+        xla_flags_ab.main(["--metric", "rows.0.rate", "--leg", "bad=lowercase", "--", str(script)])
