@@ -25,7 +25,8 @@ class PandaState:
     ``kinematic`` dynamics with ``fk="chain"`` only its qpos, qvel, ctrl and mocap_pos advance:
     the step's frames come from ``chain_fk`` (the task state holds what the task uses), and the
     derived fields (xpos, geom_xpos, ...) are those of the reset; call ``mjx.kinematics`` on it
-    to get them at the current joints."""
+    to get them at the current joints. After a reset the derived fields are the rest pose's with
+    the cubes and the target at the model's own positions (their mocap_pos is the episode's)."""
 
     data: mjx.Data
     task: task.TaskState
@@ -41,6 +42,16 @@ class PandaMjxEnv(Env):
         self._caps = jnp.asarray(self.scene.capsule_geoms)
         self._jnt_body = jnp.asarray(self.scene.model.jnt_bodyid)
         self._chain = chain_fk.chain(self.scene.model, self.scene.ee_site, self.scene.capsule_geoms) if cfg.fk == "chain" else None
+        # Every episode starts at the rest pose, so its kinematics is computed once here, by MuJoCo C
+        # (within 3e-7 of mjx.kinematics): traced into each reset, make_data and the kinematics were
+        # 5.9k of the reset's 8.6k operations, in every program that resets (benchmarks/program_size.py).
+        import mujoco
+
+        rest = mujoco.MjData(self.scene.model)
+        rest.qpos[:], rest.ctrl[:] = self.scene.ready_pose, self.scene.ready_pose
+        mujoco.mj_kinematics(self.scene.model, rest)
+        self._rest_data = mjx.put_data(self.scene.model, rest)
+        self._rest_frames = self._frames(self._rest_data)
 
     # -- brax Env interface ------------------------------------------------------------------
     @property
@@ -61,10 +72,8 @@ class PandaMjxEnv(Env):
         traced or not) sets this env's, carried in its state (a reward sweep's group)."""
         c = self.consts
         m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand, dynamic)
-        d = mjx.make_data(self.mx)
-        d = d.replace(qpos=c.q_rest, ctrl=c.q_rest, mocap_pos=self._mocap(d, m))
-        d = mjx.kinematics(self.mx, d)
-        ee, _, cx, cm = self._frames(d)
+        d = self._rest_data.replace(mocap_pos=self._mocap(self._rest_data, m))
+        ee, _, cx, cm = self._rest_frames
         t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm, reward_values)
         zero = jnp.zeros(())
         return State(PandaState(d, t), obs, zero, zero, task.zero_metrics(), info)
