@@ -126,7 +126,7 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
         """Every agent's envs reset, in run order; reset_keys: each run's (seeds_i, num_envs, key)."""
         per_run = [None] * len(tss)
         for members in reset_groups.values():
-            kw = _concat([jax.vmap(lambda ts, f=resets[i]: f(ts.seed_index))(tss[i]) for i in members])
+            kw = _concat([jax.vmap(resets[i])(tss[i].seed_index) for i in members])
             keys = _concat([reset_keys[i] for i in members])
             es = jax.vmap(lambda rk, k: jax.vmap(lambda key: env.reset(key, **k))(rk))(keys, kw)
             for i, piece in zip(members, pieces(es, members)):

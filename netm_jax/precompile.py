@@ -132,8 +132,8 @@ def build(configs, program: str = "chunk", n_episodes: int = 1, run: int = 0):
     (:class:`Precompile`'s), NETM's pipelines built on placeholder demonstrations."""
     import jax
 
-    from netm_jax import lockstep, runner, sharding
-    from netm_jax.train import gail_parts, gail_rounds, make_env, make_learner, make_pipeline
+    from netm_jax import lockstep, runner
+    from netm_jax.train import gail_parts, make_env, make_learner, make_pipeline
 
     if program == "chunk":
         env = make_env(configs[0])
@@ -145,7 +145,7 @@ def build(configs, program: str = "chunk", n_episodes: int = 1, run: int = 0):
     jitted_init, args = runner.jit_init(config, pipeline)
     if program == "init":
         return jitted_init, placeholder_shapes(lambda: args), ()
-    rounds = sharding.jit_chunk(gail_rounds(make_learner(config, config.env.observation_size, pipeline)))  # as runner.jit_gail_rounds
+    rounds = runner.gail_rounds_program(make_learner(config, config.env.observation_size, pipeline))
     return rounds, placeholder_shapes(lambda: gail_parts(jitted_init(args))), (1,)
 
 

@@ -153,6 +153,12 @@ class PrefillError(RuntimeError):
     """GAIL's pre-fill of M_e fell short of its target within its round budget."""
 
 
+def gail_rounds_program(learner, mesh=None):
+    """:func:`train.gail_rounds` jitted over the seeds, ``n`` static, the parts donated: the program
+    :func:`jit_gail_rounds` calls, and the one ``netm_jax.precompile`` compiles ahead."""
+    return sharding.jit_chunk(gail_rounds(learner), mesh)
+
+
 def jit_gail_rounds(learner, mesh=None, ahead=None, log=None):
     """``rounds(ts, n) -> (ts, generator success (seeds, n))``: :func:`train.gail_rounds` jitted
     over the seeds, the parts it changes donated. The program sees only the GAIL state (its
@@ -160,7 +166,7 @@ def jit_gail_rounds(learner, mesh=None, ahead=None, log=None):
     to the same one: with JAX's persistent compilation cache on (``JAX_COMPILATION_CACHE_DIR``),
     the second is read from the cache instead of compiled again. ``ahead``, ``log``: the program
     compiled elsewhere, as for :func:`initial_state`."""
-    jitted = sharding.jit_chunk(gail_rounds(learner), mesh)
+    jitted = gail_rounds_program(learner, mesh)
     if ahead is not None:
         jitted = calling_compiled(jitted, ahead, log=log, label=f"precompile ({ahead.program})")
 
@@ -595,7 +601,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         start, first = done, block_length(next_chunk(cfgs[0], every, done), every)  # first: the first call's episodes
         if done < total and compile_ahead:
             # The program's compile (a minute or more for a grid on a GPU) runs while the NETM runs fill M_e.
-            episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first), log=_stderr if progress else None)
+            episodes = calling_compiled(episodes, CompileAhead(episodes, tuple(f.ts for f in folders), first), log=log)
         with _ctrl_c_stops(folders):
             t_prefill = time.perf_counter()
             for i in rounds:
@@ -613,7 +619,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                 else:
                     try:
                         sibling.get()
-                        episodes = calling_compiled(episodes, sibling, log=_stderr if progress else None, label="precompile")
+                        episodes = calling_compiled(episodes, sibling, log=log, label="precompile")
                     except RuntimeError as e:  # the sibling failed: compile here, as without it
                         _stderr(f"{e}; the program compiles here instead")
 

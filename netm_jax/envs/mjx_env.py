@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import mujoco
 from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
@@ -45,8 +46,6 @@ class PandaMjxEnv(Env):
         # Every episode starts at the rest pose, so its kinematics is computed once here, by MuJoCo C
         # (within 3e-7 of mjx.kinematics): traced into each reset, make_data and the kinematics were
         # 5.9k of the reset's 8.6k operations, in every program that resets (benchmarks/program_size.py).
-        import mujoco
-
         rest = mujoco.MjData(self.scene.model)
         rest.qpos[:], rest.ctrl[:] = self.scene.ready_pose, self.scene.ready_pose
         mujoco.mj_kinematics(self.scene.model, rest)
