@@ -141,7 +141,7 @@ def lockstep_hlo(configs, share: bool = True) -> str:
     runs of one algorithm act and update as one batch)."""
     init, run = lockstep.make_lockstep(configs, share=share)
     # Donated, as runner.train_lockstep calls it: without, the state's buffers are copied in and out of the call.
-    return jax.jit(run, static_argnums=1, donate_argnums=0).lower(jax.eval_shape(init), 1).compile().as_text(), configs[0].env.episode_length
+    return lockstep.jit_run(run).lower(jax.eval_shape(init), 1).compile().as_text(), configs[0].env.episode_length
 
 
 def row(label: str, hlo_and_length) -> dict:

@@ -67,7 +67,7 @@ def main(argv=None):
     def time_lockstep(label, share):
         _, run = lockstep.make_lockstep(cfgs, share=share)
         states = tuple(initial_state(c) for c in cfgs)
-        _, first, dt = first_and_steady(jax.jit(run, static_argnums=1, donate_argnums=0), states, args.episodes)
+        _, first, dt = first_and_steady(lockstep.jit_run(run), states, args.episodes)
         print(f"{label}: {1000 * dt / steps:.3f} ms a step, first call {first:.1f} s", file=sys.stderr)
         return {"run": label, "agents": sum(c.seeds for c in cfgs), "compile_and_first_s": first, "ms_per_step": 1000 * dt / steps}
 

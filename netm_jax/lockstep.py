@@ -210,4 +210,11 @@ def make_lockstep(configs: Sequence[TrainConfig], pipelines: Optional[Sequence] 
     return init, run
 
 
-__all__ = ["make_lockstep", "share_groups", "check_shared_env", "check_trainable_together"]
+def jit_run(run):
+    """``make_lockstep``'s ``run`` jitted the one way every caller (training, the precompile sibling,
+    the benchmarks) compiles it: episodes static, the states donated. A sibling's compiled program
+    loads into the trainer only if both jitted it alike, so this is the one place that says how."""
+    return jax.jit(run, static_argnums=1, donate_argnums=0)
+
+
+__all__ = ["make_lockstep", "jit_run", "share_groups", "check_shared_env", "check_trainable_together"]

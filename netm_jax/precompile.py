@@ -130,8 +130,6 @@ def placeholder_shapes(init):
 def build(configs, program: str = "chunk", n_episodes: int = 1, run: int = 0):
     """(jitted function, abstract arguments, static arguments) of one program of ``configs``
     (:class:`Precompile`'s), NETM's pipelines built on placeholder demonstrations."""
-    import jax
-
     from netm_jax import lockstep, runner
     from netm_jax.train import gail_parts, make_env, make_learner, make_pipeline
 
@@ -139,7 +137,7 @@ def build(configs, program: str = "chunk", n_episodes: int = 1, run: int = 0):
         env = make_env(configs[0])
         learners = [make_learner(c, env.observation_size, make_pipeline(c, placeholder_demos=True)) for c in configs]
         init, run_fn = lockstep.make_lockstep(configs, env=env, learners=learners)
-        return jax.jit(run_fn, static_argnums=1, donate_argnums=0), placeholder_shapes(init), (n_episodes,)
+        return lockstep.jit_run(run_fn), placeholder_shapes(init), (n_episodes,)
     config = configs[run]
     pipeline = make_pipeline(config, placeholder_demos=True)
     jitted_init, args = runner.jit_init(config, pipeline)

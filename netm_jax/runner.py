@@ -596,7 +596,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         rounds = {i: jit_gail_rounds(lr, ahead=siblings.get(("round", i)), log=log) for i, (lr, f) in enumerate(zip(learners, folders))
                   if f.pipeline is not None}  # fmt: skip
         _, run = lockstep.make_lockstep(cfgs, learners=learners)
-        episodes = jax.jit(run, static_argnums=1, donate_argnums=0)
+        episodes = lockstep.jit_run(run)
         done, total = folders[0].done, cfgs[0].episodes
         start, first = done, block_length(next_chunk(cfgs[0], every, done), every)  # first: the first call's episodes
         if done < total and compile_ahead:

@@ -32,7 +32,7 @@ def _lowered_hashes(env, d):
     pipe = gail_pipeline.make(N.gail, N.agent, env, d, batch_size=N.batch_size)
     learners = [train.make_learner(c, env.observation_size, p) for c, p in ((A, None), (N, pipe))]
     init, run = lockstep.make_lockstep([A, N], env=env, learners=learners)
-    chunk = jax.jit(run, static_argnums=1, donate_argnums=0).lower(precompile.placeholder_shapes(init), 2).as_text()
+    chunk = lockstep.jit_run(run).lower(precompile.placeholder_shapes(init), 2).as_text()
     jitted_init, args = runner.jit_init(N, pipe)
     rounds = sharding.jit_chunk(train.gail_rounds(learners[1]))
     parts = precompile.placeholder_shapes(lambda: train.gail_parts(jitted_init(args)))
