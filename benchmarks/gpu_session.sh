@@ -3,6 +3,7 @@
 # project root on the device (see ../shared/gpu/README.md for the wheels; .whl needs brax 0.14.2, ml_collections, tensorboardX
 # and, since 2026-12-15, jaxopt 0.8.5, which the machine's Python no longer has), results under $OUT:
 #   bash benchmarks/gpu_session.sh env train learn replay    # any subset, in this order
+# CALL_BUDGET: see cap() below.
 # Parts: env learn train replay netm determinism table2 lockstep grid figures ablations census census1 scaling expert solve aheadab flagsab gailcache.
 # aheadab: the lockstep program compiled during the pre-fill or after it, and without XLA's autotuning (benchmarks/compile_ahead_ab.py).
 # flagsab: one benchmark under several XLA_FLAGS, each leg a fresh process (benchmarks/xla_flags_ab.py; FLAGS_AB_ARGS holds
@@ -33,8 +34,17 @@ nvidia-smi --query-gpu=name --format=csv,noheader | tee "$OUT/card.txt"
 # SPLIT="ddpg sac" runs a study as one process per word (each with --only <word> and its share of the GPU's
 # memory), side by side on the one GPU: the protocol's programs are latency-bound, and two of them fill each other's
 # gaps. They share /tmp/<name> and its results file (experiments/grid.py locks it); logs are <name>-<word>.log.
+# CALL_BUDGET (seconds, e.g. 580 under the device's 600 s a call) caps each part's timeout at what the call has left,
+# so that a part after the grid (CALL_BUDGET=580 ... gpu_session.sh grid flagsab) gets all the time the grid left it.
+cap() {
+  local t=$1 left
+  if [ -n "${CALL_BUDGET:-}" ]; then left=$((CALL_BUDGET - SECONDS)); [ "$left" -lt "$t" ] && t=$left; fi
+  [ "$t" -lt 1 ] && t=1
+  echo "$t"
+}
 study() {  # name timeout command...: the command gets --out /tmp/<name>
-  local name=$1 limit=$2 rc=0 w pids=() frac
+  local name=$1 limit rc=0 w pids=() frac
+  limit=$(cap "$2")
   shift 2
   mkdir -p "/tmp/$name" && cp -r "experiments/results/$name/." "/tmp/$name/" 2>/dev/null
   if [ -n "${SPLIT:-}" ]; then
@@ -61,7 +71,7 @@ for part in "$@"; do
     netm)   study netm_vs_sac ${NETM_TIMEOUT:-570} python3 -m experiments.netm_vs_sac ${NETM_ARGS:-} ;;
     determinism) timeout 150 python3 -m experiments.determinism --episodes 20 --out "$OUT/determinism.json" > "$OUT/determinism.log" 2>&1 ;;
     table2) study table2 ${TABLE2_TIMEOUT:-570} python3 -m experiments.table2 --preset paper ${TABLE2_ARGS:-} ;;
-    lockstep) timeout ${LOCKSTEP_TIMEOUT:-560} python3 benchmarks/lockstep_throughput.py ${LOCKSTEP_ARGS:-} --out "$OUT/lockstep_throughput.json" > "$OUT/lockstep_throughput.md" 2> "$OUT/lockstep_throughput.log" ;;
+    lockstep) timeout "$(cap ${LOCKSTEP_TIMEOUT:-560})" python3 benchmarks/lockstep_throughput.py ${LOCKSTEP_ARGS:-} --out "$OUT/lockstep_throughput.json" > "$OUT/lockstep_throughput.md" 2> "$OUT/lockstep_throughput.log" ;;
     # grid saves each run at its end only: a study keeps complete runs alone, and a save along the way cost 2.4-4.6 s.
     grid)   study ${GRID_NAME:-table2_lockstep} ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep --checkpoint-every 1000 ${GRID_ARGS:-} ;;
     figures) study figures ${FIGURES_TIMEOUT:-570} python3 -m experiments.figures --preset paper ${FIGURES_ARGS:-} ;;
@@ -70,7 +80,7 @@ for part in "$@"; do
     census1) timeout 200 python3 benchmarks/kernel_census.py --agents 1 ${CENSUS_ARGS:-} --out "$OUT/kernel_census_1agent.json" > "$OUT/kernel_census_1agent.md" 2> "$OUT/kernel_census_1agent.log" ;;
     scaling) timeout 400 python3 benchmarks/scaling.py --out "$OUT/scaling.json" > "$OUT/scaling.md" 2> "$OUT/scaling.log" ;;
     solve)  n=${SOLVE_NAME:-time_to_solve}; timeout ${SOLVE_TIMEOUT:-560} python3 benchmarks/time_to_solve.py ${SOLVE_ARGS:-} --out "$OUT/$n.json" > "$OUT/$n.md" 2> "$OUT/$n.log" ;;
-    flagsab) timeout ${FLAGS_AB_TIMEOUT:-560} python3 benchmarks/xla_flags_ab.py --out "$OUT/xla_flags_ab.json" ${FLAGS_AB_ARGS:?FLAGS_AB_ARGS: --metric PATH --leg NAME=FLAGS ... -- SCRIPT ARGS} > "$OUT/xla_flags_ab.md" 2> "$OUT/xla_flags_ab.log" ;;
+    flagsab) timeout "$(cap ${FLAGS_AB_TIMEOUT:-560})" python3 benchmarks/xla_flags_ab.py --out "$OUT/xla_flags_ab.json" ${FLAGS_AB_ARGS:?FLAGS_AB_ARGS: --metric PATH --leg NAME=FLAGS ... -- SCRIPT ARGS} > "$OUT/xla_flags_ab.md" 2> "$OUT/xla_flags_ab.log" ;;
     aheadab) timeout ${AB_TIMEOUT:-560} python3 benchmarks/compile_ahead_ab.py ${AB_ARGS:-} --out "$OUT/compile_ahead_ab.json" > "$OUT/compile_ahead_ab.md" 2> "$OUT/compile_ahead_ab.log" ;;
     gailcache) timeout 400 python3 benchmarks/gail_round_compile.py --preset paper --out "$OUT/gail_round_compile.json" > "$OUT/gail_round_compile.md" 2> "$OUT/gail_round_compile.log" ;;
     expert) timeout 120 python3 -m experiments.expert_baseline --episodes 100 --out "$OUT/expert" > "$OUT/expert.log" 2>&1 ;;
