@@ -37,6 +37,32 @@ def _matches_cpu_for_100_steps(reset, step, cpu):
     assert float(s_m.done) == float(s_c.done) == 1.0
 
 
+def _frames_at_own_joints(env, reset, step, n_steps):
+    """The largest gap, over a reset and ``n_steps`` steps, between a state's stored frames (what the
+    IK's first iteration reads, PandaMjxEnv.current_kinematics) and mjx.kinematics at its joints."""
+    fresh = jax.jit(lambda d: env.kinematics(d, d.qpos))
+    stored = jax.jit(env.current_kinematics)
+    s, worst = reset(jax.random.PRNGKey(3)), 0.0
+    for a in [None, *np.random.default_rng(1).uniform(-0.1, 0.1, (n_steps, 3))]:
+        s = s if a is None else step(s, jnp.asarray(a))
+        d = s.pipeline_state.data
+        worst = max(worst, *(float(jnp.max(jnp.abs(x - y))) for x, y in zip(stored(d), fresh(d))))
+    return worst
+
+
+def test_state_frames_are_those_of_its_joints(mjx_dynamic):
+    """The IK's first iteration reuses the state's frames instead of a kinematics pass: that is
+    only right if every state holds them at its own joints, after a reset (MuJoCo C's rest pose)
+    and after steps, in both dynamics."""
+    env, reset, step = mjx_dynamic
+    assert _frames_at_own_joints(env, reset, step, 3) < 1e-5
+    kin = envs.make("static", "osr", "mjx", dynamics="kinematic", episode_length=5, success_window=2)
+    assert kin._frames_current
+    assert _frames_at_own_joints(kin, jax.jit(kin.reset), jax.jit(kin.step), 3) < 1e-5
+    # fk="chain" in kinematic dynamics advances the joints alone (PandaState): its first iteration computes.
+    assert not envs.make("static", "osr", "mjx", dynamics="kinematic", fk="chain")._frames_current
+
+
 def test_nan_action_is_clipped_and_flagged(mjx_dynamic):
     env, reset, step = mjx_dynamic
     s = step(reset(jax.random.PRNGKey(0)), jnp.array([jnp.nan, 0.05, 0.0]))

@@ -43,6 +43,9 @@ class PandaMjxEnv(Env):
         self._caps = jnp.asarray(self.scene.capsule_geoms)
         self._jnt_body = jnp.asarray(self.scene.model.jnt_bodyid)
         self._chain = chain_fk.chain(self.scene.model, self.scene.ee_site, self.scene.capsule_geoms) if cfg.fk == "chain" else None
+        # Whether a state's mjx.Data holds the frames at its own joints (PandaState): then the IK's
+        # first iteration reads them instead of computing them again.
+        self._frames_current = not (self._chain is not None and cfg.dynamics == "kinematic")
         # Every episode starts at the rest pose, so its kinematics is computed once here, by MuJoCo C
         # (within 3e-7 of mjx.kinematics): traced into each reset, make_data and the kinematics were
         # 5.9k of the reset's 8.6k operations, in every program that resets (benchmarks/program_size.py).
@@ -88,11 +91,14 @@ class PandaMjxEnv(Env):
         # Named scopes label the compiled kernels by part (benchmarks/kernel_census.py); they cost nothing.
         with jax.named_scope("ik"):
 
-            def iteration(q):
-                ee, rot, jacp, jacr = self.kinematics(d, q)
+            def iteration(q, kinematics):
+                ee, rot, jacp, jacr = kinematics
                 return ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
 
-            q = loops.repeat(cfg.ik_iterations, iteration, q)  # unrolled on a GPU, a loop on a CPU (envs/loops.py)
+            # The first iteration starts at d.qpos, where d's frames already are (the last step's
+            # kinematics, or the reset's rest pose): one forward kinematics pass fewer a step.
+            q = iteration(q, self.current_kinematics(d) if self._frames_current else self.kinematics(d, q))
+            q = loops.repeat(cfg.ik_iterations - 1, lambda q: iteration(q, self.kinematics(d, q)), q)  # unrolled on a GPU, a loop on a CPU (envs/loops.py)
         with jax.named_scope("motion"):
             m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
             d = d.replace(mocap_pos=self._mocap(d, m_new))
@@ -120,7 +126,12 @@ class PandaMjxEnv(Env):
             f = chain_fk.forward(self._chain, q)
             jacp, jacr = ik.hinge_jacobian(f.xaxis, f.xanchor, f.site_pos)
             return f.site_pos, f.site_mat, jacp, jacr
-        d = mjx.kinematics(self.mx, d.replace(qpos=q))
+        return self.current_kinematics(mjx.kinematics(self.mx, d.replace(qpos=q)))
+
+    def current_kinematics(self, d: mjx.Data):
+        """:meth:`kinematics` at ``d.qpos`` read from ``d``'s own frames, which every state this env
+        makes holds at its joints (the step ends with ``mjx.kinematics``; a reset is the rest
+        pose's) unless ``_frames_current`` is False (``fk="chain"`` in kinematic dynamics)."""
         s = self.scene.ee_site
         jacp, jacr = ik.hinge_jacobian(d.xaxis, d.xanchor, d.site_xpos[s])
         return d.site_xpos[s], d.site_xmat[s], jacp, jacr
