@@ -27,7 +27,10 @@ class PandaState:
     the step's frames come from ``chain_fk`` (the task state holds what the task uses), and the
     derived fields (xpos, geom_xpos, ...) are those of the reset; call ``mjx.kinematics`` on it
     to get them at the current joints. After a reset the derived fields are the rest pose's with
-    the cubes and the target at the model's own positions (their mocap_pos is the episode's)."""
+    the cubes and the target at the model's own positions (their mocap_pos is the episode's).
+    Otherwise the arm's frames in ``data`` are always those of its ``qpos``: the next step's IK
+    starts from them (``PandaMjxEnv.current_kinematics``), so code that sets ``qpos`` must run
+    ``mjx.kinematics`` too."""
 
     data: mjx.Data
     task: task.TaskState
