@@ -179,7 +179,7 @@ def main(argv=None):
     p.add_argument("--out", default="kernel_census.json")
     args = p.parse_args(argv)
     if args.unroll:
-        loops.unrolled = lambda: True
+        os.environ["NETM_ENV_LOOPS"] = "unroll"  # envs/loops.py's override, read when the env is traced
     device = jax.devices()[0]
     rows = []
     if args.lockstep:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import os
 import re
 import sys
 import time
@@ -70,7 +71,7 @@ def main(argv=None) -> None:
     p.add_argument("--out", default="program_size.json")
     args = p.parse_args(argv)
     if args.unroll:
-        loops.unrolled = lambda: True
+        os.environ["NETM_ENV_LOOPS"] = "unroll"  # envs/loops.py's override, read when the env is traced
     cfgs = configs(args.runs, args.seeds, args.capacity)
     rows = []
     for name, cfg in zip(args.runs, cfgs):
