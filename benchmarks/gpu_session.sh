@@ -15,7 +15,8 @@
 # census1: the census at one agent (the one-seed program: whether a replay copy shows there).
 # lockstep: Table 2's runs in one program vs one after another (benchmarks/lockstep_throughput.py); grid: the whole
 # Table 2 grid as one program from scratch (experiments.table2 --lockstep, in /tmp/table2_lockstep: issue 7's target 4);
-# GRID_NAME=table2_lockstep_phi005 GRID_ARGS="--reward-set phi=0.05" makes the grid with other OSR constants in a folder of its own.
+# GRID_NAME=table2_lockstep_phi005 GRID_ARGS="--reward-set phi=0.05" makes the grid with other OSR constants in a folder of its own;
+# GRID_NAME=table2_lockstep_physics GRID_ARGS="--precompile --dynamics physics" the grid in physics dynamics (target 4's 20 minutes).
 # ENV_ARGS (e.g. "--batches 48 1 --dynamics kinematic": fk chain vs mjx in two minutes) / TRAIN_ARGS / REPLAY_ARGS pass extra flags (e.g. REPLAY_ARGS="--algos sac" to finish a cut-short run); TRAIN_TIMEOUT
 # (330 s) gives train longer: brax's SAC alone took 229 s with its compile on an H100.
 set -u

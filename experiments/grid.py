@@ -46,6 +46,9 @@ class Preset:
     # The MJX kinematics for the parts that run in MJX whatever the backend (NETM's demonstrations and GAIL
     # generator): "chain" halves their compile on a CPU, "mjx" launches fewer kernels on a GPU (envs/config.py).
     fk: str = "mjx"
+    # The env's dynamics (envs/config.py): Table 2 at "kinematic"; "physics" is issue 7's second grid
+    # (its servos and 10 substeps a step), experiments.table2 --dynamics physics.
+    dynamics: str = "kinematic"
 
     def config(self, scenario: str = "dynamic", reward: str = "osr", algo: str = "sac", replay: str = "uniform",
                episodes: Optional[int] = None, reward_changes: Optional[dict] = None, replay_changes: Optional[dict] = None,
@@ -55,7 +58,7 @@ class Preset:
         episodes = self.episodes if episodes is None else episodes
         seeds = self.seeds if seeds is None else seeds
         short = {"success_window": 2} if self.episode_length < 20 else {}
-        env = envs.make_config(scenario, reward, self.backend, dynamics="kinematic", episode_length=self.episode_length,
+        env = envs.make_config(scenario, reward, self.backend, dynamics=self.dynamics, episode_length=self.episode_length,
                                fk=self.fk, **short, **(reward_changes or {}))  # fmt: skip
         rc = ReplayConfig(name=replay, capacity=self.capacity, **(replay_changes or {}))
         gail = dataclasses.replace(self.gail, **(gail_changes or {}))

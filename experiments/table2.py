@@ -4,6 +4,7 @@
     python -m experiments.table2 --preset smoke --out /tmp/table2                     # CPU, a few minutes
     python -m experiments.table2 --no-run          # the table and figures again from table2.json (after experiments.merge)
     python -m experiments.table2 --preset paper --lockstep --reward-set phi=0.05 --out /tmp/table2_phi005   # other OSR constants
+    python -m experiments.table2 --preset paper --lockstep --dynamics physics --out /tmp/table2_physics   # servos and substeps
 
 Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`` of the sweep
 (the paper's row is the best, by final accuracy; the sweep is shown too). Each (method, scenario)
@@ -19,6 +20,7 @@ wall-clock per run and card), ``table2.json``, and one learning-curve figure per
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 from typing import Optional
 
@@ -80,8 +82,10 @@ def runs(preset: grid.Preset, alphas=ALPHAS["paper"], reward_changes=None):
 
 
 def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False,
-             checkpoint_every=None, reward_changes=None, precompile: bool = False) -> dict:  # fmt: skip
-    named = runs(PRESETS[preset_name], ALPHAS[preset_name], reward_changes)
+             checkpoint_every=None, reward_changes=None, precompile: bool = False, dynamics: str = "kinematic") -> dict:  # fmt: skip
+    """``dynamics``: the env's ("kinematic", the preset's, or "physics": servos and substeps, every run)."""
+    preset = dataclasses.replace(PRESETS[preset_name], dynamics=dynamics)
+    named = runs(preset, ALPHAS[preset_name], reward_changes)
     return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every, precompile=precompile)
 
 
@@ -92,6 +96,15 @@ def reward_changes_of(results: dict) -> Optional[dict]:
     if len({tuple(sorted(c.items())) for c in seen.values()}) > 1:
         raise ConfigError(f"the runs' reward constants differ: {seen}")
     return next(iter(seen.values()), None)
+
+
+def dynamics_of(results: dict) -> Optional[str]:
+    """The env dynamics the results' runs were made with; None without runs (a ConfigError where
+    they differ: a folder holds one grid)."""
+    seen = {r["config"]["env"].get("dynamics", "physics") for r in results["runs"].values() if "env" in r.get("config", {})}
+    if len(seen) > 1:
+        raise ConfigError(f"the runs' env dynamics differ: {sorted(seen)}")
+    return next(iter(seen), None)
 
 
 def reward_flags(changes: dict) -> str:
@@ -159,6 +172,9 @@ def main(argv=None):
     p.add_argument("--reward-set", type=_reward_constant, nargs="+", default=[], metavar="KEY=VALUE",
                    help="OSR constants over the defaults for every run, e.g. phi=0.05 (netm_jax.rewards.RewardConfig; "
                         "a folder holds one grid: its runs must have been made with the same)")  # fmt: skip
+    p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic",
+                   help="every run's env dynamics: kinematic (Table 2's; joints set from the IK) or physics (servos, 10 substeps "
+                        "a step); a folder holds one grid: its runs must have been made with the same")  # fmt: skip
     p.add_argument("--checkpoint-every", type=positive_int, metavar="N",
                    help="episodes between each new run's checkpoints (default: the preset's, 100; a run always saves at its end)")
     args = p.parse_args(argv)
@@ -171,6 +187,7 @@ def main(argv=None):
     existing = grid.read_results(out, "table2.json") if (out / "table2.json").is_file() else None
     try:
         before = reward_changes_of(existing) if existing else None  # None: no runs there yet
+        made_with = dynamics_of(existing) if existing else None
     except ConfigError as err:
         p.error(f"{err} (in {out})")
     if args.no_run:
@@ -179,6 +196,7 @@ def main(argv=None):
         results = existing
         args.preset = grid.preset_of(results) or args.preset  # the header names the preset its runs were made at
         changes = before or {}
+        args.dynamics = made_with or args.dynamics
     else:
         if args.precompile and not args.lockstep:
             p.error("--precompile compiles a lockstep program: add --lockstep")
@@ -187,10 +205,17 @@ def main(argv=None):
         if before is not None and before != changes:
             p.error(f"{out} holds runs made with reward constants {before or 'at the defaults'}, and --reward-set asks for "
                     f"{changes or 'the defaults'}: one folder holds one grid (use another --out)")  # fmt: skip
+        if made_with is not None and made_with != args.dynamics:
+            p.error(f"{out} holds runs made with dynamics {made_with!r}, and --dynamics asks for {args.dynamics!r}: "
+                    "one folder holds one grid (use another --out)")  # fmt: skip
         results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
-                           checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile)  # fmt: skip
+                           checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile,
+                           dynamics=args.dynamics)  # fmt: skip
     flags = f" --reward-set{reward_flags(changes)}" if changes else ""
-    md = f"# Table 2, preset `{args.preset}`{flags and ', OSR with' + reward_flags(changes)}\n\nMade by `python -m experiments.table2 --preset {args.preset}{flags}`.\n\n" + table(results) + "\n"
+    if args.dynamics != "kinematic":
+        flags += f" --dynamics {args.dynamics}"
+    title = (", OSR with" + reward_flags(changes) if changes else "") + (f", {args.dynamics} dynamics" if args.dynamics != "kinematic" else "")
+    md = f"# Table 2, preset `{args.preset}`{title}\n\nMade by `python -m experiments.table2 --preset {args.preset}{flags}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):
         curves = []  # (run, label, seed range): a sweep run's curve is its group's (PER: the best alpha's)

@@ -31,7 +31,25 @@ def test_grid_has_every_method_scenario_and_per_alpha():
         table2.reward_changes_of(saved)
 
 
-def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path):
+def test_dynamics_reaches_every_run_and_a_folder_holds_one():
+    """--dynamics physics (issue 7's second grid): every run's env, the NETM run's expert and generator
+    env with it (they are made from the run's env config); read back from the saved configs."""
+    import dataclasses
+
+    from netm_jax import config_io
+
+    kin = [cfg for _, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])]
+    phys = [cfg for _, _, cfg in table2.runs(dataclasses.replace(table2.PRESETS["paper"], dynamics="physics"), table2.ALPHAS["paper"])]
+    assert {c.env.dynamics for c in kin} == {"kinematic"} and {c.env.dynamics for c in phys} == {"physics"}
+    assert [dataclasses.replace(c, env=c.env.replace(dynamics="kinematic")) for c in phys] == kin  # nothing else differs
+    saved = {"runs": {n: {"config": config_io.to_dict(c)} for n, c in zip("ab", phys)}}
+    assert table2.dynamics_of(saved) == "physics" and table2.dynamics_of({"runs": {}}) is None
+    saved["runs"]["b"]["config"] = config_io.to_dict(kin[1])
+    with pytest.raises(ConfigError, match="the runs' env dynamics differ"):
+        table2.dynamics_of(saved)
+
+
+def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path, capsys):
     only = ["sac-per-sweep-osr-both"]
     table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])
     results = json.loads((tmp_path / "table2.json").read_text())
@@ -52,6 +70,10 @@ def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path):
     with pytest.raises(SystemExit) as err:
         table2.main(["--preset", "smoke", "--out", str(tmp_path), "--reward-set", "phi=0.05", "--quiet"])
     assert err.value.code == 2
+    with pytest.raises(SystemExit) as err:  # physics runs into a folder of kinematic ones: refused too
+        table2.main(["--preset", "smoke", "--out", str(tmp_path), "--dynamics", "physics", "--quiet"])
+    assert err.value.code == 2
+    assert "holds runs made with dynamics 'kinematic'" in capsys.readouterr().err
     with pytest.raises(SystemExit) as err:  # the sibling compiles a lockstep program: without --lockstep there is none
         table2.main(["--preset", "smoke", "--out", str(tmp_path), "--precompile", "--quiet"])
     assert err.value.code == 2
