@@ -35,8 +35,8 @@ from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timi
 DEFAULT_RUNS = ("sac:uniform", "ddpg:uniform", "sac:per", "ddpg:per", "sac:ntm", "ddpg:ntm")
 
 
-def configs(runs, seeds: int, capacity: int):
-    preset = dataclasses.replace(grid.PRESETS["paper"], seeds=seeds, capacity=capacity)
+def configs(runs, seeds: int, capacity: int, dynamics: str = "kinematic"):
+    preset = dataclasses.replace(grid.PRESETS["paper"], seeds=seeds, capacity=capacity, dynamics=dynamics)
     by_key = {f"{algo}:{replay}": cfg for _, (algo, replay, _, _), cfg in table2.runs(preset, table2.ALPHAS["paper"])}
     bad = [r for r in runs if r not in by_key]
     if bad:
@@ -50,13 +50,14 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=3, help="seeds per group (Table 2: 3; a run holds 2 scenarios x this, PER x3 alphas)")
     p.add_argument("--capacity", type=int, default=grid.PRESETS["paper"].capacity, help="replay capacity per agent")
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call (100 steps each)")
+    p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic", help="the env's (Table 2: kinematic)")
     p.add_argument("--skip-alone", action="store_true", help="time the one program only (shared and, where it differs, unshared)")
     p.add_argument("--shared-only", action="store_true", help="leave out the unshared program too (an A/B of flags needs one program a leg)")
     p.add_argument("--out", default="lockstep_throughput.json")
     args = p.parse_args(argv)
     if args.seeds < 1 or args.episodes < 1 or args.capacity < 64:
         p.error("--seeds and --episodes must be >= 1, --capacity >= 64 (the batch)")
-    cfgs = configs(args.runs, args.seeds, args.capacity)
+    cfgs = configs(args.runs, args.seeds, args.capacity, args.dynamics)
     steps = cfgs[0].env.episode_length * args.episodes  # sequential env steps per timed call
     rows = []
     for name, cfg in zip([] if args.skip_alone else args.runs, cfgs):

@@ -67,23 +67,26 @@ def main(argv=None) -> None:
     p.add_argument("--seeds", type=int, default=3, help="seeds per group (Table 2: 3)")
     p.add_argument("--capacity", type=int, default=10_000, help="replay capacity per agent (shapes only: the op counts do not depend on it)")
     p.add_argument("--unroll", action="store_true", help="the IK's and the distance search's loops unrolled, as on a GPU (netm_jax/envs/loops.py)")
+    p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic", help="the env's (Table 2: kinematic)")
     p.add_argument("--compile", action="store_true", help="also compile the one program of all the runs, on this backend, and time it")
     p.add_argument("--out", default="program_size.json")
     args = p.parse_args(argv)
     if args.unroll:
         os.environ["NETM_ENV_LOOPS"] = "unroll"  # envs/loops.py's override, read when the env is traced
-    cfgs = configs(args.runs, args.seeds, args.capacity)
+    cfgs = configs(args.runs, args.seeds, args.capacity, args.dynamics)
     rows = []
     for name, cfg in zip(args.runs, cfgs):
         rows.append({"program": f"{name} alone", **lower([cfg])})
         print(f"{name}: {rows[-1]['ops']} ops, lowered in {rows[-1]['lower_s']} s", file=sys.stderr)
     rows.append({"program": "all in one program", **lower(cfgs, compile=args.compile)})
-    result = {"meta": {"runs": args.runs, "seeds_per_group": args.seeds, "jax": jax.__version__, "unrolled": loops.unrolled()}, "rows": rows,
+    result = {"meta": {"runs": args.runs, "seeds_per_group": args.seeds, "jax": jax.__version__, "unrolled": loops.unrolled(),
+                       "dynamics": args.dynamics}, "rows": rows,
               "sum_alone_ops": sum(r["ops"] for r in rows[:-1])}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
     form = "the environment's loops unrolled, as on a GPU" if loops.unrolled() else "the environment's loops kept, as on a CPU"
-    print(f"# The lockstep chunk program's size by run ({', '.join(args.runs)}; {args.seeds} seeds a group; lowered, not compiled; {form})\n")
+    print(f"# The lockstep chunk program's size by run ({', '.join(args.runs)}; {args.seeds} seeds a group; {args.dynamics} dynamics; "
+          f"lowered, not compiled; {form})\n")
     print("| program | operations | while loops | dot_general | gather | scatter | lowered in |\n|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['program']} | {r['ops']:,} | {r['while']} | {r['dot_general']} | {r['gather']} | {r['scatter']} | {r['lower_s']:.1f} s |")
