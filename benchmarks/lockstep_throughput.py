@@ -28,6 +28,7 @@ import jax  # noqa: E402
 
 from experiments import grid, table2  # noqa: E402
 from netm_jax import lockstep, sharding  # noqa: E402
+from netm_jax.envs import DYNAMICS  # noqa: E402
 from netm_jax.runner import initial_state  # noqa: E402
 from netm_jax.train import make_env, make_episodes, make_learner  # noqa: E402
 from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timing.py)
@@ -50,7 +51,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=3, help="seeds per group (Table 2: 3; a run holds 2 scenarios x this, PER x3 alphas)")
     p.add_argument("--capacity", type=int, default=grid.PRESETS["paper"].capacity, help="replay capacity per agent")
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call (100 steps each)")
-    p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic", help="the env's (Table 2: kinematic)")
+    p.add_argument("--dynamics", choices=DYNAMICS, default="kinematic", help="the env's (Table 2: kinematic)")
     p.add_argument("--skip-alone", action="store_true", help="time the one program only (shared and, where it differs, unshared)")
     p.add_argument("--shared-only", action="store_true", help="leave out the unshared program too (an A/B of flags needs one program a leg)")
     p.add_argument("--out", default="lockstep_throughput.json")

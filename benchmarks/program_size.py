@@ -32,6 +32,7 @@ import jax  # noqa: E402
 
 from lockstep_throughput import configs  # noqa: E402  (benchmarks/lockstep_throughput.py: Table 2's runs by ALGO:REPLAY)
 from netm_jax import precompile  # noqa: E402
+from netm_jax.envs import DYNAMICS  # noqa: E402
 from netm_jax.envs import loops  # noqa: E402
 
 OP = re.compile(r"=\s*(?:\"?)(stablehlo\.[a-z_]+|func\.call|call)\b|^\s*(stablehlo\.[a-z_]+)\b")
@@ -67,7 +68,7 @@ def main(argv=None) -> None:
     p.add_argument("--seeds", type=int, default=3, help="seeds per group (Table 2: 3)")
     p.add_argument("--capacity", type=int, default=10_000, help="replay capacity per agent (shapes only: the op counts do not depend on it)")
     p.add_argument("--unroll", action="store_true", help="the IK's and the distance search's loops unrolled, as on a GPU (netm_jax/envs/loops.py)")
-    p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic", help="the env's (Table 2: kinematic)")
+    p.add_argument("--dynamics", choices=DYNAMICS, default="kinematic", help="the env's (Table 2: kinematic)")
     p.add_argument("--compile", action="store_true", help="also compile the one program of all the runs, on this backend, and time it")
     p.add_argument("--out", default="program_size.json")
     args = p.parse_args(argv)

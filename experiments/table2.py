@@ -30,6 +30,7 @@ apply_cpu_flags()
 
 from experiments import grid  # noqa: E402
 from netm_jax import plotting, rewards  # noqa: E402
+from netm_jax.envs import DYNAMICS  # noqa: E402
 from netm_jax.cli import positive_int  # noqa: E402  (the CLI's own --checkpoint-every type)
 from netm_jax.rewards import RewardConfig  # noqa: E402
 from netm_jax.validation import ConfigError  # noqa: E402
@@ -172,7 +173,7 @@ def main(argv=None):
     p.add_argument("--reward-set", type=_reward_constant, nargs="+", default=[], metavar="KEY=VALUE",
                    help="OSR constants over the defaults for every run, e.g. phi=0.05 (netm_jax.rewards.RewardConfig; "
                         "a folder holds one grid: its runs must have been made with the same)")  # fmt: skip
-    p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic",
+    p.add_argument("--dynamics", choices=DYNAMICS, default="kinematic",
                    help="every run's env dynamics: kinematic (Table 2's; joints set from the IK) or physics (servos, 10 substeps "
                         "a step); a folder holds one grid: its runs must have been made with the same")  # fmt: skip
     p.add_argument("--checkpoint-every", type=positive_int, metavar="N",
@@ -211,10 +212,9 @@ def main(argv=None):
         results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
                            checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile,
                            dynamics=args.dynamics)  # fmt: skip
-    flags = f" --reward-set{reward_flags(changes)}" if changes else ""
-    if args.dynamics != "kinematic":
-        flags += f" --dynamics {args.dynamics}"
-    title = (", OSR with" + reward_flags(changes) if changes else "") + (f", {args.dynamics} dynamics" if args.dynamics != "kinematic" else "")
+    physics = args.dynamics != "kinematic"
+    flags = (f" --reward-set{reward_flags(changes)}" if changes else "") + (f" --dynamics {args.dynamics}" if physics else "")
+    title = (", OSR with" + reward_flags(changes) if changes else "") + (f", {args.dynamics} dynamics" if physics else "")
     md = f"# Table 2, preset `{args.preset}`{title}\n\nMade by `python -m experiments.table2 --preset {args.preset}{flags}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)
     for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):
