@@ -1,8 +1,9 @@
 """The learner's per-step call alone on the CPU: one transition into the replay and one SAC update
-(the jitted, seed-vmapped, donated ``learn`` the CPU backend's loop calls every step; "programs 2":
-its ``store`` and ``update`` as two calls, as that loop ran them at one seed until session 13), without
-the environment or the host loop, so that the per-step breakdown in benchmarks/NOTES.md has a
-command behind it.
+(the jitted, seed-vmapped, donated ``learn`` the CPU backend's loop calls every step past the warm-up,
+``keep="always"``: "always"; the same with the program's own keep-after-warm-up select over the agent
+state, as that loop called it until session 22: "select"; its ``store`` and ``update`` as two calls, as
+that loop ran them at one seed until session 13: "two programs"), without the environment or the host
+loop, so that the per-step breakdown in benchmarks/NOTES.md has a command behind it.
 
     python benchmarks/cpu_update.py --out benchmarks/results/cpu_update.json
 
@@ -92,15 +93,20 @@ def op_profile(learn, ts, tr, keys, calls: int = 50):
     return ts, {kind: {"ms_per_call": v[0], "thunks": v[1]} for kind, v in sorted(kinds.items(), key=lambda kv: -kv[1][0])}
 
 
-def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = False, ops: bool = False) -> dict:
-    """split: the learner's store and update as two programs (session 12's one-seed workaround,
-    kept to compare), instead of the one program the CPU loop calls."""
+CALLS = {"always": "one program, keep=always", "select": "one program, keep=select", "split": "two programs (select)"}
+
+
+def time_learn(seeds: int, calls: int, capacity: int = 100_000, call: str = "always", ops: bool = False) -> dict:
+    """call: one of CALLS: the one program the CPU loop calls past the warm-up ("always"), or, to
+    compare, the same with its select ("select") or split into store and update (session 12's one-seed
+    workaround, "split")."""
     cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu"), agent=AgentConfig(algo="sac"),
                       replay=ReplayConfig(capacity=capacity), seeds=seeds, warmup_steps=0)  # fmt: skip
     learner = make_learner(cfg, cfg.env.observation_size, None)
     ts = runner.initial_state(cfg, None)
-    one_program = runner.learner_call(learner)  # what the CPU loop calls; also for XLA's FLOP count
-    learn = _two_programs(learner) if split else one_program
+    # Warm-up 0 and every call's add before its update: every update is kept, so "always" is exact.
+    one_program = runner.learner_call(learner, keep="select" if call == "select" else "always")  # also for XLA's FLOP count
+    learn = _two_programs(learner) if call == "split" else one_program
     obs = jnp.zeros((seeds, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((seeds, 1, 3)), jnp.zeros((seeds, 1)), obs, jnp.zeros((seeds, 1)))
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
@@ -115,9 +121,9 @@ def time_learn(seeds: int, calls: int, capacity: int = 100_000, split: bool = Fa
     # XLA's own count of the call's floating-point work: how far the update is from the CPU's arithmetic ceiling.
     cost = one_program.lower(ts, tr, keys).compile().cost_analysis()
     flops = float((cost[0] if isinstance(cost, (list, tuple)) else cost).get("flops", float("nan")))
-    row = {"seeds": seeds, "capacity": capacity, "programs": 2 if split else 1, "calls": calls, "ms_per_call": ms,
+    row = {"seeds": seeds, "capacity": capacity, "call": call, "programs": 2 if call == "split" else 1, "calls": calls, "ms_per_call": ms,
            "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6, "gflop_per_s": flops / ms / 1e6}  # fmt: skip
-    if ops and not split:
+    if ops and call != "split":
         ts, row["ops"] = op_profile(one_program, ts, tr, keys)
     return row
 
@@ -127,25 +133,27 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
     p.add_argument("--calls", type=int, default=200)
     p.add_argument("--capacity", type=int, default=100_000, help="replay capacity (the call's time grows with it: benchmarks/NOTES.md)")
-    p.add_argument("--ops", action="store_true", help="also profile the one-program call: its time by kind of XLA thunk")
+    p.add_argument("--calls-of", nargs="+", choices=list(CALLS), default=list(CALLS), metavar="CALL",
+                   help=f"which learner calls to time, each seed count in turn: {', '.join(CALLS)}")
+    p.add_argument("--ops", action="store_true", help="also profile the one-program calls: their time by kind of XLA thunk")
     p.add_argument("--out", default="cpu_update.json")
     args = p.parse_args(argv)
-    rows = [time_learn(s, args.calls, args.capacity, split, args.ops) for s in args.seeds for split in (False, True)]
+    rows = [time_learn(s, args.calls, args.capacity, c, args.ops) for s in args.seeds for c in args.calls_of]
     result = {"machine": cpu_machine(), "jax": jax.__version__,
               "xla_flags": os.environ.get("XLA_FLAGS", ""), "rows": rows}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
     print(f"# The learner's per-step call on the CPU ({result['machine']}, jax {result['jax']})\n")
-    print("| agents | programs | ms per call | ms per agent's update | MFLOP per call (XLA) | GFLOP/s |\n|---|---|---|---|---|---|")
+    print("| agents | learner call | ms per call | ms per agent's update | MFLOP per call (XLA) | GFLOP/s |\n|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['seeds']} | {r['programs']} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} | {r['mflop_per_call']:.0f} | {r['gflop_per_s']:.1f} |")
+        print(f"| {r['seeds']} | {CALLS[r['call']]} | {r['ms_per_call']:.2f} | {r['ms_per_agent_update']:.2f} | {r['mflop_per_call']:.0f} | {r['gflop_per_s']:.1f} |")
     profiled = [r for r in rows if "ops" in r]
     if profiled:
-        print("\nWhere the one-program call's time goes (profiler trace, each thunk's median, summed by kind):\n")
-        print("| agents | kind of thunk | thunks | ms per call |\n|---|---|---|---|")
+        print("\nWhere the one-program calls' time goes (profiler trace, each thunk's median, summed by kind):\n")
+        print("| agents | learner call | kind of thunk | thunks | ms per call |\n|---|---|---|---|---|")
         for r in profiled:
             for kind, v in r["ops"].items():
-                print(f"| {r['seeds']} | {kind} | {v['thunks']} | {v['ms_per_call']:.3f} |")
+                print(f"| {r['seeds']} | {CALLS[r['call']]} | {kind} | {v['thunks']} | {v['ms_per_call']:.3f} |")
 
 
 if __name__ == "__main__":

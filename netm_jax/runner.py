@@ -12,6 +12,7 @@ the seeds, around it.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import pathlib
 import shutil
@@ -31,7 +32,7 @@ from netm_jax.compile_ahead import CompileAhead, calling_compiled
 from netm_jax.envs.cpu_env import stack_states
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
-from netm_jax.train import EPISODE_METRICS, NONFINITE, gail_every, gail_parts, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
+from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_parts, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -255,11 +256,42 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     return ts
 
 
-def learner_call(learner, mesh=None):
+def learner_call(learner, mesh=None, keep: str = "select"):
     """The CPU loop's per-step learner call ``(ts, transitions, key) -> (ts, info)``: ``learn``
-    (the add, then the updates) as one program, vmapped over seeds, jitted, the state donated
-    (``benchmarks/cpu_update.py`` times it)."""
-    return jax.jit(vmap_seeds(learner.learn, mesh), donate_argnums=0)
+    (the add, then the updates, kept as ``keep`` says: :data:`netm_jax.train.KEEP`) as one program,
+    vmapped over seeds, jitted, the state donated (``benchmarks/cpu_update.py`` times it)."""
+    return jax.jit(vmap_seeds(functools.partial(learner.learn, keep=keep), mesh), donate_argnums=0)
+
+
+class KeepSchedule:
+    """Which learner call a CPU-loop step makes (:data:`netm_jax.train.KEEP`), decided on the host so
+    that past the warm-up the program holds no select over the agent state (``learner_call``).
+
+    A step keeps its updates where its agents' env steps, counted after it, reach the warm-up and
+    the replay has something to draw from. The host counts the env steps (every agent steps
+    together, so their counts are equal; where they are not, every step is "select"), and it knows
+    the replay is non-empty once an episode's metrics said so for every agent: no mechanism's
+    ``replay_size`` falls (it counts ring buffers and pools, whose adds take ``min(size + n,
+    capacity)``, and NETM's expert pool, which a GAIL round only adds to). Until
+    then a step past the warm-up is "select", which decides per agent in the program."""
+
+    def __init__(self, env_steps, warmup_steps: int, n_envs: int):
+        steps = np.asarray(env_steps).reshape(-1)
+        self.steps = int(steps[0]) if steps.size and np.all(steps == steps[0]) else None
+        self.warmup, self.n_envs, self.nonempty = warmup_steps, n_envs, False
+
+    def next(self) -> str:
+        """The coming step's mode; counts the step."""
+        if self.steps is None:
+            return "select"
+        self.steps += self.n_envs
+        if self.steps < self.warmup:
+            return "never"
+        return "always" if self.nonempty else "select"
+
+    def saw(self, replay_size):
+        """An episode's ``replay_size`` metric (one per agent, or per agent and episode)."""
+        self.nonempty = self.nonempty or bool(np.all(np.asarray(replay_size) > 0))
 
 
 def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
@@ -271,7 +303,8 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     # One program, store then update: it writes the replay in place at any seed count (the split
     # into two, session 12's workaround for a copy at one seed, is no faster since that copy is
     # gone: benchmarks/results/cpu_update_session13.md).
-    learn = learner_call(learner, mesh)
+    calls = {keep: learner_call(learner, mesh, keep) for keep in KEEP}  # each compiled at its first use
+    schedule = KeepSchedule(ts.env_steps, config.warmup_steps, config.num_envs)
     every = gail_every(config, pipeline)
     chunk = chunk_length(config, every)
 
@@ -300,11 +333,14 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
             action_np = np.nan_to_num(np.asarray(action, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
             states = env.step_many(states, action_np[:, 0])
             reward = states.reward[:, None]
+            learn = calls[schedule.next()]
             ts, info = learn(ts, Transition(obs, action, reward, states.obs[:, None], np.zeros_like(reward)), k_learn)
             infos.append(info)
         final = {k: v[:, None] for k, v in states.metrics.items()}
         infos = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *infos)
         ts, m = end_episode(ts, final, infos)
+        if not schedule.nonempty:
+            schedule.saw(m["replay_size"])
         pending.append(m)
         done += 1
         if every and done % every == 0:  # the same schedule as the MJX loop's blocks

@@ -46,6 +46,14 @@ class TrainState:
 
 
 LOSSES = ("critic_loss", "actor_loss", "temperature")  # what a step's info keeps of its updates' info
+# Whether a step's updates are kept (``Learner.learn``'s ``keep``): "select" decides it per agent
+# inside the program (past the warm-up, with a pool to draw from); "always" and "never" are the
+# caller's word for it, for every agent, when it knows: the CPU loop, which counts the warm-up's
+# steps on the host. They compute what "select" computes when its flag is everywhere true or
+# false, without the select over the whole agent state (on a 2-core CPU about a fifth of an
+# 8-agent call: it reads and writes every parameter and Adam moment) and, for "never", without
+# the update.
+KEEP = ("select", "always", "never")
 
 
 class StepParts(NamedTuple):
@@ -67,7 +75,7 @@ class Learner(NamedTuple):
     init: Any  # (key, seed index=0, demos=None) -> TrainState
     episode_keys: Any  # TrainState -> (TrainState, reset keys (num_envs,), step keys (T,))
     act: Any  # (TrainState, obs (num_envs, O), key) -> actions (num_envs, 3)
-    learn: Any  # (TrainState, Transition (num_envs, ...), key) -> (TrainState, step info)
+    learn: Any  # (TrainState, Transition (num_envs, ...), key, keep="select") -> (TrainState, step info); keep: KEEP
     end_episode: Any  # (TrainState, final env metrics, per-step infos) -> (TrainState, episode metrics)
     # NETM: one GAIL round filling M_e, on the two parts it changes: (GAIL state, M_e) -> (GAIL
     # state, M_e); None otherwise. On a whole state: gail_round(learner, ts). The jitted rounds take
@@ -75,7 +83,7 @@ class Learner(NamedTuple):
     # learner (a lockstep grid's NETM-DDPG and NETM-SAC).
     gail_round_parts: Any = None
     store: Any = None  # (TrainState, Transition) -> (TrainState, guard flags): learn's first half
-    update: Any = None  # (TrainState, guard flags, key) -> (TrainState, step info): learn's second half
+    update: Any = None  # (TrainState, guard flags, key, keep="select") -> (TrainState, step info): learn's second half
     parts: Optional[StepParts] = None  # learn's pieces (lockstep.py)
 
 
@@ -198,26 +206,40 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         info = jax.tree.map(lambda x: jnp.where(do, jnp.mean(x), 0.0), losses)
         return {**info, "updated": do.astype(jnp.float32), **guard}
 
-    def update(ts: TrainState, guard, key):
-        """The step's gradient updates from the replay as it stands (after :func:`store`)."""
+    def update(ts: TrainState, guard, key, keep: str = "select"):
+        """The step's gradient updates from the replay as it stands (after :func:`store`); ``keep``:
+        one of :data:`KEEP` ("always"/"never" only where the caller knows the flag's value)."""
+        if keep not in KEEP:
+            raise ValueError(f"keep must be one of {KEEP}, got {keep!r}")
         ts, do = begin_update(ts)
+        if keep != "select":
+            do = jnp.asarray(keep == "always")
         if config.updates_per_step == 0:
             return ts, step_info(None, do, guard)
 
         def one(carry, k):
             agent_state, r = carry
+            # The draw runs whatever ``keep`` says: it advances the mechanism's state (PER's
+            # sample count, which anneals beta) during the warm-up too.
             r, batch, weights, sample_info = draw(r, k)
-            agent_state, info = agent_update(agent_state, batch, weights, do)
+            if keep == "never":  # the update's info as zeros: what the flag masks it to
+                _, shapes = jax.eval_shape(agent.update, agent_state, batch, weights)
+                info = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+            elif keep == "always":
+                with jax.named_scope("agent_update"):
+                    agent_state, info = agent.update(agent_state, batch, weights)
+            else:
+                agent_state, info = agent_update(agent_state, batch, weights, do)
             return (agent_state, after_update(r, sample_info, info, do)), {k2: info[k2] for k2 in LOSSES}
 
         (agent_state, rep), losses = jax.lax.scan(one, (ts.agent, ts.replay), jax.random.split(key, config.updates_per_step))
         return ts.replace(agent=agent_state, replay=rep), step_info(losses, do, guard)
 
-    def learn(ts: TrainState, transitions: Transition, key):
+    def learn(ts: TrainState, transitions: Transition, key, keep: str = "select"):
         # One program: the add writes the buffer in place, one seed included (ring_buffer.add's
         # note; tests/test_train.py checks the compiled program for copies).
         ts, guard = store(ts, transitions)
-        return update(ts, guard, key)
+        return update(ts, guard, key, keep)
 
     def end_episode(ts: TrainState, final_metrics, infos):
         n_up = jnp.sum(infos["updated"])

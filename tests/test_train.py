@@ -74,8 +74,9 @@ def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path, seeds):
         assert np.isclose(r["critic_loss"], metrics["critic_loss"][r["seed"], r["episode"] - 1], rtol=2e-3, atol=1e-5), r
 
 
+@pytest.mark.parametrize("keep", ["select", "always"])  # the program in the warm-up's last episode, and past it
 @pytest.mark.parametrize("replay", ["uniform", "per"])  # the two that had the copies (NTM and NETM had none here)
-def test_the_one_seed_learner_writes_the_replay_in_place(replay):
+def test_the_one_seed_learner_writes_the_replay_in_place(replay, keep):
     # At one seed a one-item add used to become a dynamic-update-slice that XLA's CPU fusion copied into
     # the sample's gather: six copies of capacity-sized fields a call (ring_buffer.add's note). 777 is
     # a capacity no other array shares.
@@ -84,7 +85,7 @@ def test_the_one_seed_learner_writes_the_replay_in_place(replay):
     ts = runner.initial_state(cfg, None)
     obs = jnp.zeros((1, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((1, 1, 3)), jnp.zeros((1, 1)), obs, jnp.zeros((1, 1)))
-    hlo = runner.learner_call(learner).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
+    hlo = runner.learner_call(learner, keep=keep).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
     assert kernel_census.capacity_copies(hlo, 777) == 0
 
 
