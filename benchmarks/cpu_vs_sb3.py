@@ -9,6 +9,8 @@ gradient update per environment step after a 1,000-step random warm-up, replay 1
 scenario, OSR, physics dynamics (the CPU backend's default). Both are timed over the same number
 of environment steps after the warm-up (ours after its compiling first episodes). Ours also with
 several seeds side by side (one env each, vmapped learner), which SB3 runs as separate processes.
+SB3 is also timed as ``--sb3-procs`` processes side by side (default: one per core, one torch thread
+each), the way it runs several seeds: the fair baseline for our several agents in one process.
 Prints a Markdown table and writes JSON. ``--parts`` adds a second table: one environment step
 and one SAC update, each side alone, and what remains of a whole step (where the ratio's limit is).
 """
@@ -17,6 +19,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import os
 import time
 
 import numpy as np
@@ -89,6 +93,58 @@ def sb3(model, timed_steps: int) -> dict:
             "seeds": 1, "env_steps_timed": timed_steps, "seconds": dt, "env_steps_per_s": timed_steps / dt}  # fmt: skip
 
 
+def _sb3_worker(conn, barrier, dynamics: str, threads: int):
+    """One SB3 process of --sb3-procs: warms its model, then times the steps each message asks for,
+    starting with the others (the barrier), and sends back its (start, end) on the shared clock."""
+    import torch
+
+    torch.set_num_threads(threads)
+    model = sb3_warm(dynamics)
+    conn.send("ready")
+    while (steps := conn.recv()) is not None:
+        barrier.wait()
+        t0 = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process of the machine
+        model.learn(steps, reset_num_timesteps=False)
+        conn.send((t0, time.perf_counter()))
+
+
+class Sb3Processes:
+    """``n`` SB3 trainings side by side, each its own process and model, timed over the same steps."""
+
+    def __init__(self, n: int, dynamics: str):
+        ctx = multiprocessing.get_context("spawn")
+        self.n, self.threads = n, max(1, (os.cpu_count() or 1) // n)
+        barrier = ctx.Barrier(n)
+        self.conns, self.procs = [], []
+        for _ in range(n):
+            here, there = ctx.Pipe()
+            proc = ctx.Process(target=_sb3_worker, args=(there, barrier, dynamics, self.threads), daemon=True)
+            proc.start()
+            self.conns.append(here)
+            self.procs.append(proc)
+        for c in self.conns:
+            if c.recv() != "ready":
+                raise RuntimeError("an SB3 process did not start")
+
+    def time(self, steps: int) -> dict:
+        import stable_baselines3
+        import torch
+
+        for c in self.conns:
+            c.send(steps)
+        spans = [c.recv() for c in self.conns]
+        dt = max(t1 for _, t1 in spans) - min(t0 for t0, _ in spans)
+        return {"impl": f"stable-baselines3 {stable_baselines3.__version__} (torch {torch.__version__}), {self.n} processes side by side, "
+                        f"{self.threads} thread{'s' if self.threads > 1 else ''} each",
+                "seeds": self.n, "env_steps_timed": steps * self.n, "seconds": dt, "env_steps_per_s": steps * self.n / dt}  # fmt: skip
+
+    def close(self):
+        for c in self.conns:
+            c.send(None)
+        for p in self.procs:
+            p.join(timeout=30)
+
+
 def _sb3_model(dynamics: str):
     import gymnasium
     import stable_baselines3
@@ -153,11 +209,15 @@ def main(argv=None):
                    help="instead: our CPU backend's run at this many agents under cProfile, the top functions by own time "
                         "(where a step's time goes; benchmarks/NOTES.md, session 12)")  # fmt: skip
     p.add_argument("--rounds", type=int, default=3, help="rounds of SB3 then ours, alternating (the table: median and range)")
+    p.add_argument("--sb3-procs", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="also time SB3 as N processes side by side (default: one per core; 0 or 1: not)")
     p.add_argument("--parts", action="store_true",
                    help="also time a step's two parts alone, each side: one environment step and one SAC update")
     args = p.parse_args(argv)
     if args.rounds < 1:
         p.error(f"--rounds {args.rounds}: allowed >= 1")
+    if args.sb3_procs < 0:
+        p.error(f"--sb3-procs {args.sb3_procs}: allowed >= 0")
     if args.profile:
         import cProfile
         import pstats
@@ -174,15 +234,22 @@ def main(argv=None):
     # day), so the sides alternate in rounds and each round's ratio is taken against the SB3 run just
     # before it; the table gives the median round and the range.
     model = sb3_warm(args.dynamics)
+    procs = Sb3Processes(args.sb3_procs, args.dynamics) if args.sb3_procs > 1 else None
     rounds = []
     for _ in range(args.rounds):
         rows = [sb3(model, args.episodes * 100)]
+        if procs is not None:
+            rows.append(procs.time(args.episodes * 100))
         rows += [ours(s, args.episodes, args.dynamics) for s in args.seeds]
         if args.mjx:
             rows += [ours_mjx(s, args.episodes, args.dynamics) for s in args.seeds]
         for r in rows:
             r["ratio_over_sb3"] = r["env_steps_per_s"] / rows[0]["env_steps_per_s"]
+            if procs is not None:  # the baseline for several seeds: SB3 as it runs them
+                r["ratio_over_sb3_procs"] = r["env_steps_per_s"] / rows[1]["env_steps_per_s"]
         rounds.append(rows)
+    if procs is not None:
+        procs.close()
     rows = []
     for i, first in enumerate(rounds[0]):
         same = [rnd[i] for rnd in rounds]
@@ -190,12 +257,13 @@ def main(argv=None):
         rows.append({**{k: first[k] for k in ("impl", "seeds", "env_steps_timed")},
                      "env_steps_per_s": float(np.median(pick("env_steps_per_s"))),
                      "ratio_over_sb3": float(np.median(pick("ratio_over_sb3"))),
+                     **({"ratio_over_sb3_procs": float(np.median(pick("ratio_over_sb3_procs")))} if procs is not None else {}),
                      "ratio_range": [pick("ratio_over_sb3")[0], pick("ratio_over_sb3")[-1]]})  # fmt: skip
-    result = {"machine": cpu_machine(), "jax": jax.__version__,
-              "dynamics": args.dynamics, "rounds": rounds, "rows": rows}  # fmt: skip
+    result = {"machine": cpu_machine(), "jax": jax.__version__, "dynamics": args.dynamics, "sb3_procs": args.sb3_procs,
+              "rounds": rounds, "rows": rows}  # fmt: skip
     if args.parts:
         result["parts"] = parts(args.dynamics, 200)
-        one = next((r for r in rows[1:] if r["seeds"] == 1), None)
+        one = next((r for r in rows if r["impl"].startswith("netm-jax (cpu") and r["seeds"] == 1), None)
         if one is not None:  # what the two parts leave of a whole training step: acting, the replay add, the loop
             # Against the median rounds' whole step, so the rest carries the drift between the two measurements.
             per_step = {"sb3_ms": 1e3 / rows[0]["env_steps_per_s"], "ours_ms": 1e3 / one["env_steps_per_s"]}
@@ -206,10 +274,13 @@ def main(argv=None):
         json.dump(result, f, indent=2)
     print(f"# SAC training on CPU ({result['machine']}, {args.dynamics} dynamics)\n")
     print(f"Median of {args.rounds} rounds; each round times SB3, then ours, over the same steps.\n")
-    print("| implementation | agents | env steps timed a round | env steps/s | over SB3 | range over rounds |\n|---|---|---|---|---|---|")
+    side = procs is not None
+    print("| implementation | agents | env steps timed a round | env steps/s | over SB3 | range over rounds |"
+          + (f" over SB3 x {args.sb3_procs} processes |" if side else "") + "\n|---|---|---|---|---|---|" + ("---|" if side else ""))
     for r in rows:
         lo, hi = r["ratio_range"]
-        print(f"| {r['impl']} | {r['seeds']} | {r['env_steps_timed']:,} | {r['env_steps_per_s']:,.0f} | {r['ratio_over_sb3']:.2f}x | {lo:.2f}-{hi:.2f}x |")
+        print(f"| {r['impl']} | {r['seeds']} | {r['env_steps_timed']:,} | {r['env_steps_per_s']:,.0f} | {r['ratio_over_sb3']:.2f}x | {lo:.2f}-{hi:.2f}x |"
+              + (f" {r['ratio_over_sb3_procs']:.2f}x |" if side else ""))
     if args.parts:
         print("\n| one agent's part, alone | SB3 ms | ours ms | SB3 / ours |\n|---|---|---|---|")
         for r in result["parts"]:
