@@ -50,9 +50,9 @@ LOSSES = ("critic_loss", "actor_loss", "temperature")  # what a step's info keep
 # inside the program (past the warm-up, with a pool to draw from); "always" and "never" are the
 # caller's word for it, for every agent, when it knows: the CPU loop, which counts the warm-up's
 # steps on the host. They compute what "select" computes when its flag is everywhere true or
-# false, without the select over the whole agent state (on a 2-core CPU about a fifth of an
-# 8-agent call: it reads and writes every parameter and Adam moment) and, for "never", without
-# the update.
+# false, without the select over the whole agent state (it reads and writes every parameter and
+# Adam moment: on a 2-core CPU 11-17 % of an 8-agent call, benchmarks/results/cpu_update_keep.md)
+# and, for "never", without the update.
 KEEP = ("select", "always", "never")
 
 
