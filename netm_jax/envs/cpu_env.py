@@ -50,8 +50,12 @@ class PandaCpuEnv:
         # agents step with one call of each, not one per agent: a call's dispatch costs more than
         # its arithmetic on a CPU. A single state is a batch of one.
         self._prepare = jax.jit(jax.vmap(self._prepare_impl))
+        # The Jacobians from the joint frames inside the jitted update: in NumPy between the MuJoCo
+        # calls (np.cross, once per state and iteration) they cost about 80 us each, a quarter of
+        # a one-state step on a 2-core CPU.
         self._dls = jax.jit(jax.vmap(
-            lambda q, ee, rot, jp, jr, target: ik.dls_update(q, ee, rot, jp, jr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
+            lambda q, ee, rot, xaxis, xanchor, target: ik.dls_update(q, ee, rot, *ik.hinge_jacobian(xaxis, xanchor, ee), target,
+                                                                     c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
         ))  # fmt: skip
         self._finish = jax.jit(jax.vmap(functools.partial(task.finish_step, cfg, c)))
 
@@ -104,7 +108,7 @@ class PandaCpuEnv:
         target, m_new, target_pos, invalid = self._prepare(ps.task, actions)
         q = np.array(ps.qpos, np.float64)
         for _ in range(self.cfg.ik_iterations):
-            kin = [np.stack(x) for x in zip(*(self.kinematics(q_i) for q_i in q))]
+            kin = [np.stack(x) for x in zip(*(self._joint_frames(q_i) for q_i in q))]
             q = np.asarray(self._dls(q, *kin, target), np.float64)
         obstacle_pos, target_pos = np.asarray(m_new.obstacle_pos), np.asarray(target_pos)
         joints, frames = [], []
@@ -129,11 +133,16 @@ class PandaCpuEnv:
 
     def kinematics(self, q):
         """End-effector position, orientation and Jacobians at joints ``q`` (MuJoCo C)."""
+        ee, rot, xaxis, xanchor = self._joint_frames(q)
+        return ee, rot, *ik.hinge_jacobian(xaxis, xanchor, ee)
+
+    def _joint_frames(self, q):
+        """End-effector position and orientation, the joints' world axes and anchors at ``q`` (MuJoCo C)."""
         d = self.data
         d.qpos[:] = q
         mujoco.mj_kinematics(self.model, d)
         s = self.scene.ee_site
-        return d.site_xpos[s].copy(), d.site_xmat[s].reshape(3, 3).copy(), *ik.hinge_jacobian(np.array(d.xaxis), np.array(d.xanchor), d.site_xpos[s].copy())
+        return d.site_xpos[s].copy(), d.site_xmat[s].reshape(3, 3).copy(), np.array(d.xaxis), np.array(d.xanchor)
 
     def _frames(self):
         d, s, caps = self.data, self.scene.ee_site, self.scene.capsule_geoms
