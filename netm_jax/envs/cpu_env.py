@@ -51,8 +51,8 @@ class PandaCpuEnv:
         # its arithmetic on a CPU. A single state is a batch of one.
         self._prepare = jax.jit(jax.vmap(self._prepare_impl))
         # The Jacobians from the joint frames inside the jitted update: in NumPy between the MuJoCo
-        # calls (np.cross, once per state and iteration) they cost about 80 us each, a quarter of
-        # a one-state step on a 2-core CPU.
+        # calls (np.cross, once per state and iteration) a step took 1.1-1.5x as long on a 2-core
+        # CPU, at 1 to 8 states (benchmarks/results/cpu_env_step.md).
         self._dls = jax.jit(jax.vmap(
             lambda q, ee, rot, xaxis, xanchor, target: ik.dls_update(q, ee, rot, *ik.hinge_jacobian(xaxis, xanchor, ee), target,
                                                                      c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
