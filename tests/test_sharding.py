@@ -5,7 +5,10 @@ process (tests/sharded_runs.py). Equal up to float rounding, not bitwise: XLA co
 program for each per-device batch (a batch of one seed is squeezed away), which rounds differently.
 Measured after 4 tiny episodes: CPU backend, the agents' parameters within 4e-6 relative, also for
 a run stopped on 4 devices and resumed on 2 (the logged metrics were bitwise equal in one run here,
-not in a clean-clone CI run); MJX backend, metrics within 1e-5 relative (MJX's kinematics rounds
+not in a clean-clone CI run), until the CPU backend's IK Jacobians moved into its jitted update
+(session 22): computed in float32 by a program compiled per batch of states, they round differently
+per device count, and after 4 episodes one near-zero parameter of the resumed run is 2.2e-6 off
+(2e-4 relative), hence atol 1e-5 for the parameters as for the metrics; MJX backend, metrics within 1e-5 relative (MJX's kinematics rounds
 differently too). The same holds for vmap over 2 seeds against separate runs (test_train).
 """
 
@@ -43,7 +46,7 @@ def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path)
         for k, v in base["metrics"].items():
             np.testing.assert_allclose(np.asarray(run["metrics"][k], float), np.asarray(v, float), rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}")
         for a, b in zip(agent(base["agent"]), agent(run["agent"])):
-            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-4, atol=1e-6, err_msg=name)
+            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-4, atol=1e-5, err_msg=name)
     assert len(set(map(tuple, np.asarray(base["metrics"]["reward"])[:, :1].tolist()))) == 4  # four distinct seeds
 
 
