@@ -290,7 +290,8 @@ class KeepSchedule:
         return "always" if self.nonempty else "select"
 
     def saw(self, replay_size):
-        """An episode's ``replay_size`` metric (one per agent, or per agent and episode)."""
+        """An episode's ``replay_size`` metric (one per agent, or per agent and episode); read, a host
+        sync, only until it has shown every agent's replay non-empty."""
         self.nonempty = self.nonempty or bool(np.all(np.asarray(replay_size) > 0))
 
 
@@ -339,8 +340,7 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
         final = {k: v[:, None] for k, v in states.metrics.items()}
         infos = jax.tree.map(lambda *x: jnp.stack(x, axis=1), *infos)
         ts, m = end_episode(ts, final, infos)
-        if not schedule.nonempty:
-            schedule.saw(m["replay_size"])
+        schedule.saw(m["replay_size"])
         pending.append(m)
         done += 1
         if every and done % every == 0:  # the same schedule as the MJX loop's blocks
