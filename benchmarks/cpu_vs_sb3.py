@@ -8,7 +8,9 @@ Matched settings: one agent, one environment, SAC with 256x256 actor and critics
 gradient update per environment step after a 1,000-step random warm-up, replay 100,000, static
 scenario, OSR, physics dynamics (the CPU backend's default). Both are timed over the same number
 of environment steps after the warm-up (ours after its compiling first episodes). Ours also with
-several seeds side by side (one env each, vmapped learner), which SB3 runs as separate processes.
+several seeds side by side (one env each, vmapped learner), which SB3 runs as separate processes;
+``--devices`` runs each of those on one XLA device (the one-device program) and split over one CPU device
+per core (the command line's default since session 23: ``netm_jax/xla_flags.py``), both in this process.
 SB3 is also timed as ``--sb3-procs`` processes side by side (default: one per core, one torch thread
 each), the way it runs several seeds: the fair baseline for our several agents in one process.
 Prints a Markdown table and writes JSON. ``--parts`` adds a second table: one environment step
@@ -27,7 +29,7 @@ import numpy as np
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
 
-apply_cpu_flags()
+apply_cpu_flags(host_devices=True)  # one CPU device per core, as the command line has; --devices 1 uses one
 
 import jax  # noqa: E402
 
@@ -40,12 +42,14 @@ from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timi
 WARMUP = 1000
 
 
-def ours(seeds: int, timed_episodes: int, dynamics: str) -> dict:
-    """Episodes 1-10 are the random warm-up (and compile); the last ``timed_episodes`` are timed."""
+def ours(seeds: int, timed_episodes: int, dynamics: str, devices: int = 1) -> dict:
+    """Episodes 1-10 are the random warm-up (and compile); the last ``timed_episodes`` are timed.
+    ``devices``: the CPU devices the seeds split over (0: all that divide them, as ``--devices`` says)."""
     warm = WARMUP // 100 + 2  # warm-up episodes, then two more so the update path is compiled and warm
     cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu", dynamics=dynamics), agent=AgentConfig(algo="sac"),
                       replay=ReplayConfig(capacity=100_000), seeds=seeds, episodes=warm + timed_episodes,
                       warmup_steps=WARMUP, chunk_episodes=1)  # fmt: skip
+    mesh = sharding.seed_mesh(seeds, devices)
     stamps = []
 
     def on_chunk(done, n, ts, metrics):
@@ -53,10 +57,11 @@ def ours(seeds: int, timed_episodes: int, dynamics: str) -> dict:
         stamps.append((done, time.perf_counter()))
         return False
 
-    runner._run_cpu(cfg, on_chunk, runner.initial_state(cfg, None), 0)
+    runner._run_cpu(cfg, on_chunk, runner.initial_state(cfg, None, mesh=mesh), 0, mesh=mesh)
     (d0, t0), (d1, t1) = stamps[warm - 1], stamps[-1]
     steps = (d1 - d0) * cfg.env.episode_length * seeds
-    return {"impl": "netm-jax (cpu backend)", "seeds": seeds, "env_steps_timed": steps, "seconds": t1 - t0, "env_steps_per_s": steps / (t1 - t0)}
+    return {"impl": "netm-jax (cpu backend)", "seeds": seeds, "devices": 1 if mesh is None else mesh.size, "env_steps_timed": steps,
+            "seconds": t1 - t0, "env_steps_per_s": steps / (t1 - t0)}  # fmt: skip
 
 
 def ours_mjx(seeds: int, timed_episodes: int, dynamics: str) -> dict:
@@ -202,6 +207,9 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=3, help="episodes of 100 steps timed, each side")
     p.add_argument("--seeds", type=int, nargs="*", default=[1, 4], help="our side's agent counts")
+    p.add_argument("--devices", type=int, nargs="+", default=[1, 0],
+                   help="our side's CPU devices, each agent count run with each (0: one per core that divides the agents; "
+                        "a count that gives the same devices as one before it is run once)")  # fmt: skip
     p.add_argument("--dynamics", default="physics")
     p.add_argument("--mjx", action="store_true", help="also time our MJX backend on the CPU")
     p.add_argument("--out", default="cpu_vs_sb3.json")
@@ -218,6 +226,10 @@ def main(argv=None):
         p.error(f"--rounds {args.rounds}: allowed >= 1")
     if args.sb3_procs < 0:
         p.error(f"--sb3-procs {args.sb3_procs}: allowed >= 0")
+    try:
+        ours_runs = list(dict.fromkeys((s, sharding.resolve_devices(s, d)) for s in args.seeds for d in args.devices))
+    except sharding.ConfigError as e:
+        p.error(f"--devices: {e}")
     if args.profile:
         import cProfile
         import pstats
@@ -240,7 +252,7 @@ def main(argv=None):
         rows = [sb3(model, args.episodes * 100)]
         if procs is not None:
             rows.append(procs.time(args.episodes * 100))
-        rows += [ours(s, args.episodes, args.dynamics) for s in args.seeds]
+        rows += [ours(s, args.episodes, args.dynamics, d) for s, d in ours_runs]
         if args.mjx:
             rows += [ours_mjx(s, args.episodes, args.dynamics) for s in args.seeds]
         for r in rows:
@@ -254,7 +266,7 @@ def main(argv=None):
     for i, first in enumerate(rounds[0]):
         same = [rnd[i] for rnd in rounds]
         pick = lambda k: sorted(r[k] for r in same)  # noqa: E731
-        rows.append({**{k: first[k] for k in ("impl", "seeds", "env_steps_timed")},
+        rows.append({**{k: first.get(k, "-") for k in ("impl", "seeds", "devices", "env_steps_timed")},
                      "env_steps_per_s": float(np.median(pick("env_steps_per_s"))),
                      "ratio_over_sb3": float(np.median(pick("ratio_over_sb3"))),
                      **({"ratio_over_sb3_procs": float(np.median(pick("ratio_over_sb3_procs")))} if procs is not None else {}),
@@ -275,11 +287,11 @@ def main(argv=None):
     print(f"# SAC training on CPU ({result['machine']}, {args.dynamics} dynamics)\n")
     print(f"Median of {args.rounds} rounds; each round times SB3, then ours, over the same steps.\n")
     side = procs is not None
-    print("| implementation | agents | env steps timed a round | env steps/s | over SB3 | range over rounds |"
-          + (f" over SB3 x {args.sb3_procs} processes |" if side else "") + "\n|---|---|---|---|---|---|" + ("---|" if side else ""))
+    print("| implementation | agents | devices | env steps timed a round | env steps/s | over SB3 | range over rounds |"
+          + (f" over SB3 x {args.sb3_procs} processes |" if side else "") + "\n|---|---|---|---|---|---|---|" + ("---|" if side else ""))
     for r in rows:
         lo, hi = r["ratio_range"]
-        print(f"| {r['impl']} | {r['seeds']} | {r['env_steps_timed']:,} | {r['env_steps_per_s']:,.0f} | {r['ratio_over_sb3']:.2f}x | {lo:.2f}-{hi:.2f}x |"
+        print(f"| {r['impl']} | {r['seeds']} | {r['devices']} | {r['env_steps_timed']:,} | {r['env_steps_per_s']:,.0f} | {r['ratio_over_sb3']:.2f}x | {lo:.2f}-{hi:.2f}x |"
               + (f" {r['ratio_over_sb3_procs']:.2f}x |" if side else ""))
     if args.parts:
         print("\n| one agent's part, alone | SB3 ms | ours ms | SB3 / ours |\n|---|---|---|---|")

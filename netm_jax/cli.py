@@ -18,10 +18,11 @@ import sys
 
 
 def _cpu_flags():
-    # MJX on CPU needs this before jax starts (DESIGN.md, "A trap on CPU").
+    # Before jax starts: MJX on CPU needs the first (DESIGN.md, "A trap on CPU"); one CPU device per
+    # core lets a run's seeds split over the cores (--devices; netm_jax/xla_flags.py says why).
     from netm_jax.xla_flags import apply_cpu_flags
 
-    apply_cpu_flags()
+    apply_cpu_flags(host_devices=True)
 
 
 def positive_int(text: str) -> int:
@@ -237,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint (its saved config; --episodes N extends it to N)")
     p.add_argument("--checkpoint-every", type=positive_int, help="episodes between checkpoints (default 100)")
     p.add_argument("--devices", type=int, default=0,
-                   help="local devices the seeds are split over (default 0: all that divide --seeds evenly)")
+                   help="local devices the seeds are split over (default 0: all that divide --seeds evenly; on a CPU, one device per core; 1: the one-device program)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_train)
 
