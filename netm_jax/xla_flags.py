@@ -45,7 +45,8 @@ def apply_cpu_flags(host_devices: bool = False) -> None:
     before = flags = os.environ.get("XLA_FLAGS", "")
     if "--xla_cpu_use_fusion_emitters" not in flags and _jaxlib_accepts_flag():
         flags = f"{flags} {CPU_FLAG}"
-    if host_devices and HOST_DEVICES_FLAG not in flags and cpu_cores() > 1:
-        flags = f"{flags} {HOST_DEVICES_FLAG}={cpu_cores()}"
+    cores = cpu_cores() if host_devices else 1
+    if cores > 1 and HOST_DEVICES_FLAG not in flags:
+        flags = f"{flags} {HOST_DEVICES_FLAG}={cores}"
     if flags != before:
         os.environ["XLA_FLAGS"] = flags.strip()
