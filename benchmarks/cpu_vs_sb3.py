@@ -37,6 +37,7 @@ from netm_jax import envs, runner, sharding  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
+from netm_jax.validation import ConfigError  # noqa: E402
 from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timing.py)
 
 WARMUP = 1000
@@ -228,7 +229,7 @@ def main(argv=None):
         p.error(f"--sb3-procs {args.sb3_procs}: allowed >= 0")
     try:
         ours_runs = list(dict.fromkeys((s, sharding.resolve_devices(s, d)) for s in args.seeds for d in args.devices))
-    except sharding.ConfigError as e:
+    except ConfigError as e:
         p.error(f"--devices: {e}")
     if args.profile:
         import cProfile
