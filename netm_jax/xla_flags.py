@@ -12,6 +12,13 @@ cores ran only 1.25x faster than one (the learner's call at one seed, session 23
 over one device per core (:mod:`netm_jax.sharding`, the ``--devices`` default: all that divide
 the seeds), each core runs its own block of seeds: ``benchmarks/cpu_vs_sb3.py`` times both. A
 count already in ``XLA_FLAGS`` is kept. Importing this module does not import jax.
+
+Tests and CI smoke runs compile far more than they compute: ``fast_compile=True`` asks XLA's CPU
+backend for LLVM's lowest optimisation level (``FAST_COMPILE_FLAGS``). The tests' tiny MJX training
+chunk then compiled in 11 s instead of 45 s (its init program 1.2 s instead of 14.6 s) on a 2-core
+Xeon, and ran no slower at its tiny shapes; its rewards moved in the 7th digit (LLVM's vectorised
+reductions sum in another order). Training runs keep XLA's default: their code runs slower without
+LLVM's optimisations.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from importlib import metadata
 
 CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
 HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true")
 
 
 def _jaxlib_accepts_flag() -> bool:
@@ -39,12 +47,15 @@ def cpu_cores() -> int:
         return os.cpu_count() or 1
 
 
-def apply_cpu_flags(host_devices: bool = False) -> None:
+def apply_cpu_flags(host_devices: bool = False, fast_compile: bool = False) -> None:
     """Add the CPU flags jax needs here to ``XLA_FLAGS`` (before jax starts its backend; after, they
-    do nothing). ``host_devices``: also one CPU device per core, unless ``XLA_FLAGS`` sets a count."""
+    do nothing). ``host_devices``: also one CPU device per core, unless ``XLA_FLAGS`` sets a count.
+    ``fast_compile``: also ``FAST_COMPILE_FLAGS`` (those not set already), for tests and smoke runs."""
     before = flags = os.environ.get("XLA_FLAGS", "")
     if "--xla_cpu_use_fusion_emitters" not in flags and _jaxlib_accepts_flag():
         flags = f"{flags} {CPU_FLAG}"
+    if fast_compile:
+        flags = " ".join([flags] + [f for f in FAST_COMPILE_FLAGS if f.split("=")[0] not in flags])
     cores = cpu_cores() if host_devices else 1
     if cores > 1 and HOST_DEVICES_FLAG not in flags:
         flags = f"{flags} {HOST_DEVICES_FLAG}={cores}"

@@ -1,4 +1,4 @@
-"""Test setup: CPU XLA flags before jax is imported, a persistent compile cache, shared envs.
+"""Test setup: CPU XLA flags (fast compiles) before jax is imported, a persistent compile cache, shared envs.
 
 MJX on CPU needs --xla_cpu_use_fusion_emitters=false (DESIGN.md, "A trap on CPU"): without it
 the Panda's kinematics takes seconds a call. Compiling an MJX step still takes 10-20 s here, so
@@ -10,7 +10,9 @@ import pathlib
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
 
-apply_cpu_flags()
+# fast_compile: the suite is mostly XLA compiles of tiny programs; LLVM's lowest optimisation level
+# compiles them 2-4x faster (netm_jax/xla_flags.py). Subprocesses the tests start inherit the flags.
+apply_cpu_flags(fast_compile=True)
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import jax  # noqa: E402

@@ -16,7 +16,7 @@ os.environ["JAX_PLATFORMS"] = "cpu"
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
 
-apply_cpu_flags()
+apply_cpu_flags(fast_compile=True)  # as conftest.py
 
 import jax  # noqa: E402
 

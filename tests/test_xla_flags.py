@@ -50,3 +50,13 @@ def test_jax_then_has_one_cpu_device_per_core():
     assert out.returncode == 0, out.stderr
     devices, cores = map(int, out.stdout.split())
     assert devices == cores
+
+
+def test_fast_compile_adds_its_flags_once_and_keeps_the_users(flags):
+    out = flags(None, 2, fast_compile=True)
+    for f in xla_flags.FAST_COMPILE_FLAGS:
+        assert out.split().count(f) == 1
+    assert flags(out, 2, fast_compile=True) == out  # applied twice: the same flags
+    mine = flags("--xla_backend_optimization_level=2", 2, fast_compile=True)
+    assert "--xla_backend_optimization_level=2" in mine and "--xla_backend_optimization_level=0" not in mine
+    assert "optimization_level" not in (flags(None, 2) or "")  # the library and the command line keep XLA's default
