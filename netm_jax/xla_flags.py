@@ -16,9 +16,10 @@ count already in ``XLA_FLAGS`` is kept. Importing this module does not import ja
 Tests and CI smoke runs compile far more than they compute: ``fast_compile=True`` asks XLA's CPU
 backend for LLVM's lowest optimisation level (``FAST_COMPILE_FLAGS``). The tests' tiny MJX training
 chunk then compiled in 11 s instead of 45 s (its init program 1.2 s instead of 14.6 s) on a 2-core
-Xeon, and ran no slower at its tiny shapes; its rewards moved in the 7th digit (LLVM's vectorised
-reductions sum in another order). Training runs keep XLA's default: their code runs slower without
-LLVM's optimisations.
+Xeon, and ran no slower at its tiny shapes. The rounding moves (that chunk's summed reward in the
+7th digit), and two programs that are bitwise equal at the default (the learner's select and always
+calls) can differ in the last bit, so bitwise tests run at the default (tests/test_kill_resume.py).
+Training runs keep XLA's default: their code runs slower without LLVM's optimisations.
 """
 
 from __future__ import annotations
