@@ -273,7 +273,9 @@ class KeepSchedule:
     the replay is non-empty once an episode's metrics said so for every agent: no mechanism's
     ``replay_size`` falls (it counts ring buffers and pools, whose adds take ``min(size + n,
     capacity)``, and NETM's expert pool, which a GAIL round only adds to). Until
-    then a step past the warm-up is "select", which decides per agent in the program."""
+    then a step past the warm-up is "select", which decides per agent in the program. A resumed run
+    reads its restored replay's size once (``_run_cpu``), so it calls the programs the uninterrupted
+    run called at that episode: bitwise equal to it even where select and always round apart."""
 
     def __init__(self, env_steps, warmup_steps: int, n_envs: int):
         steps = np.asarray(env_steps).reshape(-1)
@@ -306,6 +308,8 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     # gone: benchmarks/results/cpu_update_session13.md).
     calls = {keep: learner_call(learner, mesh, keep) for keep in KEEP}  # each compiled at its first use
     schedule = KeepSchedule(ts.env_steps, config.warmup_steps, config.num_envs)
+    if done:  # resumed: the schedule starts where the straight run's was, so both call the same programs
+        schedule.saw(jax.jit(vmap_seeds(learner.replay_size, mesh))(ts))
     every = gail_every(config, pipeline)
     chunk = chunk_length(config, every)
 

@@ -85,6 +85,7 @@ class Learner(NamedTuple):
     store: Any = None  # (TrainState, Transition) -> (TrainState, guard flags): learn's first half
     update: Any = None  # (TrainState, guard flags, key, keep="select") -> (TrainState, step info): learn's second half
     parts: Optional[StepParts] = None  # learn's pieces (lockstep.py)
+    replay_size: Any = None  # TrainState -> transitions a batch can draw from (the replay's "replay_size" stat)
 
 
 def make_pipeline(config: TrainConfig, placeholder_demos: bool = False) -> Optional[gail_pipeline.Pipeline]:
@@ -278,6 +279,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
                   config.warmup_steps, n_envs, tuple(cfg_env.action_low), tuple(cfg_env.action_high)))  # fmt: skip
     parts = StepParts(share, config.updates_per_step, act_agent, begin_update, draw, agent_update, after_update, step_info)
     return Learner(init, episode_keys, act, learn, end_episode, store=store, update=update, parts=parts,
+                   replay_size=lambda ts: mech.stats(ts.replay)["replay_size"],
                    gail_round_parts=None if pipeline is None else pipeline.round)  # fmt: skip
 
 

@@ -18,7 +18,9 @@ backend for LLVM's lowest optimisation level (``FAST_COMPILE_FLAGS``). The tests
 chunk then compiled in 11 s instead of 45 s (its init program 1.2 s instead of 14.6 s) on a 2-core
 Xeon, and ran no slower at its tiny shapes. The rounding moves (that chunk's summed reward in the
 7th digit), and two programs that are bitwise equal at the default (the learner's select and always
-calls) can differ in the last bit, so bitwise tests run at the default (tests/test_kill_resume.py).
+calls) can differ in the last bit there: a check of bitwise equality must compare runs that call the
+same programs (a resumed run does: ``runner.KeepSchedule``), or compare to float32 rounding
+(tests/test_learn_keep.py).
 Training runs keep XLA's default: their code runs slower without LLVM's optimisations.
 """
 

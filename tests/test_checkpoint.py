@@ -1,13 +1,10 @@
-"""Checkpoint and resume: 2N episodes straight equal N + resume + N (bitwise on CPU at XLA's default
-optimisation, to float32 rounding at the suite's fast compiles)."""
+"""Checkpoint and resume: 2N episodes straight equal N + resume + N, bitwise on CPU."""
 
 import json
 import pathlib
 
-import jax
 import numpy as np
 import pytest
-from flax import serialization
 
 from netm_jax import envs, runner
 from netm_jax.agents.config import AgentConfig
@@ -52,18 +49,10 @@ def test_straight_equals_stop_and_resume(tmp_path, replay):
     after = json.loads((cut / "wall.json").read_text())["elapsed_s_at_episode"]
     assert after["2"] == before["2"] < after["4"]
     assert json.loads((cut / "config.json").read_text())["episodes"] == 4
-    # Equal to float32 rounding here, bitwise at XLA's default optimisation: the resumed run's first
-    # episode uses the learner's select program (KeepSchedule has not yet seen the replays non-empty),
-    # which the suite's fast compiles (conftest.py) round differently from the straight run's always
-    # program in the last bit. tests/test_kill_resume.py checks bitwise equality at the default.
-    cut_rows, straight_rows = _rows(cut), _rows(tmp_path / "straight")
-    assert [sorted(r) for r in cut_rows] == [sorted(r) for r in straight_rows]
-    for a, b in zip(cut_rows, straight_rows):
-        for k in a:
-            np.testing.assert_allclose(a[k], b[k], rtol=1e-5, atol=1e-6, err_msg=k)
-    leaves = lambda d: jax.tree.leaves(serialization.msgpack_restore((d / "agent.msgpack").read_bytes()))  # noqa: E731
-    for x, y in zip(leaves(cut), leaves(tmp_path / "straight"), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
+    # Bitwise at any optimisation level: the resumed run's schedule starts where the straight run's
+    # was (runner._run_cpu reads the restored replay's size), so both call the same learner programs.
+    assert _rows(cut) == _rows(tmp_path / "straight")
+    assert (cut / "agent.msgpack").read_bytes() == (tmp_path / "straight" / "agent.msgpack").read_bytes()
 
 
 def test_resume_refuses_a_mismatched_checkpoint(tmp_path):

@@ -34,13 +34,7 @@ def _config_file(tmp_path) -> pathlib.Path:
 
 
 def _env():
-    env = dict(os.environ)
-    # XLA's default optimisation, not the suite's fast compiles (conftest.py): there a resumed run's first
-    # episode (the learner's select program, until it has seen every replay non-empty) rounds differently
-    # from the straight run's (the always program) in the last bit; at the default the two are bitwise equal.
-    from netm_jax.xla_flags import FAST_COMPILE_FLAGS
-
-    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split() if f not in FAST_COMPILE_FLAGS)
+    env = dict(os.environ)  # the suite's fast compiles (conftest.py) too: resume is bitwise at any level
     env.update(JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(ROOT / ".jax_cache"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
     return env
 
