@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from netm_jax import checkpoint, config_io, envs, sharding
+from netm_jax import checkpoint, config_io, envs, sharding, xla_flags
 from netm_jax.agents.base import Transition
 from netm_jax.compile_ahead import CompileAhead, calling_compiled
 from netm_jax.envs.cpu_env import stack_states
@@ -259,8 +259,11 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
 def learner_call(learner, mesh=None, keep: str = "select"):
     """The CPU loop's per-step learner call ``(ts, transitions, key) -> (ts, info)``: ``learn``
     (the add, then the updates, kept as ``keep`` says: :data:`netm_jax.train.KEEP`) as one program,
-    vmapped over seeds, jitted, the state donated (``benchmarks/cpu_update.py`` times it)."""
-    return jax.jit(vmap_seeds(functools.partial(learner.learn, keep=keep), mesh), donate_argnums=0)
+    vmapped over seeds, jitted, the state donated (``benchmarks/cpu_update.py`` times it), compiled
+    with :func:`netm_jax.xla_flags.learner_compiler_options`."""
+    platform = jax.default_backend() if mesh is None else mesh.devices.flat[0].platform
+    return jax.jit(vmap_seeds(functools.partial(learner.learn, keep=keep), mesh), donate_argnums=0,
+                   compiler_options=xla_flags.learner_compiler_options(platform))
 
 
 class KeepSchedule:

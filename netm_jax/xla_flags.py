@@ -42,6 +42,16 @@ def _jaxlib_accepts_flag() -> bool:
     return (major, minor) < (0, 11)
 
 
+def learner_compiler_options(platform: str) -> dict:
+    """XLA options for the CPU backend's per-step learner programs (``runner.learner_call``) on
+    ``platform``: XLA's fusion emitters back on for them alone. ``CPU_FLAG`` turns the emitters off for
+    the whole process, for MJX's kinematics (DESIGN.md, "A trap on CPU"); the SAC update and the
+    replays' draws have no such loop, and with the emitters they ran 6-9 % faster at one agent (uniform,
+    PER, NTM replays) and 12 % at eight agents on two CPU devices, 2-core Xeon (benchmarks/NOTES.md,
+    session 26). Nothing where the flag does not apply: another platform, or a jaxlib without it."""
+    return {"xla_cpu_use_fusion_emitters": True} if platform == "cpu" and _jaxlib_accepts_flag() else {}
+
+
 def cpu_cores() -> int:
     """The cores this process may run on (its affinity mask, where the OS has one)."""
     try:

@@ -60,3 +60,11 @@ def test_fast_compile_adds_its_flags_once_and_keeps_the_users(flags):
     mine = flags("--xla_backend_optimization_level=2", 2, fast_compile=True)
     assert "--xla_backend_optimization_level=2" in mine and "--xla_backend_optimization_level=0" not in mine
     assert "optimization_level" not in (flags(None, 2) or "")  # the library and the command line keep XLA's default
+
+
+def test_learner_options_turn_the_fusion_emitters_on_for_the_cpu_alone(monkeypatch):
+    monkeypatch.setattr(xla_flags, "_jaxlib_accepts_flag", lambda: True)
+    assert xla_flags.learner_compiler_options("cpu") == {"xla_cpu_use_fusion_emitters": True}
+    assert xla_flags.learner_compiler_options("gpu") == {}
+    monkeypatch.setattr(xla_flags, "_jaxlib_accepts_flag", lambda: False)  # jaxlib 0.11 has no such option
+    assert xla_flags.learner_compiler_options("cpu") == {}
