@@ -261,9 +261,9 @@ def learner_call(learner, mesh=None, keep: str = "select"):
     (the add, then the updates, kept as ``keep`` says: :data:`netm_jax.train.KEEP`) as one program,
     vmapped over seeds, jitted, the state donated (``benchmarks/cpu_update.py`` times it), compiled
     with :func:`netm_jax.xla_flags.learner_compiler_options`."""
-    platform = jax.default_backend() if mesh is None else mesh.devices.flat[0].platform
+    # seed_mesh's devices are the default backend's, so that backend is the learner's platform.
     return jax.jit(vmap_seeds(functools.partial(learner.learn, keep=keep), mesh), donate_argnums=0,
-                   compiler_options=xla_flags.learner_compiler_options(platform))
+                   compiler_options=xla_flags.learner_compiler_options(jax.default_backend()))
 
 
 class KeepSchedule:

@@ -85,7 +85,7 @@ class Learner(NamedTuple):
     store: Any = None  # (TrainState, Transition) -> (TrainState, guard flags): learn's first half
     update: Any = None  # (TrainState, guard flags, key, keep="select") -> (TrainState, step info): learn's second half
     parts: Optional[StepParts] = None  # learn's pieces (lockstep.py)
-    replay_size: Any = None  # TrainState -> transitions a batch can draw from (the replay's "replay_size" stat)
+    replay_size: Any = None  # TrainState -> transitions a batch can draw from (begin_update's check; a resumed CPU run's KeepSchedule)
 
 
 def make_pipeline(config: TrainConfig, placeholder_demos: bool = False) -> Optional[gail_pipeline.Pipeline]:
@@ -174,12 +174,16 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
         with jax.named_scope("replay_add"):
             return ts.replace(replay=mech.add_step(ts.replay, transitions)), guard
 
+    def replay_size(ts: TrainState):
+        """Transitions a batch can draw from (the replay's "replay_size" stat)."""
+        return mech.stats(ts.replay)["replay_size"]
+
     def begin_update(ts: TrainState):
         """The step's env steps counted; whether its updates are kept: past the warm-up, and with a pool
         to draw from (NTM/NETM hold the running episode in a cache, not in a pool: with a warm-up
         shorter than the first episode their pools are still empty and a batch would be all zeros)."""
         env_steps = ts.env_steps + n_envs
-        do = (env_steps >= config.warmup_steps) & (mech.stats(ts.replay)["replay_size"] > 0)
+        do = (env_steps >= config.warmup_steps) & (replay_size(ts) > 0)
         return ts.replace(env_steps=env_steps), do
 
     def draw(replay, key):
@@ -279,7 +283,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline: Optional[gail_pip
                   config.warmup_steps, n_envs, tuple(cfg_env.action_low), tuple(cfg_env.action_high)))  # fmt: skip
     parts = StepParts(share, config.updates_per_step, act_agent, begin_update, draw, agent_update, after_update, step_info)
     return Learner(init, episode_keys, act, learn, end_episode, store=store, update=update, parts=parts,
-                   replay_size=lambda ts: mech.stats(ts.replay)["replay_size"],
+                   replay_size=replay_size,
                    gail_round_parts=None if pipeline is None else pipeline.round)  # fmt: skip
 
 

@@ -32,9 +32,9 @@ def _learn_twice(cfg, modes):
 
 def _assert_same(a, b):
     # Equal to float32 rounding: the two are different programs, bitwise equal at XLA's default
-    # optimisation but not at the suite's fast compiles
-    # (conftest.py), where one rounds an update's value differently in the last bit. A wrong branch
-    # (a kept update dropped, a skipped one applied) differs by far more.
+    # optimisation but not at the suite's fast compiles (conftest.py), where one rounds an update's
+    # value differently in the last bit. A wrong branch (a kept update dropped, a skipped one
+    # applied) differs by far more.
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-9)
 
