@@ -2,8 +2,10 @@
 (the jitted, seed-vmapped, donated ``learn`` the CPU backend's loop calls every step past the warm-up,
 ``keep="always"``: "always"; the same with the program's own keep-after-warm-up select over the agent
 state, as that loop called it until session 22: "select"; its ``store`` and ``update`` as two calls, as
-that loop ran them at one seed until session 13: "two programs"), without the environment or the host
-loop, so that the per-step breakdown in benchmarks/NOTES.md has a command behind it.
+that loop ran them at one seed until session 13: "two programs"; "always" with XLA's fusion emitters off,
+as the process's flag has them and the learner was compiled until session 26: "no-emitters", jaxlib 0.10
+only), without the environment or the host loop, so that the per-step breakdown in benchmarks/NOTES.md
+has a command behind it.
 
     python benchmarks/cpu_update.py --out benchmarks/results/cpu_update.json
 
@@ -13,12 +15,14 @@ profiler trace of the one-program call, XLA's thunks grouped by kind (matmuls, c
 the rest), each thunk's median time over the traced calls.
 
     python benchmarks/cpu_update.py --seeds 1 4 --ops --out /tmp/cpu_update_ops.json
+    python benchmarks/cpu_update.py --seeds 1 8 --calls-of always no-emitters --out benchmarks/results/cpu_update_emitters.json
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import functools
 import glob
 import gzip
 import json
@@ -93,7 +97,15 @@ def op_profile(learn, ts, tr, keys, calls: int = 50):
     return ts, {kind: {"ms_per_call": v[0], "thunks": v[1]} for kind, v in sorted(kinds.items(), key=lambda kv: -kv[1][0])}
 
 
-CALLS = {"always": "one program, keep=always", "select": "one program, keep=select", "split": "two programs (select)"}
+CALLS = {"always": "one program, keep=always", "select": "one program, keep=select", "split": "two programs (select)",
+         "no-emitters": "one program, keep=always, XLA's fusion emitters off"}
+
+
+def _without_emitters(learner):
+    """The "always" call compiled as the process's ``--xla_cpu_use_fusion_emitters=false`` says, not with the
+    emitters that ``runner.learner_call`` turns back on for it (``xla_flags.learner_compiler_options``)."""
+    return jax.jit(vmap_seeds(functools.partial(learner.learn, keep="always"), None), donate_argnums=0,
+                   compiler_options={"xla_cpu_use_fusion_emitters": False})
 
 
 def time_learn(seeds: int, calls: int, capacity: int = 100_000, call: str = "always", ops: bool = False) -> dict:
@@ -106,7 +118,7 @@ def time_learn(seeds: int, calls: int, capacity: int = 100_000, call: str = "alw
     ts = runner.initial_state(cfg, None)
     # Warm-up 0 and every call's add before its update: every update is kept, so "always" is exact.
     one_program = runner.learner_call(learner, keep="select" if call == "select" else "always")  # also for XLA's FLOP count
-    learn = _two_programs(learner) if call == "split" else one_program
+    learn = _two_programs(learner) if call == "split" else _without_emitters(learner) if call == "no-emitters" else one_program
     obs = jnp.zeros((seeds, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((seeds, 1, 3)), jnp.zeros((seeds, 1)), obs, jnp.zeros((seeds, 1)))
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
@@ -123,7 +135,7 @@ def time_learn(seeds: int, calls: int, capacity: int = 100_000, call: str = "alw
     flops = float((cost[0] if isinstance(cost, (list, tuple)) else cost).get("flops", float("nan")))
     row = {"seeds": seeds, "capacity": capacity, "call": call, "programs": 2 if call == "split" else 1, "calls": calls, "ms_per_call": ms,
            "ms_per_agent_update": ms / seeds, "mflop_per_call": flops / 1e6, "gflop_per_s": flops / ms / 1e6}  # fmt: skip
-    if ops and call != "split":
+    if ops and call in ("always", "select"):
         ts, row["ops"] = op_profile(one_program, ts, tr, keys)
     return row
 

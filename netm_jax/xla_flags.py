@@ -46,9 +46,10 @@ def learner_compiler_options(platform: str) -> dict:
     """XLA options for the CPU backend's per-step learner programs (``runner.learner_call``) on
     ``platform``: XLA's fusion emitters back on for them alone. ``CPU_FLAG`` turns the emitters off for
     the whole process, for MJX's kinematics (DESIGN.md, "A trap on CPU"); the SAC update and the
-    replays' draws have no such loop, and with the emitters they ran 6-9 % faster at one agent (uniform,
-    PER, NTM replays) and 12 % at eight agents on two CPU devices, 2-core Xeon (benchmarks/NOTES.md,
-    session 26). Nothing where the flag does not apply: another platform, or a jaxlib without it."""
+    replays' draws have no such loop, and with the emitters the call at eight agents ran 5-12 % faster
+    on a 2-core Xeon; at one agent the gain is within that VM's noise (-6 to +16 %:
+    benchmarks/results/cpu_update_emitters.md, benchmarks/NOTES.md session 26). Nothing where the
+    flag does not apply: another platform, or a jaxlib without it."""
     return {"xla_cpu_use_fusion_emitters": True} if platform == "cpu" and _jaxlib_accepts_flag() else {}
 
 
