@@ -1,0 +1,112 @@
+"""The CPU's matmul ceiling for the SAC update's shapes, beside which cpu_update.py's GFLOP/s reads.
+
+The CPU learner's update is mostly matmuls (``cpu_update.py --ops``); this times the update's largest one,
+a batch of 64 rows through a 256 x 256 layer for each agent (``[agents, 64, 256] x [agents, 256, 256]``),
+as a chain of 20 in one jitted program so that dispatch does not count: the rate XLA's CPU dot reaches on
+these shapes, an upper bound for the update's whole program. Each leg runs in a fresh process, since the
+core count and XLA's CPU devices are fixed when jax starts:
+
+- ``2 cores, 1 device``: how the learner runs at one agent (XLA's thread pool over both cores);
+- ``2 cores, 2 devices``: the agents split over one CPU device per core (the command line's default);
+- ``1 core, 1 device``: the process pinned to one core (``os.sched_setaffinity``), what a second core adds.
+
+    python benchmarks/cpu_matmul_ceiling.py --agents 1 8 --out benchmarks/results/cpu_matmul_ceiling.json
+
+Prints a Markdown table (minimum and median over ``--reps`` calls) and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+ROWS, WIDTH, CHAIN = 64, 256, 20  # the update's batch and hidden width (cpu_vs_sb3.py's settings)
+LEGS = {"2 cores, 1 device": (0, 1), "2 cores, 2 devices": (0, 2), "1 core, 1 device": (1, 1)}  # (cores, devices); 0: all
+
+
+def child(cores: int, devices: int, agents: int, reps: int) -> dict:
+    """One leg, in this process (before jax starts)."""
+    if cores:
+        os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:cores])
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from netm_jax.xla_flags import apply_cpu_flags
+
+    apply_cpu_flags()
+    os.environ["XLA_FLAGS"] += f" --xla_force_host_platform_device_count={devices}"
+    import time
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    def chain(a, w):
+        for _ in range(CHAIN):  # tanh keeps the values bounded; its cost is small beside the dot's
+            a = jnp.tanh(jnp.einsum("bij,bjk->bik", a, w) * 0.01)
+        return a
+
+    k1, k2 = jax.random.split(jax.random.PRNGKey(0))
+    a, w = jax.random.normal(k1, (agents, ROWS, WIDTH)), jax.random.normal(k2, (agents, WIDTH, WIDTH))
+    if devices > 1:
+        if agents % devices:
+            raise SystemExit(f"--agents: {agents} does not split over {devices} devices")
+        sharding = NamedSharding(Mesh(np.array(jax.devices()[:devices]), ("agents",)), PartitionSpec("agents"))
+        a, w = jax.device_put(a, sharding), jax.device_put(w, sharding)
+    f = jax.jit(chain)
+    jax.block_until_ready(f(a, w))
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(a, w))
+        times.append(time.perf_counter() - t0)
+    flop = 2.0 * agents * ROWS * WIDTH * WIDTH * CHAIN
+    t_min, t_med = min(times), float(np.median(times))
+    return {"cores": len(os.sched_getaffinity(0)), "devices": devices, "agents": agents, "ms_min": t_min * 1e3,
+            "ms_median": t_med * 1e3, "gflops_at_min": flop / t_min / 1e9, "gflops_at_median": flop / t_med / 1e9}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--agents", type=int, nargs="+", default=[1, 8])
+    parser.add_argument("--reps", type=int, default=30, help="timed calls per leg (default 30)")
+    parser.add_argument("--out", help="JSON file to write")
+    parser.add_argument("--child", nargs=3, type=int, metavar=("CORES", "DEVICES", "AGENTS"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.reps < 1 or any(n < 1 for n in args.agents):
+        parser.error("--reps and --agents must be at least 1")
+    if args.child:
+        print(json.dumps(child(*args.child, args.reps)))
+        return 0
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from timing import cpu_machine
+
+    rows = []
+    for agents in args.agents:
+        for leg, (cores, devices) in LEGS.items():
+            if agents % devices:
+                continue
+            cmd = [sys.executable, os.path.abspath(__file__), "--reps", str(args.reps), "--child", str(cores), str(devices), str(agents)]
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            if done.returncode:
+                sys.stderr.write(done.stderr)
+                return done.returncode
+            rows.append({"leg": leg, **json.loads(done.stdout.strip().splitlines()[-1])})
+    machine = cpu_machine()
+    print(f"# The CPU's matmul ceiling for the SAC update's shapes ({machine})\n")
+    print(f"A chain of {CHAIN} `[agents, {ROWS}, {WIDTH}] x [agents, {WIDTH}, {WIDTH}]` dots in one program; "
+          f"{args.reps} calls a leg, each leg a fresh process.\n")
+    print("| agents | leg | ms a call, min | median | GFLOP/s at min | at median |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['agents']} | {r['leg']} | {r['ms_min']:.2f} | {r['ms_median']:.2f} | {r['gflops_at_min']:.1f} | {r['gflops_at_median']:.1f} |")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump({"machine": machine, "rows": ROWS, "width": WIDTH, "chain": CHAIN, "reps": args.reps, "legs": rows}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
