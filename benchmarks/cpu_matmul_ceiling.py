@@ -6,9 +6,11 @@ as a chain of 20 in one jitted program so that dispatch does not count: the rate
 these shapes, an upper bound for the update's whole program. Each leg runs in a fresh process, since the
 core count and XLA's CPU devices are fixed when jax starts:
 
-- ``2 cores, 1 device``: how the learner runs at one agent (XLA's thread pool over both cores);
-- ``2 cores, 2 devices``: the agents split over one CPU device per core (the command line's default);
-- ``1 core, 1 device``: the process pinned to one core (``os.sched_setaffinity``), what a second core adds.
+- all cores, 1 device: how the learner runs at one agent (XLA's thread pool over every core);
+- all cores, 2 devices: the agents split over two CPU devices (one a core on a 2-core machine, the command line's default);
+- 1 core, 1 device: the process pinned to one core (``os.sched_setaffinity``, Linux), what the other cores add.
+
+Each leg is named by the cores it had ("2 cores, 1 device" on a 2-core machine).
 
     python benchmarks/cpu_matmul_ceiling.py --agents 1 8 --out benchmarks/results/cpu_matmul_ceiling.json
 
@@ -24,7 +26,11 @@ import subprocess
 import sys
 
 ROWS, WIDTH, CHAIN = 64, 256, 20  # the update's batch and hidden width (cpu_vs_sb3.py's settings)
-LEGS = {"2 cores, 1 device": (0, 1), "2 cores, 2 devices": (0, 2), "1 core, 1 device": (1, 1)}  # (cores, devices); 0: all
+LEGS = ((0, 1), (0, 2), (1, 1))  # (cores, devices); cores 0: all the process may use
+
+
+def leg_name(cores: int, devices: int) -> str:
+    return f"{cores} core{'s' * (cores != 1)}, {devices} device{'s' * (devices != 1)}"
 
 
 def child(cores: int, devices: int, agents: int, reps: int) -> dict:
@@ -35,7 +41,8 @@ def child(cores: int, devices: int, agents: int, reps: int) -> dict:
     from netm_jax.xla_flags import apply_cpu_flags
 
     apply_cpu_flags()
-    os.environ["XLA_FLAGS"] += f" --xla_force_host_platform_device_count={devices}"
+    flags = [f for f in os.environ["XLA_FLAGS"].split() if not f.startswith("--xla_force_host_platform_device_count")]
+    os.environ["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={devices}"])  # the leg's count, not the caller's
     import time
 
     import jax
@@ -64,7 +71,8 @@ def child(cores: int, devices: int, agents: int, reps: int) -> dict:
         times.append(time.perf_counter() - t0)
     flop = 2.0 * agents * ROWS * WIDTH * WIDTH * CHAIN
     t_min, t_med = min(times), float(np.median(times))
-    return {"cores": len(os.sched_getaffinity(0)), "devices": devices, "agents": agents, "ms_min": t_min * 1e3,
+    used = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"leg": leg_name(used, devices), "cores": used, "devices": devices, "agents": agents, "ms_min": t_min * 1e3,
             "ms_median": t_med * 1e3, "gflops_at_min": flop / t_min / 1e9, "gflops_at_median": flop / t_med / 1e9}
 
 
@@ -85,15 +93,15 @@ def main(argv=None) -> int:
 
     rows = []
     for agents in args.agents:
-        for leg, (cores, devices) in LEGS.items():
-            if agents % devices:
-                continue
+        for cores, devices in LEGS:
+            if agents % devices or (cores and not hasattr(os, "sched_setaffinity")):
+                continue  # the agents do not split; or no pinning on this system
             cmd = [sys.executable, os.path.abspath(__file__), "--reps", str(args.reps), "--child", str(cores), str(devices), str(agents)]
             done = subprocess.run(cmd, capture_output=True, text=True)
             if done.returncode:
                 sys.stderr.write(done.stderr)
                 return done.returncode
-            rows.append({"leg": leg, **json.loads(done.stdout.strip().splitlines()[-1])})
+            rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
     machine = cpu_machine()
     print(f"# The CPU's matmul ceiling for the SAC update's shapes ({machine})\n")
     print(f"A chain of {CHAIN} `[agents, {ROWS}, {WIDTH}] x [agents, {WIDTH}, {WIDTH}]` dots in one program; "

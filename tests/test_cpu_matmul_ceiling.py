@@ -14,19 +14,20 @@ import cpu_matmul_ceiling  # noqa: E402
 def test_legs_run_with_their_cores_and_devices(tmp_path, capsys):
     out = tmp_path / "ceiling.json"
     assert cpu_matmul_ceiling.main(["--agents", "2", "--reps", "1", "--out", str(out)]) == 0
-    legs = {leg["leg"]: leg for leg in json.loads(out.read_text())["legs"]}
-    assert set(legs) == set(cpu_matmul_ceiling.LEGS)
-    assert legs["1 core, 1 device"]["cores"] == 1 and legs["2 cores, 2 devices"]["devices"] == 2
-    for leg in legs.values():  # the rate is the chain's FLOPs over its time: 2 * agents * 64 * 256 * 256 * 20
+    legs = json.loads(out.read_text())["legs"]
+    assert [leg["devices"] for leg in legs] == [d for _, d in cpu_matmul_ceiling.LEGS]
+    assert legs[2]["cores"] == 1 and legs[2]["leg"] == "1 core, 1 device"
+    assert legs[1]["leg"] == cpu_matmul_ceiling.leg_name(legs[1]["cores"], 2)
+    for leg in legs:  # the rate is the chain's FLOPs over its time: 2 * agents * 64 * 256 * 256 * 20
         flop = 2 * 2 * 64 * 256 * 256 * 20
         assert leg["gflops_at_min"] == pytest.approx(flop / (leg["ms_min"] / 1e3) / 1e9)
-    assert "| 2 | 2 cores, 2 devices |" in capsys.readouterr().out
+    assert f"| 2 | {legs[1]['leg']} |" in capsys.readouterr().out
 
 
 def test_an_odd_agent_count_skips_the_two_device_leg(tmp_path):
     out = tmp_path / "ceiling.json"
     assert cpu_matmul_ceiling.main(["--agents", "1", "--reps", "1", "--out", str(out)]) == 0
-    assert [leg["leg"] for leg in json.loads(out.read_text())["legs"]] == ["2 cores, 1 device", "1 core, 1 device"]
+    assert [(leg["devices"], leg["cores"] == 1) for leg in json.loads(out.read_text())["legs"]] == [(1, False), (1, True)]
 
 
 def test_bad_counts_are_refused_by_name():
