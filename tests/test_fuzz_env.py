@@ -2,6 +2,7 @@
 inside the arm, singular and limit arm poses. No NaN or inf may reach an observation, a reward or
 a metric. The figures (cases tried, failures found and fixed) are in docs/reliability.md."""
 
+import functools
 import os
 
 import jax
@@ -72,6 +73,13 @@ def _place(kind, offsets, anywhere, target, hand):
     return anywhere
 
 
+@functools.cache
+def _jitted_ee(env):
+    """The MJX env's end-effector position at joints q, jitted once: eager, mjx.kinematics dispatches op by op,
+    about 2 s a call on a 2-core CPU, which was most of this file's time (60 examples)."""
+    return jax.jit(lambda d, q: env.kinematics(d, q)[0])
+
+
 def _assert_finite(state):
     assert np.isfinite(np.asarray(state.obs)).all(), "non-finite observation"
     assert np.isfinite(np.asarray(state.reward)).all(), "non-finite reward"
@@ -108,7 +116,7 @@ def test_mjx_env_stays_finite(mjx_dynamic, q, cubes, actions, seed):
     ps = s.pipeline_state
     d = ps.data.replace(qpos=jnp.asarray(q, jnp.float32), ctrl=jnp.asarray(q, jnp.float32), qvel=jnp.zeros(7))
     m = ps.task.motion
-    ee = np.asarray(env.kinematics(d, jnp.asarray(q, jnp.float32))[0])
+    ee = np.asarray(_jitted_ee(env)(d, jnp.asarray(q, jnp.float32)))
     obstacles = _place(*cubes, np.asarray(m.target_pos), ee)
     task = ps.task.replace(motion=m.replace(obstacle_pos=jnp.asarray(obstacles, jnp.float32)), q_cmd=jnp.asarray(q, jnp.float32))
     s = s.replace(pipeline_state=ps.replace(data=d, task=task))
