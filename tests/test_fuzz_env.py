@@ -76,7 +76,7 @@ def _place(kind, offsets, anywhere, target, hand):
 @functools.cache
 def _jitted_ee(env):
     """The MJX env's end-effector position at joints q, jitted once: eager, mjx.kinematics dispatches op by op,
-    about 2 s a call on a 2-core CPU, which was most of this file's time (60 examples)."""
+    about 2 s a call on a 2-core CPU, which was most of the MJX test's time (60 examples)."""
     return jax.jit(lambda d, q: env.kinematics(d, q)[0])
 
 
