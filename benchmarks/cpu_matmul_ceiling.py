@@ -37,12 +37,11 @@ def child(cores: int, devices: int, agents: int, reps: int) -> dict:
     """One leg, in this process (before jax starts)."""
     if cores:
         os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:cores])
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from netm_jax.xla_flags import apply_cpu_flags
+    from netm_jax.xla_flags import HOST_DEVICES_FLAG, apply_cpu_flags
 
     apply_cpu_flags()
-    flags = [f for f in os.environ["XLA_FLAGS"].split() if not f.startswith("--xla_force_host_platform_device_count")]
-    os.environ["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={devices}"])  # the leg's count, not the caller's
+    flags = [f for f in os.environ["XLA_FLAGS"].split() if not f.startswith(HOST_DEVICES_FLAG)]
+    os.environ["XLA_FLAGS"] = " ".join(flags + [f"{HOST_DEVICES_FLAG}={devices}"])  # the leg's count, not the caller's
     import time
 
     import jax
