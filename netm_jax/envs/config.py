@@ -16,7 +16,7 @@ SCENARIOS = ("static", "dynamic")
 BACKENDS = ("mjx", "cpu")
 DYNAMICS = ("physics", "kinematic")
 OBSTACLE_OBS = ("all", "nearest")
-FK = ("chain", "mjx")
+FK = ("chain", "kernel", "mjx")
 
 Vec3 = Tuple[float, float, float]
 
@@ -56,7 +56,9 @@ class EnvConfig:
     # MJX backend's forward kinematics in the IK (and, in kinematic dynamics, the step's frames):
     # "mjx" is mjx.kinematics; "chain" unrolls the arm's hinge chain (envs/chain_fk.py): half the
     # step's compile time on CPU, but 2.8x the kernels a step on an H100 (1,112 vs 394, launch-bound
-    # there: benchmarks/NOTES.md), so not the default.
+    # there: benchmarks/NOTES.md), so not the default. "kernel": the IK's iterations on the chain's
+    # arithmetic, and in kinematic dynamics the step's frames, as one Pallas kernel (envs/ik_kernel.py;
+    # on a CPU Pallas's interpreter, slow to compile: for tests); not measured on a GPU yet, so not the default.
     fk: str = "mjx"
     contacts: bool = False
     scene_path: Optional[str] = None

@@ -15,7 +15,7 @@ from brax.envs.base import Env, State
 from flax import struct
 from mujoco import mjx
 
-from netm_jax.envs import chain_fk, ik, loops, motion, task
+from netm_jax.envs import chain_fk, ik, ik_kernel, loops, motion, task
 from netm_jax.envs.config import EnvConfig
 from netm_jax.envs.scene import load_scene
 
@@ -23,7 +23,7 @@ from netm_jax.envs.scene import load_scene
 @struct.dataclass
 class PandaState:
     """``data``: in ``physics`` dynamics the whole mjx.Data after the step's kinematics. In
-    ``kinematic`` dynamics with ``fk="chain"`` only its qpos, qvel, ctrl and mocap_pos advance:
+    ``kinematic`` dynamics with ``fk="chain"`` or ``"kernel"`` only its qpos, qvel, ctrl and mocap_pos advance:
     the step's frames come from ``chain_fk`` (the task state holds what the task uses), and the
     derived fields (xpos, geom_xpos, ...) are those of the reset; call ``mjx.kinematics`` on it
     to get them at the current joints. After a reset the derived fields are the rest pose's with
@@ -45,7 +45,12 @@ class PandaMjxEnv(Env):
         self.mx = mjx.put_model(self.scene.model)
         self._caps = jnp.asarray(self.scene.capsule_geoms)
         self._jnt_body = jnp.asarray(self.scene.model.jnt_bodyid)
-        self._chain = chain_fk.chain(self.scene.model, self.scene.ee_site, self.scene.capsule_geoms) if cfg.fk == "chain" else None
+        self._chain = chain_fk.chain(self.scene.model, self.scene.ee_site, self.scene.capsule_geoms) if cfg.fk in ("chain", "kernel") else None
+        # fk="kernel": the IK's iterations (and in kinematic dynamics the step's frames) as one GPU kernel (envs/ik_kernel.py).
+        self._ik_kernel = None
+        if cfg.fk == "kernel":
+            c = self.consts
+            self._ik_kernel = ik_kernel.build(ik_kernel.plan(self._chain, cfg, c.q_rest, c.q_low, c.q_high, c.rot_des, final_frames=cfg.dynamics == "kinematic"))
         # Whether a state's mjx.Data holds the frames at its own joints (PandaState): then the IK's
         # first iteration reads them instead of computing them again.
         self._frames_current = not (self._chain is not None and cfg.dynamics == "kinematic")
@@ -98,10 +103,13 @@ class PandaMjxEnv(Env):
                 ee, rot, jacp, jacr = kinematics
                 return ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
 
-            # The first iteration starts at d.qpos, where d's frames already are (the last step's
-            # kinematics, or the reset's rest pose): one forward kinematics pass fewer a step.
-            q = iteration(q, self.current_kinematics(d) if self._frames_current else self.kinematics(d, q))
-            q = loops.repeat(cfg.ik_iterations - 1, lambda q: iteration(q, self.kinematics(d, q)), q)  # unrolled on a GPU, a loop on a CPU (envs/loops.py)
+            if self._ik_kernel is not None:
+                q, kernel_frames = self._ik_kernel(q, target)  # every iteration's kinematics inside (it is cheap there)
+            else:
+                # The first iteration starts at d.qpos, where d's frames already are (the last step's
+                # kinematics, or the reset's rest pose): one forward kinematics pass fewer a step.
+                q = iteration(q, self.current_kinematics(d) if self._frames_current else self.kinematics(d, q))
+                q = loops.repeat(cfg.ik_iterations - 1, lambda q: iteration(q, self.kinematics(d, q)), q)  # unrolled on a GPU, a loop on a CPU (envs/loops.py)
         with jax.named_scope("motion"):
             m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
             d = d.replace(mocap_pos=self._mocap(d, m_new))
@@ -113,7 +121,8 @@ class PandaMjxEnv(Env):
                 d = jax.lax.fori_loop(0, self.n_substeps, lambda _, x: mjx.step(self.mx, x), d)
         with jax.named_scope("frames"):
             if self._chain is not None and cfg.dynamics == "kinematic":
-                f = chain_fk.forward(self._chain, q)  # the frames alone, not the whole mjx.Data (see PandaState)
+                # The frames alone, not the whole mjx.Data (see PandaState); fk="kernel" computed them with the IK.
+                f = kernel_frames if self._ik_kernel is not None else chain_fk.forward(self._chain, q)
                 ee, cx, cm = f.site_pos, f.geom_pos, f.geom_mat
             else:
                 d = mjx.kinematics(self.mx, d)

@@ -1,0 +1,331 @@
+"""The step's inverse kinematics, and in kinematic dynamics its final frames, as one GPU kernel.
+
+On the GPU the protocol is latency-bound (``../shared/gpu/ANCHORS.md``): a step costs about 1.4 us
+a kernel, and the IK's four passes of ``mjx.kinematics`` with their damped-least-squares updates
+are about 140-160 of a step's 300-330 kernels, the final frames 23-29 more
+(``benchmarks/results/kernel_census_num_envs_h100.md``). Written as XLA ops, the arm's hinge chain
+does not fuse into fewer: ``fk="chain"`` (``envs/chain_fk.py``), the same arithmetic component by
+component, became 807 kernels, because XLA's GPU fusion will not duplicate a value into many
+consumers and so splits a long dependent chain at nearly every shared value. A kernel of our own
+has no such limit: here each GPU thread takes one environment and runs the whole IK in registers,
+every iteration's forward kinematics, Jacobian and update, then the frames, as straight-line code.
+
+The arithmetic is ``chain_fk.forward`` and ``ik.dls_update``'s, written on components: a vector is a
+tuple of 3 arrays (or Python floats, where it is a constant of the scene), a quaternion a tuple of 4,
+a 3 x 3 matrix a tuple of 9 in row-major order. Constants stay Python floats until they meet an
+array, so the fixed transforms of the chain fold at trace time, and a product with a constant 0 or
+1 is no instruction at all. :func:`solve` runs on any arrays: as ordinary jax ops (the reference the
+tests compare with ``ik.dls_update`` and ``mujoco.mj_kinematics``) or inside the Pallas kernel on a
+block of environments (:func:`build`), one thread an environment.
+
+``EnvConfig.fk="kernel"`` selects it (the MJX backend; on a CPU the kernel runs in Pallas's
+interpreter, for the tests). The kernel is batched by ``jax.custom_batching.custom_vmap``: however
+many vmaps (envs, seeds, runs) surround the step, they flatten into one launch over all their
+environments, instead of Pallas's own batching rule adding a grid axis per vmap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Tuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pl_triton
+
+from netm_jax.envs import chain_fk, ik
+
+BLOCK = 128  # environments a kernel instance takes: one per GPU thread, four warps
+
+
+# -- arithmetic on components (arrays, or Python floats for the scene's constants) ---------------
+def _is(x, value) -> bool:
+    return isinstance(x, float) and x == value
+
+
+def _mul(a, b):
+    if _is(a, 0.0) or _is(b, 0.0):
+        return 0.0
+    if _is(a, 1.0):
+        return b
+    if _is(b, 1.0):
+        return a
+    if _is(a, -1.0):
+        return _neg(b)
+    if _is(b, -1.0):
+        return _neg(a)
+    return a * b
+
+
+def _neg(a):
+    return -a
+
+
+def _add(*xs):
+    total = 0.0
+    for x in xs:
+        if not _is(x, 0.0):
+            total = x if _is(total, 0.0) else total + x
+    return total
+
+
+def _sub(a, b):
+    return _add(a, _neg(b)) if not _is(b, 0.0) else a
+
+
+def _dot(u, v):
+    return _add(*(_mul(a, b) for a, b in zip(u, v)))
+
+
+def _cross(u, v):
+    return (_sub(_mul(u[1], v[2]), _mul(u[2], v[1])), _sub(_mul(u[2], v[0]), _mul(u[0], v[2])), _sub(_mul(u[0], v[1]), _mul(u[1], v[0])))
+
+
+def _vadd(u, v):
+    return tuple(_add(a, b) for a, b in zip(u, v))
+
+
+def _vsub(u, v):
+    return tuple(_sub(a, b) for a, b in zip(u, v))
+
+
+def _scale(s, v):
+    return tuple(_mul(s, x) for x in v)
+
+
+def quat_mul(a, b):
+    """Hamilton product, as ``chain_fk.quat_mul``."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (_sub(_sub(_sub(_mul(aw, bw), _mul(ax, bx)), _mul(ay, by)), _mul(az, bz)),
+            _sub(_add(_mul(aw, bx), _mul(ax, bw), _mul(ay, bz)), _mul(az, by)),
+            _add(_sub(_mul(aw, by), _mul(ax, bz)), _mul(ay, bw), _mul(az, bx)),
+            _add(_sub(_mul(aw, bz), _mul(ay, bx)), _mul(ax, by), _mul(az, bw)))  # fmt: skip
+
+
+def quat_rotate(q, v):
+    """R(q) v = v + 2 w (u x v) + 2 u x (u x v), as ``chain_fk.quat_rotate``."""
+    w, u = q[0], q[1:]
+    t = _scale(2.0, _cross(u, v))
+    return _vadd(_vadd(v, _scale(w, t)), _cross(u, t))
+
+
+def quat_to_mat(q):
+    """Row-major 3 x 3 rotation matrix (9 components), as ``chain_fk.quat_to_mat``."""
+    w, x, y, z = q
+    m = lambda a, b: _mul(2.0, _mul(a, b))  # noqa: E731
+    return (_sub(_sub(1.0, m(y, y)), m(z, z)), _sub(m(x, y), m(w, z)), _add(m(x, z), m(w, y)),
+            _add(m(x, y), m(w, z)), _sub(_sub(1.0, m(x, x)), m(z, z)), _sub(m(y, z), m(w, x)),
+            _sub(m(x, z), m(w, y)), _add(m(y, z), m(w, x)), _sub(_sub(1.0, m(x, x)), m(y, y)))  # fmt: skip
+
+
+def _floats(a) -> tuple:
+    return tuple(float(x) for x in np.asarray(a, np.float64).ravel())
+
+
+def _normalise(q):
+    if all(isinstance(x, float) for x in q):
+        n = math.sqrt(sum(x * x for x in q))
+        return tuple(x / n for x in q)
+    inv = 1.0 / jnp.sqrt(_dot(q, q))
+    return _scale(inv, q)
+
+
+# -- the plan: the chain and the IK's constants, resolved once -----------------------------------
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    chain: chain_fk.Chain
+    iterations: int
+    damping: float
+    orientation_gain: float
+    rest_gain: float
+    max_step: float
+    q_rest: Tuple[float, ...]
+    q_low: Tuple[float, ...]  # the joint limits less ik.LIMIT_MARGIN
+    q_high: Tuple[float, ...]
+    rot_des: Tuple[float, ...]  # row-major 3 x 3
+    final_frames: bool  # also the site's and geoms' frames at the result (kinematic dynamics)
+
+    @property
+    def nq(self) -> int:
+        return len(self.q_rest)
+
+    @property
+    def n_geoms(self) -> int:
+        return len(self.chain.geom_body)
+
+
+def plan(chain: chain_fk.Chain, cfg, q_rest, q_low, q_high, rot_des, final_frames: bool) -> Plan:
+    return Plan(chain=chain, iterations=int(cfg.ik_iterations), damping=float(cfg.ik_damping), orientation_gain=float(cfg.ik_orientation_gain),
+                rest_gain=float(cfg.ik_rest_gain), max_step=float(cfg.ik_max_step), q_rest=_floats(q_rest),
+                q_low=tuple(x + ik.LIMIT_MARGIN for x in _floats(q_low)), q_high=tuple(x - ik.LIMIT_MARGIN for x in _floats(q_high)),
+                rot_des=_floats(rot_des), final_frames=bool(final_frames))  # fmt: skip
+
+
+# -- the arithmetic ----------------------------------------------------------------------------
+def forward(c: chain_fk.Chain, q):
+    """``chain_fk.forward`` on components: ``q`` a sequence of qpos entries. Returns the site's
+    position (3) and matrix (9), the hinges' world axes and anchors in joint order, and per geom of
+    the chain its position (3) and matrix (9)."""
+    pos = {0: (0.0, 0.0, 0.0)}
+    quat = {0: (1.0, 0.0, 0.0, 0.0)}
+    axes, anchors = {}, {}
+    for b, p, j in zip(c.bodies, c.parent, c.joint):
+        xpos = _vadd(pos[p], quat_rotate(quat[p], _floats(c.body_pos[b])))
+        xquat = quat_mul(quat[p], _floats(c.body_quat[b]))
+        if j >= 0:
+            jpos, jaxis = _floats(c.jnt_pos[j]), _floats(c.jnt_axis[j])
+            anchors[j] = _vadd(xpos, quat_rotate(xquat, jpos))
+            axes[j] = quat_rotate(xquat, jaxis)
+            half = 0.5 * (q[int(c.qadr[j])] - float(c.qpos0[c.qadr[j]]))
+            cos, sin = jnp.cos(half), jnp.sin(half)
+            xquat = quat_mul(xquat, (cos, *_scale(sin, jaxis)))
+            xpos = _vsub(anchors[j], quat_rotate(xquat, jpos))
+        pos[b], quat[b] = xpos, _normalise(xquat)
+    order = sorted(axes)
+    s = c.site_body
+    site_pos = _vadd(pos[s], quat_rotate(quat[s], _floats(c.site_pos)))
+    site_mat = quat_to_mat(quat_mul(quat[s], _floats(c.site_quat)))
+    geoms = [(_vadd(pos[b], quat_rotate(quat[b], _floats(c.geom_pos[g]))), quat_to_mat(quat_mul(quat[b], _floats(c.geom_quat[g]))))
+             for g, b in enumerate(c.geom_body)]  # fmt: skip
+    return site_pos, site_mat, [axes[j] for j in order], [anchors[j] for j in order], geoms
+
+
+def _inverse3(m):
+    """Adjugate inverse of a row-major 3 x 3 (as ``ik.inverse3``)."""
+    a, b, c, d, e, f, g, h, i = m
+    co = (e * i - f * h, f * g - d * i, d * h - e * g,
+          c * h - b * i, a * i - c * g, b * g - a * h,
+          b * f - c * e, c * d - a * f, a * e - b * d)  # fmt: skip  (cofactor rows; the adjugate is their transpose)
+    inv_det = 1.0 / (a * co[0] + b * co[1] + c * co[2])
+    return tuple(co[3 * col + row] * inv_det for row in range(3) for col in range(3))
+
+
+def dls_update(p: Plan, q, ee, rot, axes, anchors, target):
+    """``ik.dls_update`` on components, the Jacobian from the hinges (``ik.hinge_jacobian``).
+    ``q`` is in joint order (the chain checks every joint is a hinge on it)."""
+    jacp = [_cross(a, _vsub(ee, o)) for a, o in zip(axes, anchors)]  # column j of the 3 x n position Jacobian
+    err = _vsub(target, ee)
+    lam2 = p.damping**2
+    jjt = tuple(_add(_dot([col[r] for col in jacp], [col[k] for col in jacp]), lam2 if r == k else 0.0) for r in range(3) for k in range(3))
+    inv = _inverse3(jjt)
+    jpinv = [tuple(_add(*(_mul(col[r], inv[3 * r + k]) for r in range(3))) for k in range(3)) for col in jacp]  # row j of J^T (JJ^T)^-1
+    rot_cols = [(rot[k], rot[3 + k], rot[6 + k]) for k in range(3)]
+    des_cols = [(p.rot_des[k], p.rot_des[3 + k], p.rot_des[6 + k]) for k in range(3)]
+    e_o = _scale(0.5, _vadd(_vadd(_cross(rot_cols[0], des_cols[0]), _cross(rot_cols[1], des_cols[1])), _cross(rot_cols[2], des_cols[2])))
+    secondary = [_add(_mul(p.orientation_gain, _dot(a, e_o)), _mul(p.rest_gain, _sub(p.q_rest[j], q[j]))) for j, a in enumerate(axes)]
+    j_sec = [_dot([col[r] for col in jacp], secondary) for r in range(3)]  # J s: the null-space projection as (I - J# J) s = s - J# (J s)
+    dq = [_add(_dot(row, err), _sub(s, _dot(row, j_sec))) for row, s in zip(jpinv, secondary)]
+    norm = jnp.sqrt(_dot(dq, dq))
+    step = jnp.minimum(1.0, p.max_step / jnp.maximum(norm, 1e-12))
+    return [jnp.minimum(jnp.maximum(qj + d * step, lo), hi) for qj, d, lo, hi in zip(q, dq, p.q_low, p.q_high)]
+
+
+def _joint_order(p: Plan, q_by_address):
+    return [q_by_address[int(p.chain.qadr[j])] for j in range(p.nq)]
+
+
+def solve(p: Plan, q, target):
+    """The IK's iterations from joints ``q`` (a sequence of qpos entries) toward ``target`` (3),
+    each from the forward kinematics at its start; then, with ``final_frames``, the frames at the
+    result. Returns (q by qpos address, site_pos, site_mat, geom_pos list, geom_mat list), the last
+    four None without ``final_frames``."""
+    adr = [int(p.chain.qadr[j]) for j in range(p.nq)]
+    qj = _joint_order(p, q)
+    for _ in range(p.iterations):
+        q_adr = [None] * p.nq
+        for j, a in enumerate(adr):
+            q_adr[a] = qj[j]
+        ee, rot, axes, anchors, _ = forward(p.chain, q_adr)
+        qj = dls_update(p, qj, ee, rot, axes, anchors, target)
+    q_out = [None] * p.nq
+    for j, a in enumerate(adr):
+        q_out[a] = qj[j]
+    if not p.final_frames:
+        return q_out, None, None, None, None
+    ee, rot, _, _, geoms = forward(p.chain, q_out)
+    return q_out, ee, rot, [g[0] for g in geoms], [g[1] for g in geoms]
+
+
+# -- the kernel ---------------------------------------------------------------------------------
+def _out_rows(p: Plan) -> int:
+    return p.nq + (3 + 9 + 12 * p.n_geoms if p.final_frames else 0)
+
+
+def _pow2(n: int) -> int:
+    return 1 << max(0, (n - 1).bit_length())
+
+
+def _flat_outputs(p: Plan, like, result):
+    q, ee, rot, gpos, gmat = result
+    rows = list(q)
+    if p.final_frames:
+        rows += list(ee) + list(rot) + [x for v in gpos for x in v] + [x for m in gmat for x in m]
+    return [jnp.broadcast_to(jnp.asarray(r, like.dtype), like.shape) for r in rows]  # a constant frame (a geom on the base) is a float
+
+
+def _kernel(p: Plan, x_ref, o_ref):
+    x = [x_ref[r, :] for r in range(p.nq + 3)]
+    for r, v in enumerate(_flat_outputs(p, x[0], solve(p, x[: p.nq], x[p.nq :]))):
+        o_ref[r, :] = v
+
+
+def _launch(p: Plan, interpret: bool, q, target):
+    """One pallas_call over every environment in ``q``'s leading dimensions."""
+    lead = q.shape[:-1]
+    n = math.prod(lead)
+    x = jnp.concatenate([q.reshape(n, p.nq), target.reshape(n, 3)], axis=-1).astype(jnp.float32).T
+    block = min(BLOCK, max(16, _pow2(n)))
+    cols = -(-n // block) * block
+    in_rows, out_rows = _pow2(p.nq + 3), _out_rows(p)
+    # Padding rows and columns are zeros: finite joints, a well-posed IK (J J^T + lambda^2 I is
+    # invertible), results dropped.
+    x = jnp.pad(x, ((0, in_rows - (p.nq + 3)), (0, cols - n)))
+    out = pl.pallas_call(
+        functools.partial(_kernel, p),
+        out_shape=jax.ShapeDtypeStruct((_pow2(out_rows), cols), jnp.float32),
+        grid=(cols // block,),
+        in_specs=[pl.BlockSpec((in_rows, block), lambda i: (0, i))],
+        out_specs=pl.BlockSpec((_pow2(out_rows), block), lambda i: (0, i)),
+        interpret=interpret,
+        compiler_params=pl_triton.CompilerParams(num_warps=max(1, block // 32)),  # Triton (not Mosaic GPU): a thread an environment
+        name="netm_ik",
+    )(x)
+    out = out[:out_rows, :n].T.reshape(*lead, out_rows).astype(q.dtype)
+    q_new = out[..., : p.nq]
+    if not p.final_frames:
+        return q_new, None
+    g = p.n_geoms
+    o = p.nq
+    frames = chain_fk.Frames(
+        site_pos=out[..., o : o + 3], site_mat=out[..., o + 3 : o + 12].reshape(*lead, 3, 3),
+        xaxis=None, xanchor=None,
+        geom_pos=out[..., o + 12 : o + 12 + 3 * g].reshape(*lead, g, 3),
+        geom_mat=out[..., o + 12 + 3 * g :].reshape(*lead, g, 3, 3),
+    )  # fmt: skip
+    return q_new, frames
+
+
+def build(p: Plan, interpret: bool | None = None):
+    """``f(q, target) -> (q, frames)``: the IK (and with ``final_frames`` the frames as a
+    ``chain_fk.Frames`` without its axes and anchors; else None) as one kernel. ``interpret``:
+    None = Pallas's interpreter on a CPU (decided when traced), the compiled kernel elsewhere."""
+
+    @jax.custom_batching.custom_vmap
+    def fused(q, target):
+        use_interpreter = jax.default_backend() == "cpu" if interpret is None else interpret
+        return _launch(p, use_interpreter, q, target)
+
+    @fused.def_vmap
+    def _batched(axis_size, in_batched, q, target):
+        # Every vmap level lands here: give both arguments the new leading axis and call the kernel
+        # again, which flattens all leading axes into its one launch.
+        q, target = (x if b else jnp.broadcast_to(x, (axis_size, *x.shape)) for x, b in zip((q, target), in_batched))
+        out = fused(q, target)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return fused
