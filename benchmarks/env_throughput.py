@@ -32,6 +32,7 @@ import numpy as np
 from mujoco import mjx
 
 from netm_jax import envs
+from netm_jax.envs.config import FK
 
 
 def _time(fn, *args, repeats: int):
@@ -104,7 +105,7 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=20, help="env steps per timed scan")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--cpu-steps", type=int, default=200, help="steps for the CPU backend (0 skips it)")
-    p.add_argument("--fk", nargs="+", default=["chain", "mjx"], choices=["chain", "mjx"])
+    p.add_argument("--fk", nargs="+", default=["chain", "mjx"], choices=list(FK))
     p.add_argument("--dynamics", nargs="+", default=["physics", "kinematic"], choices=["physics", "kinematic"])
     p.add_argument("--out", default="benchmarks/results/env_throughput.json")
     args = p.parse_args(argv)

@@ -36,6 +36,7 @@ import jax  # noqa: E402
 
 from netm_jax import envs, lockstep, sharding  # noqa: E402
 from netm_jax.envs import loops  # noqa: E402
+from netm_jax.envs.config import FK  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
@@ -164,7 +165,7 @@ def main(argv=None):
     p.add_argument("--agents", type=int, default=6, help="vmapped agents (Table 2's runs: 6 a program)")
     p.add_argument("--num-envs", type=int, nargs="+", default=[1], metavar="N",
                    help="environments per agent, a row each (issue 7's num_envs regime: --agents 1 --num-envs 1 256)")
-    p.add_argument("--fk", nargs="+", default=["mjx", "chain"], choices=["mjx", "chain"])
+    p.add_argument("--fk", nargs="+", default=["mjx", "chain"], choices=list(FK))
     p.add_argument("--dynamics", default="kinematic", choices=["kinematic", "physics"])
     p.add_argument("--algo", default="sac", choices=["sac", "ddpg"])
     p.add_argument("--replay", default="uniform", choices=["uniform", "per", "ntm"])

@@ -32,6 +32,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from netm_jax import envs, sharding  # noqa: E402
+from netm_jax.envs.config import FK  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
@@ -42,9 +43,9 @@ from timing import first_and_steady  # noqa: E402  (benchmarks/timing.py)
 CAPACITY = 100_000
 
 
-def ours(agents: int, num_envs: int, dynamics: str, episodes: int):
+def ours(agents: int, num_envs: int, dynamics: str, episodes: int, fk: str = "mjx"):
     cfg = TrainConfig(
-        env=envs.make_config("static", "osr", "mjx", dynamics=dynamics),
+        env=envs.make_config("static", "osr", "mjx", dynamics=dynamics, fk=fk),
         agent=AgentConfig(algo="sac"),
         replay=ReplayConfig(capacity=CAPACITY),
         seeds=agents,
@@ -75,12 +76,12 @@ def _brax_on_new_jax():
         jax.device_put_replicated = device_put_replicated
 
 
-def brax_sac(num_envs: int, dynamics: str, episodes: int):
+def brax_sac(num_envs: int, dynamics: str, episodes: int, fk: str = "mjx"):
     _brax_on_new_jax()
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac
 
-    env = envs.make("static", "osr", "mjx", dynamics=dynamics)
+    env = envs.make("static", "osr", "mjx", dynamics=dynamics, fk=fk)
     sps = []
     steps = 3 * num_envs * 100 * episodes
     t0 = time.perf_counter()
@@ -112,6 +113,8 @@ def main(argv=None):
     p.add_argument("--regime-envs", type=int, default=256)
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call")
     p.add_argument("--dynamics", default="kinematic")
+    p.add_argument("--fk", nargs="+", default=["mjx"], choices=list(FK),
+                   help="the env's IK kinematics (EnvConfig.fk), each a row of ours and of brax's on that same env: mjx kernel is the IK-kernel A/B")
     p.add_argument("--no-brax", action="store_true")
     p.add_argument("--no-ours", action="store_true",
                    help="brax's rows alone: for a call of their own when brax's compile leaves no time for ours (rerun ours on the same warm machine)")
@@ -135,20 +138,22 @@ def main(argv=None):
         with open(args.out, "w") as f:
             json.dump({"meta": meta, "rows": rows}, f, indent=2)
 
-    for a in [] if args.no_protocol or args.no_ours else args.agents:
-        record({"impl": "netm-jax", "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes)})
-    if not args.no_brax and not args.no_protocol:
-        record({"impl": "brax sac", "regime": "paper protocol", "agents": 1, "num_envs": 1, **brax_sac(1, args.dynamics, args.episodes)})
-    if not args.no_regime and not args.no_ours:
-        record({"impl": "netm-jax", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes)})
-    if not args.no_brax and not args.no_regime:
-        record({"impl": "brax sac", "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **brax_sac(args.regime_envs, args.dynamics, args.episodes)})
+    for fk in args.fk:  # ours first at each fk: brax's compile is the long part of a call
+        for a in [] if args.no_protocol or args.no_ours else args.agents:
+            record({"impl": "netm-jax", "fk": fk, "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes, fk)})
+        if not args.no_regime and not args.no_ours:
+            record({"impl": "netm-jax", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes, fk)})
+    for fk in args.fk:
+        if not args.no_brax and not args.no_protocol:
+            record({"impl": "brax sac", "fk": fk, "regime": "paper protocol", "agents": 1, "num_envs": 1, **brax_sac(1, args.dynamics, args.episodes, fk)})
+        if not args.no_brax and not args.no_regime:
+            record({"impl": "brax sac", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **brax_sac(args.regime_envs, args.dynamics, args.episodes, fk)})
     print(f"\nSAC training throughput on {meta['device']}, {args.dynamics} dynamics, jax {meta['jax']}\n")
-    print("| implementation | regime | agents | envs per agent | env steps/s | ms per sequential step |")
-    print("|---|---|---|---|---|---|")
+    print("| implementation | fk | regime | agents | envs per agent | env steps/s | ms per sequential step |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         ms = f"{r['ms_per_sequential_step']:.2f}" if "ms_per_sequential_step" in r else "-"
-        print(f"| {r['impl']} | {r['regime']} | {r['agents']} | {r['num_envs']} | {r['env_steps_per_s']:,.0f} | {ms} |")
+        print(f"| {r['impl']} | {r['fk']} | {r['regime']} | {r['agents']} | {r['num_envs']} | {r['env_steps_per_s']:,.0f} | {ms} |")
 
 
 if __name__ == "__main__":
