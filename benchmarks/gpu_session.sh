@@ -10,7 +10,8 @@
 # flagsab: one benchmark under several XLA_FLAGS, each leg a fresh process (benchmarks/xla_flags_ab.py; FLAGS_AB_ARGS holds
 # its arguments, e.g. CUDA graphs for loops: --metric lockstep.ms_per_step --lower-is-better --leg default= --leg
 # graphs-loops=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL -- benchmarks/lockstep_throughput.py --skip-alone --shared-only ...;
-# --metric repeats: add --metric lockstep.compile_and_first_s for each leg's compile beside its step time).
+# --metric repeats: add --metric lockstep.compile_and_first_s for each leg's compile beside its step time; a leg of several
+# flags in quotes inside FLAGS_AB_ARGS: --leg 'a0-no-triton=--xla_gpu_autotune_level=0 --xla_gpu_enable_triton_gemm=false').
 # gailcache: the two NETM runs' first GAIL round call with the compilation cache and without (benchmarks/gail_round_compile.py).
 # solve: SOLVE_NAME (default time_to_solve) names its files, so one call can run it for several rewards (SOLVE_ARGS="--reward gsr --reward-set c2_local=15").
 # census1: the census at one agent (the one-seed program: whether a replay copy shows there).
@@ -86,7 +87,8 @@ for part in "$@"; do
     census1) timeout 200 python3 benchmarks/kernel_census.py --agents 1 ${CENSUS_ARGS:-} --out "$OUT/kernel_census_1agent.json" > "$OUT/kernel_census_1agent.md" 2> "$OUT/kernel_census_1agent.log" ;;
     scaling) timeout 400 python3 benchmarks/scaling.py --out "$OUT/scaling.json" > "$OUT/scaling.md" 2> "$OUT/scaling.log" ;;
     solve)  n=${SOLVE_NAME:-time_to_solve}; timeout ${SOLVE_TIMEOUT:-560} python3 benchmarks/time_to_solve.py ${SOLVE_ARGS:-} --out "$OUT/$n.json" > "$OUT/$n.md" 2> "$OUT/$n.log" ;;
-    flagsab) timeout "$(cap ${FLAGS_AB_TIMEOUT:-560})" python3 benchmarks/xla_flags_ab.py --out "$OUT/xla_flags_ab.json" ${FLAGS_AB_ARGS:?FLAGS_AB_ARGS: --metric PATH --leg NAME=FLAGS ... -- SCRIPT ARGS} > "$OUT/xla_flags_ab.md" 2> "$OUT/xla_flags_ab.log" ;;
+    flagsab) eval "ab_args=(${FLAGS_AB_ARGS:?FLAGS_AB_ARGS: --metric PATH --leg NAME=FLAGS ... -- SCRIPT ARGS})"  # quotes inside keep a leg's several flags one word
+      timeout "$(cap ${FLAGS_AB_TIMEOUT:-560})" python3 benchmarks/xla_flags_ab.py --out "$OUT/xla_flags_ab.json" "${ab_args[@]}" > "$OUT/xla_flags_ab.md" 2> "$OUT/xla_flags_ab.log" ;;
     aheadab) timeout ${AB_TIMEOUT:-560} python3 benchmarks/compile_ahead_ab.py ${AB_ARGS:-} --out "$OUT/compile_ahead_ab.json" > "$OUT/compile_ahead_ab.md" 2> "$OUT/compile_ahead_ab.log" ;;
     gailcache) timeout 400 python3 benchmarks/gail_round_compile.py --preset paper --out "$OUT/gail_round_compile.json" > "$OUT/gail_round_compile.md" 2> "$OUT/gail_round_compile.log" ;;
     expert) timeout 120 python3 -m experiments.expert_baseline --episodes 100 --out "$OUT/expert" > "$OUT/expert.log" 2>&1 ;;
