@@ -31,6 +31,7 @@ apply_cpu_flags()
 from experiments import grid  # noqa: E402
 from netm_jax import plotting, rewards  # noqa: E402
 from netm_jax.envs import DYNAMICS  # noqa: E402
+from netm_jax.envs.config import FK  # noqa: E402
 from netm_jax.cli import positive_int  # noqa: E402  (the CLI's own --checkpoint-every type)
 from netm_jax.rewards import RewardConfig  # noqa: E402
 from netm_jax.validation import ConfigError  # noqa: E402
@@ -83,9 +84,11 @@ def runs(preset: grid.Preset, alphas=ALPHAS["paper"], reward_changes=None):
 
 
 def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False,
-             checkpoint_every=None, reward_changes=None, precompile: bool = False, dynamics: str = "kinematic") -> dict:  # fmt: skip
-    """``dynamics``: the env's ("kinematic", the preset's, or "physics": servos and substeps, every run)."""
-    preset = dataclasses.replace(PRESETS[preset_name], dynamics=dynamics)
+             checkpoint_every=None, reward_changes=None, precompile: bool = False, dynamics: str = "kinematic", fk: Optional[str] = None) -> dict:  # fmt: skip
+    """``dynamics``: the env's ("kinematic", the preset's, or "physics": servos and substeps, every run).
+    ``fk``: the MJX env's kinematics implementation for the runs made now (None: the preset's; envs/config.py),
+    a speed choice over the same equations, so a folder may hold runs of several (a resumed run keeps its own)."""
+    preset = dataclasses.replace(PRESETS[preset_name], dynamics=dynamics, **({"fk": fk} if fk else {}))
     named = runs(preset, ALPHAS[preset_name], reward_changes)
     return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every, precompile=precompile)
 
@@ -176,6 +179,8 @@ def main(argv=None):
     p.add_argument("--dynamics", choices=DYNAMICS, default="kinematic",
                    help="every run's env dynamics: kinematic (Table 2's; joints set from the IK) or physics (servos, 10 substeps "
                         "a step); a folder holds one grid: its runs must have been made with the same")  # fmt: skip
+    p.add_argument("--fk", choices=FK, help="the MJX env's IK kinematics for the runs made now (default: the preset's; "
+                   "\"kernel\": one Pallas kernel, envs/ik_kernel.py): the same equations, a speed choice")
     p.add_argument("--checkpoint-every", type=positive_int, metavar="N",
                    help="episodes between each new run's checkpoints (default: the preset's, 100; a run always saves at its end)")
     args = p.parse_args(argv)
@@ -211,7 +216,7 @@ def main(argv=None):
                     "one folder holds one grid (use another --out)")  # fmt: skip
         results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
                            checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile,
-                           dynamics=args.dynamics)  # fmt: skip
+                           dynamics=args.dynamics, fk=args.fk)  # fmt: skip
     physics = args.dynamics != "kinematic"
     flags = (f" --reward-set{reward_flags(changes)}" if changes else "") + (f" --dynamics {args.dynamics}" if physics else "")
     title = (", OSR with" + reward_flags(changes) if changes else "") + (f", {args.dynamics} dynamics" if physics else "")

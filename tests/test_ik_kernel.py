@@ -87,6 +87,17 @@ def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     np.testing.assert_allclose(f1.geom_mat, want_gmat[3], atol=1e-5)
 
 
+def test_kernel_lowers_to_one_triton_call_for_a_gpu(setup):
+    """The GPU path without a GPU: Pallas's Triton lowering runs here (jax lowers for the "cuda"
+    platform on a CPU-only install), so an op Triton cannot take fails on this CPU, not on the
+    device. 256 environments in two blocks of 128, the default four iterations with the frames."""
+    env, plan, q, target = setup
+    fused = ik_kernel.build(plan, interpret=False)
+    text = jax.jit(jax.vmap(fused)).trace(jnp.zeros((256, q.shape[1])), jnp.zeros((256, 3))).lower(lowering_platforms=("cuda",)).as_text()
+    assert text.count("__gpu$xla.gpu.triton") == 1
+    assert "grid_x = 2 : i32" in text
+
+
 def test_kernel_env_step_matches_cpu(cpu_env_factory):
     """fk="kernel" in kinematic dynamics (one IK iteration, the kernel's compile on this CPU): the
     episode equals MuJoCo C's, as fk="chain"'s does (test_env_mjx.py)."""

@@ -49,6 +49,16 @@ def test_dynamics_reaches_every_run_and_a_folder_holds_one():
         table2.dynamics_of(saved)
 
 
+def test_fk_reaches_every_run_it_makes(monkeypatch):
+    """--fk kernel: the runs made now get the env's kinematics implementation (and nothing else changes)."""
+    seen = {}
+    monkeypatch.setattr(table2.grid, "run_all", lambda named, *a, **k: seen.update(cfgs=[c for _, _, c in named]) or {"runs": {}})
+    table2.run_grid("paper", None, fk="kernel")
+    assert {c.env.fk for c in seen["cfgs"]} == {"kernel"}
+    table2.run_grid("paper", None)
+    assert {c.env.fk for c in seen["cfgs"]} == {table2.PRESETS["paper"].fk}
+
+
 def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path, capsys):
     only = ["sac-per-sweep-osr-both"]
     table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])
