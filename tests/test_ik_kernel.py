@@ -68,23 +68,24 @@ def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     env, plan, q, target = setup
     one = dataclasses.replace(plan, iterations=1)
     fused = ik_kernel.build(one)
-    want_q, want_ee, _, _, want_gmat = components(one, q, target)
+    want_q = components(one, q, target)[0]
     # Two vmap levels (2 x 8), the target shared along the inner one.
     qb = q.reshape(2, 8, -1)
     tb = target.reshape(2, 8, 3)[:, 0]
-    got_q, frames = jax.jit(jax.vmap(jax.vmap(fused, in_axes=(0, None)), in_axes=(0, 0)))(qb, tb)
-    _, want_ee_b, _, _, _ = components(one, q, np.repeat(tb, 8, axis=0))
-    want_q_b = components(one, q, np.repeat(tb, 8, axis=0))[0]
+    nested = jax.vmap(jax.vmap(fused, in_axes=(0, None)), in_axes=(0, 0))
+    got_q, frames = jax.jit(nested)(qb, tb)
+    want_q_b, want_ee_b, _, _, want_gmat_b = components(one, q, np.repeat(tb, 8, axis=0))
     np.testing.assert_allclose(np.asarray(got_q).reshape(N, -1), want_q_b, atol=1e-5)
     np.testing.assert_allclose(np.asarray(frames.site_pos).reshape(N, 3), want_ee_b, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(frames.geom_mat).reshape(want_gmat_b.shape), want_gmat_b, atol=1e-5)
     assert frames.geom_mat.shape == (2, 8, plan.n_geoms, 3, 3)
     # One launch for the 16 environments of both levels, not a grid axis per vmap.
-    jaxpr = str(jax.make_jaxpr(jax.vmap(jax.vmap(fused, in_axes=(0, None)), in_axes=(0, 0)))(qb, tb))
+    jaxpr = str(jax.make_jaxpr(nested)(qb, tb))
     assert jaxpr.count("pallas_call") == 1 and "grid=(1,)" in jaxpr
-    # Unbatched: one environment.
-    got1, f1 = jax.jit(fused)(q[3], target[3])
+    # Unbatched, one environment, and without the frames (physics dynamics: mjx.kinematics after the substeps gives them).
+    got1, f1 = jax.jit(ik_kernel.build(dataclasses.replace(one, final_frames=False)))(q[3], target[3])
     np.testing.assert_allclose(got1, want_q[3], atol=1e-5)
-    np.testing.assert_allclose(f1.geom_mat, want_gmat[3], atol=1e-5)
+    assert f1 is None
 
 
 def test_kernel_lowers_to_one_triton_call_for_a_gpu(setup):
