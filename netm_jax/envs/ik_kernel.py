@@ -74,7 +74,9 @@ def _add(*xs):
 
 
 def _sub(a, b):
-    return _add(a, _neg(b)) if not _is(b, 0.0) else a
+    if _is(b, 0.0):
+        return a
+    return _neg(b) if _is(a, 0.0) else a - b
 
 
 def _dot(u, v):
