@@ -73,7 +73,7 @@ for part in "$@"; do
     env)    timeout ${ENV_TIMEOUT:-300} python3 benchmarks/env_throughput.py --cpu-steps 0 --steps 20 ${ENV_ARGS:-} --out "$OUT/env_throughput.json" > "$OUT/env_throughput.md" 2> "$OUT/env_throughput.log" ;;
     learn)  timeout 420 python3 -m netm_jax.cli train --algo sac --replay uniform --reward osr --scenario static --seeds 3 \
               --episodes 1000 --backend mjx --dynamics kinematic --chunk-episodes 50 --out "$OUT/sac-uniform-osr-static" > "$OUT/learn.log" 2>&1 ;;
-    train)  timeout ${TRAIN_TIMEOUT:-330} python3 benchmarks/train_throughput.py ${TRAIN_ARGS:-} --out "$OUT/train_throughput.json" > "$OUT/train_throughput.md" 2> "$OUT/train_throughput.log" ;;
+    train)  timeout "$(cap ${TRAIN_TIMEOUT:-330})" python3 benchmarks/train_throughput.py ${TRAIN_ARGS:-} --out "$OUT/train_throughput.json" > "$OUT/train_throughput.md" 2> "$OUT/train_throughput.log" ;;
     replay) timeout 240 python3 benchmarks/replay_cost.py ${REPLAY_ARGS:-} --out "$OUT/replay_cost.json" > "$OUT/replay_cost.md" 2> "$OUT/replay_cost.log" ;;
     netm)   study netm_vs_sac ${NETM_TIMEOUT:-570} python3 -m experiments.netm_vs_sac ${NETM_ARGS:-} ;;
     determinism) timeout 150 python3 -m experiments.determinism --episodes 20 --out "$OUT/determinism.json" > "$OUT/determinism.log" 2>&1 ;;
@@ -83,7 +83,7 @@ for part in "$@"; do
     grid)   study ${GRID_NAME:-table2_lockstep} ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep --checkpoint-every 1000 ${GRID_ARGS:-} ;;
     figures) study figures ${FIGURES_TIMEOUT:-570} python3 -m experiments.figures --preset paper ${FIGURES_ARGS:-} ;;
     ablations) study ablations ${ABLATIONS_TIMEOUT:-570} python3 -m experiments.ablations ${ABLATIONS_ARGS:-all} --preset paper ;;
-    census) timeout 300 python3 benchmarks/kernel_census.py ${CENSUS_ARGS:-} --out "$OUT/kernel_census.json" > "$OUT/kernel_census.md" 2> "$OUT/kernel_census.log" ;;
+    census) timeout "$(cap 300)" python3 benchmarks/kernel_census.py ${CENSUS_ARGS:-} --out "$OUT/kernel_census.json" > "$OUT/kernel_census.md" 2> "$OUT/kernel_census.log" ;;
     census1) timeout 200 python3 benchmarks/kernel_census.py --agents 1 ${CENSUS_ARGS:-} --out "$OUT/kernel_census_1agent.json" > "$OUT/kernel_census_1agent.md" 2> "$OUT/kernel_census_1agent.log" ;;
     scaling) timeout 400 python3 benchmarks/scaling.py --out "$OUT/scaling.json" > "$OUT/scaling.md" 2> "$OUT/scaling.log" ;;
     solve)  n=${SOLVE_NAME:-time_to_solve}; timeout ${SOLVE_TIMEOUT:-560} python3 benchmarks/time_to_solve.py ${SOLVE_ARGS:-} --out "$OUT/$n.json" > "$OUT/$n.md" 2> "$OUT/$n.log" ;;
