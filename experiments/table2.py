@@ -88,7 +88,7 @@ def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=No
     """``dynamics``: the env's ("kinematic", the preset's, or "physics": servos and substeps, every run).
     ``fk``: the MJX env's kinematics implementation for the runs made now (None: the preset's; envs/config.py),
     a speed choice over the same equations, so a folder may hold runs of several (a resumed run keeps its own)."""
-    preset = dataclasses.replace(PRESETS[preset_name], dynamics=dynamics, **({"fk": fk} if fk else {}))
+    preset = dataclasses.replace(PRESETS[preset_name], dynamics=dynamics, fk=fk or PRESETS[preset_name].fk)
     named = runs(preset, ALPHAS[preset_name], reward_changes)
     return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every, precompile=precompile)
 

@@ -208,8 +208,7 @@ def _inverse3(m):
 
 
 def dls_update(p: Plan, q, ee, rot, axes, anchors, target):
-    """``ik.dls_update`` on components, the Jacobian from the hinges (``ik.hinge_jacobian``).
-    ``q`` is in joint order (the chain checks every joint is a hinge on it)."""
+    """``ik.dls_update`` on components, the Jacobian from the hinges (``ik.hinge_jacobian``)."""
     jacp = [_cross(a, _vsub(ee, o)) for a, o in zip(axes, anchors)]  # column j of the 3 x n position Jacobian
     err = _vsub(target, ee)
     lam2 = p.damping**2
@@ -227,30 +226,20 @@ def dls_update(p: Plan, q, ee, rot, axes, anchors, target):
     return [jnp.minimum(jnp.maximum(qj + d * step, lo), hi) for qj, d, lo, hi in zip(q, dq, p.q_low, p.q_high)]
 
 
-def _joint_order(p: Plan, q_by_address):
-    return [q_by_address[int(p.chain.qadr[j])] for j in range(p.nq)]
-
-
 def solve(p: Plan, q, target):
     """The IK's iterations from joints ``q`` (a sequence of qpos entries) toward ``target`` (3),
     each from the forward kinematics at its start; then, with ``final_frames``, the frames at the
-    result. Returns (q by qpos address, site_pos, site_mat, geom_pos list, geom_mat list), the last
-    four None without ``final_frames``."""
-    adr = [int(p.chain.qadr[j]) for j in range(p.nq)]
-    qj = _joint_order(p, q)
+    result. Returns (q, site_pos, site_mat, geom_pos list, geom_mat list), the last four None
+    without ``final_frames``. The chain is hinges only, so joint j's qpos entry is j (as
+    ``ik.dls_update`` takes it too)."""
+    q = list(q)
     for _ in range(p.iterations):
-        q_adr = [None] * p.nq
-        for j, a in enumerate(adr):
-            q_adr[a] = qj[j]
-        ee, rot, axes, anchors, _ = forward(p.chain, q_adr)
-        qj = dls_update(p, qj, ee, rot, axes, anchors, target)
-    q_out = [None] * p.nq
-    for j, a in enumerate(adr):
-        q_out[a] = qj[j]
+        ee, rot, axes, anchors, _ = forward(p.chain, q)
+        q = dls_update(p, q, ee, rot, axes, anchors, target)
     if not p.final_frames:
-        return q_out, None, None, None, None
-    ee, rot, _, _, geoms = forward(p.chain, q_out)
-    return q_out, ee, rot, [g[0] for g in geoms], [g[1] for g in geoms]
+        return q, None, None, None, None
+    ee, rot, _, _, geoms = forward(p.chain, q)
+    return q, ee, rot, [g[0] for g in geoms], [g[1] for g in geoms]
 
 
 # -- the kernel ---------------------------------------------------------------------------------

@@ -98,14 +98,14 @@ class PandaMjxEnv(Env):
         q = d.qpos
         # Named scopes label the compiled kernels by part (benchmarks/kernel_census.py); they cost nothing.
         with jax.named_scope("ik"):
-
-            def iteration(q, kinematics):
-                ee, rot, jacp, jacr = kinematics
-                return ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
-
             if self._ik_kernel is not None:
                 q, kernel_frames = self._ik_kernel(q, target)  # every iteration's kinematics inside (it is cheap there)
             else:
+
+                def iteration(q, kinematics):
+                    ee, rot, jacp, jacr = kinematics
+                    return ik.dls_update(q, ee, rot, jacp, jacr, target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
+
                 # The first iteration starts at d.qpos, where d's frames already are (the last step's
                 # kinematics, or the reset's rest pose): one forward kinematics pass fewer a step.
                 q = iteration(q, self.current_kinematics(d) if self._frames_current else self.kinematics(d, q))
