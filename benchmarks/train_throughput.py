@@ -23,6 +23,7 @@ import os
 import platform
 import sys
 import time
+import traceback
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
 
@@ -138,20 +139,30 @@ def main(argv=None):
         with open(args.out, "w") as f:
             json.dump({"meta": meta, "rows": rows}, f, indent=2)
 
+    def measure(head, fn, *fn_args):  # a row that fails (a kernel that does not compile) is recorded and the rest still run
+        try:
+            record({**head, **fn(*fn_args)})
+        except Exception as e:  # noqa: BLE001 - the error is the row's result
+            traceback.print_exc()
+            record({**head, "error": f"{type(e).__name__}: {str(e)[:500]}"})
+
     for fk in args.fk:  # ours first at each fk: brax's compile is the long part of a call
         for a in [] if args.no_protocol or args.no_ours else args.agents:
-            record({"impl": "netm-jax", "fk": fk, "regime": "paper protocol", "agents": a, "num_envs": 1, **ours(a, 1, args.dynamics, args.episodes, fk)})
+            measure({"impl": "netm-jax", "fk": fk, "regime": "paper protocol", "agents": a, "num_envs": 1}, ours, a, 1, args.dynamics, args.episodes, fk)
         if not args.no_regime and not args.no_ours:
-            record({"impl": "netm-jax", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **ours(1, args.regime_envs, args.dynamics, args.episodes, fk)})
+            measure({"impl": "netm-jax", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs}, ours, 1, args.regime_envs, args.dynamics, args.episodes, fk)
     for fk in args.fk:
         if not args.no_brax and not args.no_protocol:
-            record({"impl": "brax sac", "fk": fk, "regime": "paper protocol", "agents": 1, "num_envs": 1, **brax_sac(1, args.dynamics, args.episodes, fk)})
+            measure({"impl": "brax sac", "fk": fk, "regime": "paper protocol", "agents": 1, "num_envs": 1}, brax_sac, 1, args.dynamics, args.episodes, fk)
         if not args.no_brax and not args.no_regime:
-            record({"impl": "brax sac", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs, **brax_sac(args.regime_envs, args.dynamics, args.episodes, fk)})
+            measure({"impl": "brax sac", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs}, brax_sac, args.regime_envs, args.dynamics, args.episodes, fk)
     print(f"\nSAC training throughput on {meta['device']}, {args.dynamics} dynamics, jax {meta['jax']}\n")
     print("| implementation | fk | regime | agents | envs per agent | env steps/s | ms per sequential step |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
+        if "error" in r:
+            print(f"| {r['impl']} | {r['fk']} | {r['regime']} | {r['agents']} | {r['num_envs']} | failed: {r['error'][:120]} | - |")
+            continue
         ms = f"{r['ms_per_sequential_step']:.2f}" if "ms_per_sequential_step" in r else "-"
         print(f"| {r['impl']} | {r['fk']} | {r['regime']} | {r['agents']} | {r['num_envs']} | {r['env_steps_per_s']:,.0f} | {ms} |")
 
