@@ -80,8 +80,11 @@ def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     np.testing.assert_allclose(np.asarray(frames.geom_mat).reshape(want_gmat_b.shape), want_gmat_b, atol=1e-5)
     assert frames.geom_mat.shape == (2, 8, plan.n_geoms, 3, 3)
     # One launch for the 16 environments of both levels, not a grid axis per vmap.
+    # (The jaxpr holds one pallas_call for each platform's branch: the interpreter's and Triton's.)
     jaxpr = str(jax.make_jaxpr(nested)(qb, tb))
-    assert jaxpr.count("pallas_call") == 1 and "grid=(1,)" in jaxpr
+    assert jaxpr.count("pallas_call") == 2 and jaxpr.count("grid=(1,)") == 2
+    text = jax.jit(nested).trace(qb, tb).lower(lowering_platforms=("cuda",)).as_text()
+    assert text.count("__gpu$xla.gpu.triton") == 1 and "grid_x = 1 : i32" in text
     # Unbatched, one environment, and without the frames (physics dynamics: mjx.kinematics after the substeps gives them).
     got1, f1 = jax.jit(ik_kernel.build(dataclasses.replace(one, final_frames=False)))(q[3], target[3])
     np.testing.assert_allclose(got1, want_q[3], atol=1e-5)
@@ -91,12 +94,17 @@ def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
 def test_kernel_lowers_to_one_triton_call_for_a_gpu(setup):
     """The GPU path without a GPU: Pallas's Triton lowering runs here (jax lowers for the "cuda"
     platform on a CPU-only install), so an op Triton cannot take fails on this CPU, not on the
-    device. 256 environments in two blocks of 128, the default four iterations with the frames."""
+    device. 256 environments in two blocks of 128, the default four iterations with the frames.
+    The env's form (``interpret`` unset) chooses when lowered: for "cuda" the kernel alone, for
+    this CPU the interpreter (its loop over the blocks), never both."""
     env, plan, q, target = setup
-    fused = ik_kernel.build(plan, interpret=False)
-    text = jax.jit(jax.vmap(fused)).trace(jnp.zeros((256, q.shape[1])), jnp.zeros((256, 3))).lower(lowering_platforms=("cuda",)).as_text()
+    traced = jax.jit(jax.vmap(ik_kernel.build(plan))).trace(jnp.zeros((256, q.shape[1])), jnp.zeros((256, 3)))
+    text = traced.lower(lowering_platforms=("cuda",)).as_text()
     assert text.count("__gpu$xla.gpu.triton") == 1
     assert "grid_x = 2 : i32" in text
+    assert "stablehlo.while" not in text  # nothing of the interpreter
+    cpu_text = traced.lower().as_text()
+    assert "triton" not in cpu_text and "stablehlo.while" in cpu_text
 
 
 def test_kernel_env_step_matches_cpu(cpu_env_factory):

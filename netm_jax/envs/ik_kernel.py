@@ -304,12 +304,16 @@ def _launch(p: Plan, interpret: bool, q, target):
 def build(p: Plan, interpret: bool | None = None):
     """``f(q, target) -> (q, frames)``: the IK (and with ``final_frames`` the frames as a
     ``chain_fk.Frames`` without its axes and anchors; else None) as one kernel. ``interpret``:
-    None = Pallas's interpreter on a CPU (decided when traced), the compiled kernel elsewhere."""
+    None = Pallas's interpreter on a CPU, the compiled kernel elsewhere (decided when lowered)."""
 
     @jax.custom_batching.custom_vmap
     def fused(q, target):
-        use_interpreter = jax.default_backend() == "cpu" if interpret is None else interpret
-        return _launch(p, use_interpreter, q, target)
+        if interpret is not None:
+            return _launch(p, interpret, q, target)
+        # Chosen when lowered, for the platform lowered for (not the host's backend when traced):
+        # a program traced here and lowered for "cuda" (benchmarks/program_size.py --platform cuda,
+        # an exported program) holds the Triton kernel and nothing of the interpreter.
+        return jax.lax.platform_dependent(q, target, cpu=functools.partial(_launch, p, True), default=functools.partial(_launch, p, False))
 
     @fused.def_vmap
     def _batched(axis_size, in_batched, q, target):
