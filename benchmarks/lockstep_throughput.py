@@ -36,8 +36,10 @@ from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timi
 DEFAULT_RUNS = ("sac:uniform", "ddpg:uniform", "sac:per", "ddpg:per", "sac:ntm", "ddpg:ntm")
 
 
-def configs(runs, seeds: int, capacity: int, dynamics: str = "kinematic"):
-    preset = dataclasses.replace(grid.PRESETS["paper"], seeds=seeds, capacity=capacity, dynamics=dynamics)
+def configs(runs, seeds: int, capacity: int, dynamics: str = "kinematic", fk: str | None = None):
+    """Table 2's runs by ALGO:REPLAY, the paper preset at these shapes (``fk`` None: the preset's)."""
+    paper = grid.PRESETS["paper"]
+    preset = dataclasses.replace(paper, seeds=seeds, capacity=capacity, dynamics=dynamics, fk=fk or paper.fk)
     by_key = {f"{algo}:{replay}": cfg for _, (algo, replay, _, _), cfg in table2.runs(preset, table2.ALPHAS["paper"])}
     bad = [r for r in runs if r not in by_key]
     if bad:

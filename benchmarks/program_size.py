@@ -7,7 +7,9 @@ Before a lockstep grid's first chunk its program's compile is the critical path 
 session 19: 97 s on an H200, ready 124 s after the start). Compile time grows with the program, so
 this says which run's part to shrink first. It lowers only (no compile, no device work), on
 placeholder demonstrations as ``netm_jax.precompile`` does; ``--unroll`` lowers the environment's
-fixed loops unrolled, as on a GPU (``netm_jax/envs/loops.py``), so a CPU gives the GPU's program. Counted
+fixed loops unrolled, as on a GPU (``netm_jax/envs/loops.py``), so a CPU gives the GPU's program;
+``--platform cuda`` lowers for a GPU (loops unrolled, and ``--fk kernel``'s IK as its Triton kernel, one
+custom call, counted as ``triton``), which jax does on a CPU-only install. Counted
 in the StableHLO text: every operation, the ``stablehlo.while`` loops, the matrix products
 (``dot_general``, each one autotuned by XLA's GPU compiler) and the gathers and scatters. Each run is
 a Table 2 program at ``--seeds`` seeds a group (``experiments.table2.runs``, the paper preset).
@@ -33,6 +35,7 @@ import jax  # noqa: E402
 from lockstep_throughput import configs  # noqa: E402  (benchmarks/lockstep_throughput.py: Table 2's runs by ALGO:REPLAY)
 from netm_jax import precompile  # noqa: E402
 from netm_jax.envs import DYNAMICS  # noqa: E402
+from netm_jax.envs.config import FK  # noqa: E402
 from netm_jax.envs import loops  # noqa: E402
 
 OP = re.compile(r"=\s*(?:\"?)(stablehlo\.[a-z_]+|func\.call|call)\b|^\s*(stablehlo\.[a-z_]+)\b")
@@ -48,13 +51,17 @@ def count_ops(text: str) -> collections.Counter:
     return ops
 
 
-def lower(cfgs, n_episodes: int = 1, compile: bool = False) -> dict:
+def lower(cfgs, n_episodes: int = 1, compile: bool = False, platform: str | None = None) -> dict:
+    """The chunk program of ``cfgs`` lowered (for ``platform``, None: this backend) and counted."""
     t0 = time.perf_counter()
     jitted, shapes, static = precompile.build(cfgs, "chunk", n_episodes)
-    lowered = jitted.lower(shapes, *static)
-    ops = count_ops(lowered.as_text())
+    traced = jitted.trace(shapes, *static)
+    lowered = traced.lower(lowering_platforms=(platform,)) if platform else traced.lower()
+    text = lowered.as_text()
+    ops = count_ops(text)
     out = {"lower_s": round(time.perf_counter() - t0, 2), "ops": sum(ops.values()), "while": ops["while"],
-           "dot_general": ops["dot_general"], "gather": ops["gather"], "scatter": ops["scatter"], "by_op": dict(ops.most_common(12))}  # fmt: skip
+           "dot_general": ops["dot_general"], "gather": ops["gather"], "scatter": ops["scatter"],
+           "triton": text.count("__gpu$xla.gpu.triton"), "by_op": dict(ops.most_common(12))}  # fmt: skip
     if compile:
         t1 = time.perf_counter()
         lowered.compile()
@@ -69,28 +76,32 @@ def main(argv=None) -> None:
     p.add_argument("--capacity", type=int, default=10_000, help="replay capacity per agent (shapes only: the op counts do not depend on it)")
     p.add_argument("--unroll", action="store_true", help="the IK's and the distance search's loops unrolled, as on a GPU (netm_jax/envs/loops.py)")
     p.add_argument("--dynamics", choices=DYNAMICS, default="kinematic", help="the env's (Table 2: kinematic)")
+    p.add_argument("--fk", choices=FK, help="the env's IK kinematics (EnvConfig.fk; default: the paper preset's)")
+    p.add_argument("--platform", choices=["cuda"], help="lower for this platform instead of this machine's backend (implies --unroll)")
     p.add_argument("--compile", action="store_true", help="also compile the one program of all the runs, on this backend, and time it")
     p.add_argument("--out", default="program_size.json")
     args = p.parse_args(argv)
-    if args.unroll:
+    if args.platform and args.compile:
+        p.error("--compile compiles on this backend: not with --platform")
+    if args.unroll or args.platform:
         os.environ["NETM_ENV_LOOPS"] = "unroll"  # envs/loops.py's override, read when the env is traced
-    cfgs = configs(args.runs, args.seeds, args.capacity, args.dynamics)
+    cfgs = configs(args.runs, args.seeds, args.capacity, args.dynamics, args.fk)
     rows = []
     for name, cfg in zip(args.runs, cfgs):
-        rows.append({"program": f"{name} alone", **lower([cfg])})
+        rows.append({"program": f"{name} alone", **lower([cfg], platform=args.platform)})
         print(f"{name}: {rows[-1]['ops']} ops, lowered in {rows[-1]['lower_s']} s", file=sys.stderr)
-    rows.append({"program": "all in one program", **lower(cfgs, compile=args.compile)})
+    rows.append({"program": "all in one program", **lower(cfgs, compile=args.compile, platform=args.platform)})
     result = {"meta": {"runs": args.runs, "seeds_per_group": args.seeds, "jax": jax.__version__, "unrolled": loops.unrolled(),
-                       "dynamics": args.dynamics}, "rows": rows,
+                       "dynamics": args.dynamics, "fk": cfgs[0].env.fk, "platform": args.platform or jax.default_backend()}, "rows": rows,
               "sum_alone_ops": sum(r["ops"] for r in rows[:-1])}  # fmt: skip
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)
     form = "the environment's loops unrolled, as on a GPU" if loops.unrolled() else "the environment's loops kept, as on a CPU"
     print(f"# The lockstep chunk program's size by run ({', '.join(args.runs)}; {args.seeds} seeds a group; {args.dynamics} dynamics; "
-          f"lowered, not compiled; {form})\n")
-    print("| program | operations | while loops | dot_general | gather | scatter | lowered in |\n|---|---|---|---|---|---|---|")
+          f"fk={result['meta']['fk']}; lowered for {result['meta']['platform']}, not compiled; {form})\n")
+    print("| program | operations | while loops | dot_general | gather | scatter | Triton kernels | lowered in |\n|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['program']} | {r['ops']:,} | {r['while']} | {r['dot_general']} | {r['gather']} | {r['scatter']} | {r['lower_s']:.1f} s |")
+        print(f"| {r['program']} | {r['ops']:,} | {r['while']} | {r['dot_general']} | {r['gather']} | {r['scatter']} | {r['triton']} | {r['lower_s']:.1f} s |")
     print(f"\nThe runs alone sum to {result['sum_alone_ops']:,} operations; in one program (one environment step, each "
           f"algorithm's act and update shared): {rows[-1]['ops']:,}.")
     if args.compile:
