@@ -80,7 +80,7 @@ def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     np.testing.assert_allclose(np.asarray(frames.geom_mat).reshape(want_gmat_b.shape), want_gmat_b, atol=1e-5)
     assert frames.geom_mat.shape == (2, 8, plan.n_geoms, 3, 3)
     # One launch for the 16 environments of both levels, not a grid axis per vmap.
-    # (The jaxpr holds one pallas_call for each platform's branch: the interpreter's and Triton's.)
+    # (Traced on this CPU host the jaxpr holds one pallas_call for each platform's branch: the interpreter's and Triton's.)
     jaxpr = str(jax.make_jaxpr(nested)(qb, tb))
     assert jaxpr.count("pallas_call") == 2 and jaxpr.count("grid=(1,)") == 2
     text = jax.jit(nested).trace(qb, tb).lower(lowering_platforms=("cuda",)).as_text()

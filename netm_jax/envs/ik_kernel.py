@@ -304,15 +304,20 @@ def _launch(p: Plan, interpret: bool, q, target):
 def build(p: Plan, interpret: bool | None = None):
     """``f(q, target) -> (q, frames)``: the IK (and with ``final_frames`` the frames as a
     ``chain_fk.Frames`` without its axes and anchors; else None) as one kernel. ``interpret``:
-    None = Pallas's interpreter on a CPU, the compiled kernel elsewhere (decided when lowered)."""
+    None = the compiled kernel on a GPU host; on a CPU host Pallas's interpreter, or the compiled
+    kernel where the program is lowered for a GPU (decided when lowered)."""
 
     @jax.custom_batching.custom_vmap
     def fused(q, target):
         if interpret is not None:
             return _launch(p, interpret, q, target)
-        # Chosen when lowered, for the platform lowered for (not the host's backend when traced):
-        # a program traced here and lowered for "cuda" (benchmarks/program_size.py --platform cuda,
-        # an exported program) holds the Triton kernel and nothing of the interpreter.
+        if jax.default_backend() != "cpu":
+            # On a GPU host only the kernel is traced: each branch traces the kernel's body again
+            # (about 4 s on the 2-core CPU), and there it would sit on every program's start-up.
+            return _launch(p, False, q, target)
+        # On a CPU host, chosen when lowered, for the platform lowered for: a program traced here
+        # and lowered for "cuda" (benchmarks/program_size.py --platform cuda) holds the Triton
+        # kernel and nothing of the interpreter; lowered for the CPU, the interpreter.
         return jax.lax.platform_dependent(q, target, cpu=functools.partial(_launch, p, True), default=functools.partial(_launch, p, False))
 
     @fused.def_vmap
