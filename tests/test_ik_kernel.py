@@ -130,3 +130,15 @@ def test_fk_choice_is_validated():
 
     with pytest.raises(ConfigError, match="fk"):
         envs.make_config("static", "osr", "mjx", fk="kernels")
+
+
+def test_kernel_refuses_a_backend_without_triton(setup, monkeypatch):
+    """On a host whose JAX backend is neither the CPU nor a GPU (a TPU), fk="kernel" says so at
+    build time, naming the field and the way out, instead of failing inside the step's lowering."""
+    from netm_jax.validation import ConfigError
+
+    _, plan, _, _ = setup
+    monkeypatch.setattr(jax, "default_backend", lambda: "tpu")
+    with pytest.raises(ConfigError, match=r"env\.fk='kernel'.*'tpu'.*env\.fk='mjx'"):
+        ik_kernel.build(plan)
+    ik_kernel.build(plan, interpret=True)  # an explicit choice is the caller's

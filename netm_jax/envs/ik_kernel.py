@@ -38,6 +38,7 @@ from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pl_triton
 
 from netm_jax.envs import chain_fk, ik
+from netm_jax.validation import ConfigError
 
 BLOCK = 128  # environments a kernel instance takes: one per GPU thread, four warps
 
@@ -306,6 +307,11 @@ def build(p: Plan, interpret: bool | None = None):
     ``chain_fk.Frames`` without its axes and anchors; else None) as one kernel. ``interpret``:
     None = the compiled kernel on a GPU host; on a CPU host Pallas's interpreter, or the compiled
     kernel where the program is lowered for a GPU (decided when lowered)."""
+    backend = jax.default_backend()
+    if interpret is None and backend not in ("cpu", "gpu"):
+        # Pallas's Triton lowering serves GPUs only; elsewhere the failure would come from deep
+        # inside the first step's lowering.
+        raise ConfigError(f"env.fk='kernel' runs on a GPU (a Triton kernel) or on the CPU (Pallas's interpreter); this host's JAX backend is {backend!r}: use env.fk='mjx'")
 
     @jax.custom_batching.custom_vmap
     def fused(q, target):
