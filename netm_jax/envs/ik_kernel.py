@@ -306,7 +306,8 @@ def build(p: Plan, interpret: bool | None = None):
     """``f(q, target) -> (q, frames)``: the IK (and with ``final_frames`` the frames as a
     ``chain_fk.Frames`` without its axes and anchors; else None) as one kernel. ``interpret``:
     None = the compiled kernel on a GPU host; on a CPU host Pallas's interpreter, or the compiled
-    kernel where the program is lowered for a GPU (decided when lowered)."""
+    kernel where the program is lowered for a GPU (decided when lowered). With ``interpret=None``
+    on a backend that is neither (a TPU), a ``ConfigError`` naming ``env.fk``."""
     backend = jax.default_backend()
     if interpret is None and backend not in ("cpu", "gpu"):
         # Pallas's Triton lowering serves GPUs only; elsewhere the failure would come from deep
