@@ -318,7 +318,7 @@ def build(p: Plan, interpret: bool | None = None):
     def fused(q, target):
         if interpret is not None:
             return _launch(p, interpret, q, target)
-        if jax.default_backend() != "cpu":
+        if backend != "cpu":
             # On a GPU host only the kernel is traced: each branch traces the kernel's body again
             # (about 4 s on the 2-core CPU), and there it would sit on every program's start-up.
             return _launch(p, False, q, target)
