@@ -12,8 +12,26 @@ import jax
 
 
 def cpu_machine() -> str:
-    """The CPU a figure was measured on, as the results files name it: "x86_64, 2 cores"."""
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    """The CPU a figure was measured on, as the results files name it: "AMD EPYC, x86_64, 2 cores".
+    The model comes from /proc/cpuinfo where there is one: the lent 2-core VMs differ by it, and so do
+    the figures (our one-agent CPU training: 89-91 env steps/s on a Xeon in session 26, 168-186 on
+    an EPYC in session 34; benchmarks/NOTES.md)."""
+    base = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    model = cpu_model()
+    return f"{model}, {base}" if model else base
+
+
+def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str:
+    """The first "model name" of ``cpuinfo`` ("" where the file or the field is missing)."""
+    try:
+        with open(cpuinfo) as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name":
+                    return " ".join(value.split())
+    except OSError:
+        pass
+    return ""
 
 
 def first_and_steady(chunk, ts, episodes: int):
