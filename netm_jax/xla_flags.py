@@ -21,7 +21,11 @@ Xeon, and ran no slower at its tiny shapes. The rounding moves (that chunk's sum
 calls) can differ in the last bit there: a check of bitwise equality must compare runs that call the
 same programs (a resumed run does: ``runner.KeepSchedule``), or compare to float32 rounding
 (tests/test_learn_keep.py).
-Training runs keep XLA's default: their code runs slower without LLVM's optimisations.
+Training runs keep XLA's default: their code runs slower without LLVM's optimisations. One test
+program is compiled at level 1 instead (``tests/lockstep_runs.py``): at level 0 XLA's CPU backend
+computed a NaN gradient from finite inputs in it on a 2-core AMD EPYC (session 34). There the tests'
+tiny chunk compiled in 10.3 s at level 0 and 13.5 s at level 1, and the whole suite took 776 s at 1 against
+649 s at 0 (where that program's fixture failed part-way; benchmarks/NOTES.md).
 """
 
 from __future__ import annotations

@@ -1,16 +1,16 @@
 """Runs in one program (netm_jax.lockstep): each run's agents train as in a program of their own."""
 
-import contextlib
-import io
+import pathlib
+import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from netm_jax import lockstep, sharding
+from netm_jax import lockstep
 from netm_jax.agents.config import AgentConfig
 from netm_jax.replay import ReplayConfig
-from netm_jax.runner import initial_state
-from netm_jax.train import make_episodes
 from netm_jax.validation import ConfigError
 from test_train import tiny  # the same tiny run (chain FK, MJX backend by default)
 
@@ -23,30 +23,20 @@ B = tiny(agent=AgentConfig(algo="ddpg", hidden=(16,)), replay=ReplayConfig(name=
 # A third run with A's algorithm and settings but its own replay and seed count: its agents act and
 # update in one batch with A's (lockstep.share_groups), though B's agents sit between them.
 C = tiny(replay=ReplayConfig(name="per", capacity=200), seeds=3)
+SCRIPT = pathlib.Path(__file__).with_name("lockstep_runs.py")
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """The two runs through the host loop (cut after one episode, then resumed), and B in a program
-    of its own (each MJX compile costs a minute on CI's CPU: this is the fewest that test it). B's
-    agents sit after A's in the shared batch, so a slicing or key mix-up between runs shows in B."""
-    from netm_jax import logger, runner
-
+    """The three runs through the host loop (cut after one episode, then resumed), and B and C each
+    in a program of their own (each MJX compile costs a minute on CI's CPU: this is the fewest that
+    test it). B's agents sit after A's in the shared batch, so a slicing or key mix-up between runs
+    shows in B. In a fresh process at LLVM's optimisation level 1 (tests/lockstep_runs.py says why)."""
     tmp = tmp_path_factory.mktemp("lockstep")
-    cfgs = [c.replace(chunk_episodes=1, checkpoint_every=1) for c in (A, B, C)]
-    outs = [str(tmp / "a"), str(tmp / "b"), str(tmp / "c")]
-    # The first call compiles its program ahead in a thread (netm_jax/compile_ahead.py, off by default), the resumed one not.
-    first = runner.train_lockstep(cfgs, outs, [False] * 3, progress=False, stop_after=1, compile_ahead=True)
-    (tmp / "a" / "summary.json").unlink()  # as the grid sees a cut run: no summary
-    log = io.StringIO()
-    with contextlib.redirect_stderr(log):  # the resumed call prints its progress: its setup and first-chunk lines are checked
-        # Its program compiles in a sibling process (netm_jax/precompile.py) while it restores the runs.
-        last = runner.train_lockstep([None] * 3, outs, [True] * 3, progress=True, precompile=True)
-    alone = []
-    for cfg in (B, C):
-        _, run = make_episodes(cfg)
-        alone.append(sharding.jit_chunk(run)(initial_state(cfg), cfg.episodes)[1])
-    return (first, last, log.getvalue()), [logger.read_metrics(o) for o in outs], alone
+    out = subprocess.run([sys.executable, str(SCRIPT), str(tmp)], capture_output=True, text=True, timeout=1200)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-5000:]
+    with open(tmp / "result.pkl", "rb") as f:
+        return pickle.load(f)
 
 
 def test_progress_says_where_the_setup_time_went(runs):
