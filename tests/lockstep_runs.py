@@ -21,8 +21,12 @@ import pickle
 import sys
 
 # The suite's level (conftest.py's flags, inherited) replaced; apply_cpu_flags keeps a level already set.
-LEVEL = "--xla_backend_optimization_level"
-_flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(LEVEL + "=")]
+# A CPU device count is dropped too: a test run earlier in the same pytest worker may have added one to
+# the environment (the command line's main asks for a device per core: netm_jax/cli.py), which did
+# nothing there (jax had started) but gives this process two devices, and the fixture's programs
+# expect the one device the worker has (two failed: "Expected args ... to have 2 shards").
+LEVEL, DEVICES = "--xla_backend_optimization_level", "--xla_force_host_platform_device_count"
+_flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith((LEVEL + "=", DEVICES + "="))]
 os.environ["XLA_FLAGS"] = " ".join(_flags + [f"{LEVEL}=1"])
 os.environ["JAX_PLATFORMS"] = "cpu"
 
