@@ -9,8 +9,8 @@ Why level 1: at level 0, XLA's CPU backend computed a NaN actor gradient from fi
 this lockstep program on a 2-core AMD EPYC (run C's seed 0 in its third episode; session 34,
 benchmarks/NOTES.md). The same inputs in a program of their own gave a finite gradient at level 0,
 and the whole program was finite at levels 1 and 2 and on a 2-core Xeon at 0: a code-generation fault
-of level 0 there, not of the training. Level 1 costs about a third more compile time than 0 for
-this fixture's programs, so the rest of the suite stays at 0.
+of level 0 there, not of the training. Level 1 compiled the tests' tiny MJX chunk in 13.5 s against 10.3 s
+at 0, and the whole suite at 1 took a fifth longer, so the rest of the suite stays at 0.
 """
 
 import contextlib
