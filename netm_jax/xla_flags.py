@@ -53,8 +53,20 @@ def learner_compiler_options(platform: str) -> dict:
     replays' draws have no such loop, and with the emitters the call at eight agents ran 5-12 % faster
     on a 2-core Xeon; at one agent the gain is within that VM's noise (-6 to +16 %:
     benchmarks/results/cpu_update_emitters.md, benchmarks/NOTES.md session 26). Nothing where the
-    flag does not apply: another platform, or a jaxlib without it."""
-    return {"xla_cpu_use_fusion_emitters": True} if platform == "cpu" and _jaxlib_accepts_flag() else {}
+    flag does not apply: another platform, or a jaxlib without it, or a process compiling at LLVM's
+    level 0 (``FAST_COMPILE_FLAGS``, the tests' mode): there the emitters' learner computed NaN losses
+    from the second update on, on a 2-core AMD EPYC (Zen 3; finite at level 1, and at level 0 without
+    the emitters, with the same figures: benchmarks/NOTES.md session 35)."""
+    if platform != "cpu" or not _jaxlib_accepts_flag() or _optimization_level_zero():
+        return {}
+    return {"xla_cpu_use_fusion_emitters": True}
+
+
+def _optimization_level_zero() -> bool:
+    """Whether this process's ``XLA_FLAGS`` ask for LLVM's level 0 (the last such flag is the one XLA keeps)."""
+    levels = [f.split("=", 1)[1] for f in os.environ.get("XLA_FLAGS", "").split()
+              if f.startswith("--xla_backend_optimization_level=")]
+    return bool(levels) and levels[-1] == "0"
 
 
 def cpu_cores() -> int:

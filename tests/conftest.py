@@ -26,6 +26,20 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 from netm_jax import envs  # noqa: E402
 
 
+@pytest.fixture(autouse=True)
+def _restore_xla_flags():
+    """Give each test back the XLA_FLAGS it started with. netm_jax.cli.main adds a CPU device count to
+    os.environ when a test calls it in-process (too late for this process's jax, which has started), and
+    without this every later subprocess in that pytest worker would inherit it (session 34: a lockstep
+    run failed "Expected args ... to have 2 shards")."""
+    before = os.environ.get("XLA_FLAGS")
+    yield
+    if before is None:
+        os.environ.pop("XLA_FLAGS", None)
+    else:
+        os.environ["XLA_FLAGS"] = before
+
+
 @pytest.fixture(scope="session")
 def cpu_env_factory():
     cache = {}

@@ -21,10 +21,10 @@ import pickle
 import sys
 
 # The suite's level (conftest.py's flags, inherited) replaced; apply_cpu_flags keeps a level already set.
-# A CPU device count is dropped too: a test run earlier in the same pytest worker may have added one to
-# the environment (the command line's main asks for a device per core: netm_jax/cli.py), which did
-# nothing there (jax had started) but gives this process two devices, and the fixture's programs
-# expect the one device the worker has (two failed: "Expected args ... to have 2 shards").
+# A CPU device count is dropped too: the fixture's programs expect one device (two failed: "Expected
+# args ... to have 2 shards"). Session 34 met one inherited from netm_jax/cli.py's main, which a test
+# had called in-process; conftest.py now gives each test its XLA_FLAGS back, but a count the user's
+# own environment sets would do the same.
 LEVEL, DEVICES = "--xla_backend_optimization_level", "--xla_force_host_platform_device_count"
 _flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith((LEVEL + "=", DEVICES + "="))]
 os.environ["XLA_FLAGS"] = " ".join(_flags + [f"{LEVEL}=1"])

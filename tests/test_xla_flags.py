@@ -64,7 +64,17 @@ def test_fast_compile_adds_its_flags_once_and_keeps_the_users(flags):
 
 def test_learner_options_turn_the_fusion_emitters_on_for_the_cpu_alone(monkeypatch):
     monkeypatch.setattr(xla_flags, "_jaxlib_accepts_flag", lambda: True)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_backend_optimization_level=2")
     assert xla_flags.learner_compiler_options("cpu") == {"xla_cpu_use_fusion_emitters": True}
     assert xla_flags.learner_compiler_options("gpu") == {}
     monkeypatch.setattr(xla_flags, "_jaxlib_accepts_flag", lambda: False)  # jaxlib 0.11 has no such option
+    assert xla_flags.learner_compiler_options("cpu") == {}
+
+
+def test_learner_options_leave_the_emitters_off_at_optimisation_level_zero(monkeypatch):
+    # The tests' fast-compile mode: the emitters' learner went NaN there on a Zen 3 EPYC (session 35).
+    monkeypatch.setattr(xla_flags, "_jaxlib_accepts_flag", lambda: True)
+    monkeypatch.setenv("XLA_FLAGS", " ".join(xla_flags.FAST_COMPILE_FLAGS))
+    assert xla_flags.learner_compiler_options("cpu") == {}
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=2 --xla_backend_optimization_level=0")
     assert xla_flags.learner_compiler_options("cpu") == {}
