@@ -76,8 +76,6 @@ class Precompile:
         if self._error is not None:
             raise self._error
         if self._loaded is None:
-            from jax.experimental import serialize_executable
-
             t0 = time.perf_counter()
             rc = self._proc.wait()
             self._log.close()
@@ -88,13 +86,8 @@ class Precompile:
                 self.close()
                 self._error = RuntimeError(f"precompile ({self.program}): the sibling process exited with {rc}: " + " | ".join(tail))
                 raise self._error
-            with open(out, "rb") as f:
-                payload, in_tree, out_tree, times, (leaves, treedef) = pickle.load(f)
+            self._loaded, self.shapes, times = load_program(out)  # shapes: checked at each call
             self.times.update(times)
-            self.shapes = on_first_device(leaves, treedef)  # what the sibling compiled for, checked at each call
-            t1 = time.perf_counter()
-            self._loaded = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
-            self.times["load_s"] = time.perf_counter() - t1
             self.close()
         return self._loaded
 
@@ -109,6 +102,36 @@ class Precompile:
             self._proc.wait()
         self._log.close()
         shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def save_program(compiled, shapes, times: dict, path: pathlib.Path) -> None:
+    """Write ``compiled`` (for the abstract arguments ``shapes``, on this process's first device) with its
+    ``times`` to ``path``, whole or not at all: a reader never sees half a file."""
+    import jax
+    from jax.experimental import serialize_executable
+
+    payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+    leaves, treedef = jax.tree.flatten(shapes)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        pickle.dump((payload, in_tree, out_tree, times, ([(x.shape, x.dtype.name, x.weak_type) for x in leaves], treedef)), f)
+    tmp.rename(path)
+
+
+def load_program(path: pathlib.Path):
+    """(the loaded program, the abstract arguments it was compiled for, its times with ``load_s``) from a
+    file of :func:`save_program`, on this process's first device."""
+    import jax
+    from jax.experimental import serialize_executable
+
+    with open(path, "rb") as f:
+        payload, in_tree, out_tree, times, (leaves, treedef) = pickle.load(f)
+    t0 = time.perf_counter()
+    # On the first device alone, where it was compiled: by default jax loads it for all of the backend's
+    # devices, and on a host of several (the command line asks for one per CPU core) the call failed with
+    # "Expected args to execute_sharded_on_local_devices to have 2 shards" (session 35).
+    loaded = serialize_executable.deserialize_and_load(payload, in_tree, out_tree, execution_devices=jax.devices()[:1])
+    return loaded, on_first_device(leaves, treedef), {**times, "load_s": time.perf_counter() - t0}
 
 
 def on_first_device(leaves, treedef):
@@ -148,9 +171,6 @@ def build(configs, program: str = "chunk", n_episodes: int = 1, run: int = 0):
 
 
 def main(folder: str) -> None:
-    import jax
-    from jax.experimental import serialize_executable
-
     from netm_jax import config_io
 
     d = pathlib.Path(folder)
@@ -162,13 +182,7 @@ def main(folder: str) -> None:
     t1 = time.perf_counter()
     compiled = lowered.compile()
     times = {"lower_s": t1 - t0, "compile_s": time.perf_counter() - t1}
-    payload, in_tree, out_tree = serialize_executable.serialize(compiled)
-    leaves, treedef = jax.tree.flatten(shapes)
-    tmp = d / "program.pkl.tmp"
-    with open(tmp, "wb") as f:
-        pickle.dump((payload, in_tree, out_tree, times, ([(x.shape, x.dtype.name, x.weak_type) for x in leaves], treedef)), f)
-    tmp.rename(d / "program.pkl")  # whole or absent: get() never reads half a file
-
+    save_program(compiled, shapes, times, d / "program.pkl")
 
 if __name__ == "__main__":
     from netm_jax.xla_flags import apply_cpu_flags

@@ -94,3 +94,32 @@ def test_a_failed_sibling_leaves_the_program_to_this_process():
     assert len(lines) == 1 and lines[0].startswith("precompile (init of run 0): failed, the jitted function compiles instead"), lines
     want = runner.initial_state(A, None)
     jax.tree.map(lambda a, b: np.testing.assert_array_equal(np.asarray(a), np.asarray(b)), got, want)
+
+
+_TWO_DEVICES = """
+import os, pathlib, sys
+os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
+import jax, jax.numpy as jnp
+from netm_jax import precompile
+assert len(jax.devices()) == 2, jax.devices()
+shapes = precompile.placeholder_shapes(lambda: {"x": jnp.zeros(3)})
+compiled = jax.jit(lambda s: s["x"] * 2 + 1).lower(shapes).compile()
+path = pathlib.Path(sys.argv[1]) / "program.pkl"
+precompile.save_program(compiled, shapes, {"compile_s": 0.5}, path)
+loaded, loaded_shapes, times = precompile.load_program(path)
+assert loaded_shapes == shapes and set(times) == {"compile_s", "load_s"}, (loaded_shapes, times)
+print(loaded({"x": jnp.arange(3.0)}).tolist())
+"""
+
+
+def test_a_saved_program_loads_and_runs_on_a_host_of_several_devices(tmp_path):
+    # The sibling compiles for the first device; jax's loader defaults to all of them, and on two CPU devices
+    # (the command line's one per core) the loaded lockstep program refused its one-device state (session 35).
+    import os
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(tmp_path)], capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "JAX_PLATFORMS": "cpu"})  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "[1.0, 3.0, 5.0]"
