@@ -22,16 +22,24 @@ def cpu_machine() -> str:
 
 
 def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str:
-    """The first "model name" of ``cpuinfo`` ("" where the file or the field is missing)."""
+    """The first processor's "model name" of ``cpuinfo``, with its "cpu family" and "model" numbers where
+    given ("AMD EPYC (family 25 model 1)": a VM's name alone may not tell Zen 3 from Zen 4, and session 35
+    met a fault of one generation); "" where the file or the name is missing."""
+    fields = {}
     try:
         with open(cpuinfo) as f:
             for line in f:
                 key, _, value = line.partition(":")
-                if key.strip() == "model name":
-                    return " ".join(value.split())
+                key = key.strip()
+                if not key and fields:  # the first processor's block has ended
+                    break
+                fields.setdefault(key, " ".join(value.split()))
     except OSError:
         pass
-    return ""
+    name = fields.get("model name", "")
+    if name and fields.get("cpu family") and fields.get("model"):
+        name += f" (family {fields['cpu family']} model {fields['model']})"
+    return name
 
 
 def first_and_steady(chunk, ts, episodes: int):

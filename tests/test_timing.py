@@ -15,6 +15,13 @@ def test_cpu_model_reads_the_first_model_name(tmp_path):
     assert timing.cpu_model(str(info)) == "AMD EPYC 7B13"
 
 
+def test_cpu_model_adds_the_family_and_model_numbers(tmp_path):
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\ncpu family\t: 25\nmodel\t\t: 1\nmodel name\t: AMD EPYC\n\n"
+                    "processor\t: 1\ncpu family\t: 6\nmodel\t\t: 85\nmodel name\t: AMD EPYC\n")
+    assert timing.cpu_model(str(info)) == "AMD EPYC (family 25 model 1)"
+
+
 def test_cpu_model_is_empty_without_the_file_or_the_field(tmp_path):
     assert timing.cpu_model(str(tmp_path / "missing")) == ""
     (tmp_path / "arm").write_text("processor\t: 0\nBogoMIPS\t: 50.00\n")
