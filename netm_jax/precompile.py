@@ -128,8 +128,8 @@ def load_program(path: pathlib.Path):
         payload, in_tree, out_tree, times, (leaves, treedef) = pickle.load(f)
     t0 = time.perf_counter()
     # On the first device alone, where it was compiled: by default jax loads it for all of the backend's
-    # devices, and on a host of several (the command line asks for one per CPU core) the call failed with
-    # "Expected args to execute_sharded_on_local_devices to have 2 shards" (session 35).
+    # devices, and on a host of several (GPUs, or forced CPU devices) the call failed with "Expected args to
+    # execute_sharded_on_local_devices to have 2 shards" (two CPU devices, session 35).
     loaded = serialize_executable.deserialize_and_load(payload, in_tree, out_tree, execution_devices=jax.devices()[:1])
     return loaded, on_first_device(leaves, treedef), {**times, "load_s": time.perf_counter() - t0}
 

@@ -114,7 +114,7 @@ print(loaded({"x": jnp.arange(3.0)}).tolist())
 
 def test_a_saved_program_loads_and_runs_on_a_host_of_several_devices(tmp_path):
     # The sibling compiles for the first device; jax's loader defaults to all of them, and on two CPU devices
-    # (the command line's one per core) the loaded lockstep program refused its one-device state (session 35).
+    # the loaded lockstep program refused its one-device state (session 35; a machine of several GPUs alike).
     import os
     import subprocess
     import sys
