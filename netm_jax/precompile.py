@@ -184,6 +184,7 @@ def main(folder: str) -> None:
     times = {"lower_s": t1 - t0, "compile_s": time.perf_counter() - t1}
     save_program(compiled, shapes, times, d / "program.pkl")
 
+
 if __name__ == "__main__":
     from netm_jax.xla_flags import apply_cpu_flags
 

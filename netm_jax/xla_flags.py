@@ -55,7 +55,7 @@ def learner_compiler_options(platform: str) -> dict:
     benchmarks/results/cpu_update_emitters.md, benchmarks/NOTES.md session 26). Nothing where the
     flag does not apply: another platform, or a jaxlib without it, or a process compiling at LLVM's
     level 0 (``FAST_COMPILE_FLAGS``, the tests' mode): there the emitters' learner computed NaN losses
-    from the second update on, on a 2-core AMD EPYC (Zen 3; finite at level 1, and at level 0 without
+    in the first episode of updates on a 2-core AMD EPYC (Zen 3; finite at level 1, and at level 0 without
     the emitters, with the same figures: benchmarks/NOTES.md session 35)."""
     if platform != "cpu" or not _jaxlib_accepts_flag() or _optimization_level_zero():
         return {}
