@@ -3,6 +3,9 @@ GAIL round take them as padded data, so a sibling process may compile each on pl
 (tests/test_lockstep.py runs the chunk's whole path, tests/test_netm_precompile.py NETM's)."""
 
 import hashlib
+import os
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -115,10 +118,6 @@ print(loaded({"x": jnp.arange(3.0)}).tolist())
 def test_a_saved_program_loads_and_runs_on_a_host_of_several_devices(tmp_path):
     # The sibling compiles for the first device; jax's loader defaults to all of them, and on two CPU devices
     # the loaded lockstep program refused its one-device state (session 35; a machine of several GPUs alike).
-    import os
-    import subprocess
-    import sys
-
     out = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(tmp_path)], capture_output=True, text=True,
                          timeout=300, env={**os.environ, "JAX_PLATFORMS": "cpu"})  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
