@@ -232,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", help="netm: demonstrations file from `netm-jax demos` (default: roll the scripted expert at start)")
     p.add_argument("--chunk-episodes", type=positive_int, help="episodes per jitted chunk between progress lines")
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE", help="any config field, e.g. env.ik_iterations=3")
-    p.add_argument("--stop-accuracy", type=float, help="stop when the last-100-episode mean accuracy reaches this")
+    p.add_argument("--stop-accuracy", type=float, help="stop when the last-100-episode mean accuracy, a fraction in (0, 1], reaches this")
     p.add_argument("--stop-after", type=positive_int, help="checkpoint and stop after this many episodes (continue with --resume)")
     p.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint (its saved config; --episodes N extends it to N)")

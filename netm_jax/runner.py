@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from netm_jax import checkpoint, config_io, envs, sharding, xla_flags
+from netm_jax import checkpoint, config_io, envs, sharding, validation, xla_flags
 from netm_jax.agents.base import Transition
 from netm_jax.compile_ahead import CompileAhead, calling_compiled
 from netm_jax.envs.cpu_env import stack_states
@@ -360,6 +360,18 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     return ts
 
 
+def _check_stops(stop_accuracy, stop_after) -> None:
+    """The early stops, checked before anything is written. Accuracy is a fraction of episodes (the
+    progress line prints it as a percentage), so 62.69 for the paper's 62.69 % would never be reached."""
+    if stop_accuracy is not None:
+        try:
+            validation.number("stop_accuracy", stop_accuracy, 0.0, 1.0, lo_open=True)
+        except ConfigError as e:
+            raise ConfigError(f"{e} (a fraction of episodes: 0.6269 for 62.69 %)") from None
+    if stop_after is not None:
+        validation.number("stop_after", stop_after, 1, None, integer=True)
+
+
 class RunFolder:
     """One run's folder through one training call: opened (fresh, or resumed from its latest
     checkpoint, or the one at ``resume_at``), fed each chunk's state and metrics (the metrics log,
@@ -374,6 +386,7 @@ class RunFolder:
         it was used (:func:`initial_state`'s ``ahead`` and ``log``)."""
         self.t_call = time.perf_counter()
         self.mngr = None
+        _check_stops(stop_accuracy, stop_after)  # before the run folder is touched
         try:
             if resume:
                 run_dir = pathlib.Path(out)

@@ -75,6 +75,9 @@ def _exit_code(argv) -> int:
         (["train", "--out", "X", "--resume", "--seeds", "4", "--set", "env.ik_iterations=3"],
          "--seeds, --set cannot change it (only --episodes may, to extend the run)"),
         (["train", "--out", "X", "--set", "env.eps=1"], "unknown config key 'env.eps'"),
+        # Accuracy is a fraction: the paper's 62.69 (a percentage) would never stop the run.
+        (["train", "--out", "X", "--stop-accuracy", "62.69"],
+         "stop_accuracy=62.69 is out of range: allowed in (0.0, 1.0] (a fraction of episodes: 0.6269 for 62.69 %)"),
         (["eval", "X"], "is not a finished run folder: config.json is missing"),
         (["plot", "X"], "has no metrics.jsonl"),
     ],

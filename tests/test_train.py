@@ -108,3 +108,16 @@ def test_bad_training_configs():
         tiny("cpu", num_envs=4)
     with pytest.raises(ConfigError, match=r"needs .* GiB"):
         tiny(replay=ReplayConfig(capacity=10**9), seeds=48)
+
+
+@pytest.mark.parametrize("stops, message", [
+    ({"stop_accuracy": 62.69}, r"stop_accuracy=62.69 is out of range: allowed in \(0.0, 1.0\]"),
+    ({"stop_after": 0}, r"stop_after=0 is out of range: allowed in \[1, inf\]"),
+])
+def test_bad_early_stops_are_refused_before_the_run_folder(stops, message, tmp_path):
+    """The early stops are checked before anything is written: an existing run under --overwrite stays."""
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "kept.txt").write_text("x")
+    with pytest.raises(ConfigError, match=message):
+        runner.train(tiny(), str(tmp_path / "run"), overwrite=True, **stops)
+    assert (tmp_path / "run" / "kept.txt").read_text() == "x"
