@@ -385,7 +385,7 @@ class RunFolder:
         """``init_ahead``, ``init_log``: the init program compiled elsewhere, and where to say whether
         it was used (:func:`initial_state`'s ``ahead`` and ``log``)."""
         self.t_call = time.perf_counter()
-        self.mngr = None
+        self.mngr, started = None, None
         _check_stops(stop_accuracy, stop_after)  # before the run folder is touched
         try:
             if resume:
@@ -413,10 +413,12 @@ class RunFolder:
                 checkpoint.truncate_metrics(run_dir, done)
                 earlier = checkpoint.wall_at(run_dir, done)
             else:
-                mesh = sharding.seed_mesh(config.seeds, devices)  # before the run folder: a bad count loses nothing
-                run_dir = prepare_run_dir(out, overwrite)
-                checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+                # Before the run folder: a bad device count or demonstrations file loses nothing.
+                mesh = sharding.seed_mesh(config.seeds, devices)
                 pipeline = make_pipeline(config)
+                run_dir = prepare_run_dir(out, overwrite)
+                started = run_dir
+                checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
                 done, ts = 0, initial_state(config, pipeline, mesh, init_ahead, init_log)
                 earlier = 0.0
@@ -424,6 +426,9 @@ class RunFolder:
         except BaseException:  # a refused resume or a full disk: the manager opened so far is closed, nothing else changes
             if self.mngr is not None:
                 self.mngr.close()
+            if started is not None:  # a new run that never began: no config.json left to make --out "hold a run"
+                (started / "config.json").unlink(missing_ok=True)
+                shutil.rmtree(started / "checkpoints", ignore_errors=True)
             raise
         self.config, self.run_dir, self.mesh, self.pipeline = config, run_dir, mesh, pipeline
         self.done, self.ts, self.earlier = done, ts, earlier

@@ -94,6 +94,8 @@ def test_a_full_output_folder_is_refused_before_training(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"has 0.00 GiB free; 3 checkpoints of this run .* need about"):
         runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
     assert not (tmp_path / "r" / "metrics.jsonl").exists()
+    # Nor does the folder "hold a run" afterwards: the same command, with space, needs no --overwrite.
+    assert not (tmp_path / "r" / "config.json").exists() and not (tmp_path / "r" / "checkpoints").exists()
 
 
 def test_nan_in_one_seed_is_caught_and_reported(tmp_path):

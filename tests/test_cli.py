@@ -88,3 +88,13 @@ def test_cli_errors_are_one_line_with_exit_2(argv, message, capsys, tmp_path, mo
     err = capsys.readouterr().err.strip()
     assert message in err and err.count("\n") == 0, err
     assert not (tmp_path / "X").exists()
+
+
+
+def test_a_bad_demonstrations_file_leaves_no_run_folder(capsys, tmp_path, monkeypatch):
+    """The file is read before the run folder is made: a retry with a good file needs no --overwrite."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "junk.npz").write_text("not a zip")
+    assert _exit_code(["train", "--out", "X", "--backend", "cpu", "--replay", "netm", "--demos", "junk.npz"]) == 2
+    assert "gail.demos 'junk.npz' does not read as an .npz file" in capsys.readouterr().err
+    assert not (tmp_path / "X").exists()
