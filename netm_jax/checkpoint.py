@@ -33,13 +33,15 @@ def write_atomic(path: pathlib.Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def check_free_space(run_dir: pathlib.Path, state_bytes: int, keep: int) -> None:
-    """Refuse to start when the folder cannot hold ``keep`` checkpoints plus the one being written."""
+def check_free_space(run_dir: pathlib.Path, state_bytes: int, keep: int, freed: int = 0, out: str | None = None) -> None:
+    """Refuse to start when the folder cannot hold ``keep`` checkpoints plus the one being written.
+    ``freed``: bytes the run would delete first (an overwritten run); ``out``: the folder's name in
+    the message when ``run_dir`` is where it will be made (its nearest existing parent)."""
     need = (keep + 1) * state_bytes
-    free = shutil.disk_usage(run_dir).free
+    free = shutil.disk_usage(run_dir).free + freed
     if free < need:
         raise ConfigError(
-            f"--out {str(run_dir)!r} has {free / 2**30:.2f} GiB free; {keep} checkpoints of this run "
+            f"--out {out or str(run_dir)!r} has {free / 2**30:.2f} GiB free; {keep} checkpoints of this run "
             f"(keep_checkpoints={keep}) plus the one being written need about {need / 2**30:.2f} GiB"
         )
 

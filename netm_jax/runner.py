@@ -50,13 +50,36 @@ class NonFiniteError(RuntimeError):
         )
 
 
-def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
+def holds_run(run_dir: pathlib.Path) -> bool:
+    return run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS)
+
+
+def check_run_dir(out: str, overwrite: bool) -> pathlib.Path:
+    """The refusals that change nothing: ``out`` is a file, or holds a run and ``overwrite`` is off."""
     run_dir = pathlib.Path(out)
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError(f"--out {out!r} exists and is not a folder")
-    if run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS):
-        if not overwrite:
-            raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
+    if holds_run(run_dir) and not overwrite:
+        raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
+    return run_dir
+
+
+def check_room_for_run(out: str, overwrite: bool, state_bytes: int, keep: int) -> None:
+    """Whether ``out``'s disk holds a new run's checkpoints, before anything there is replaced: the
+    space of the run that ``overwrite`` would delete counts as free."""
+    run_dir = pathlib.Path(out).absolute()
+    existing = run_dir
+    while not existing.exists():
+        existing = existing.parent
+    freed = 0
+    if overwrite and holds_run(run_dir):
+        freed = sum(f.stat().st_size for f in run_dir.rglob("*") if f.is_file() and not f.is_symlink())
+    checkpoint.check_free_space(existing, state_bytes, keep, freed=freed, out=out)
+
+
+def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
+    run_dir = check_run_dir(out, overwrite)
+    if holds_run(run_dir):
         for m in ("config.json", "metrics.jsonl", "metrics.jsonl.gz", "agent.msgpack", "summary.json", checkpoint.WALL_FILE):
             (run_dir / m).unlink(missing_ok=True)
         for d in ("tensorboard", "checkpoints"):
@@ -404,6 +427,7 @@ class RunFolder:
                     print(f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)", file=sys.stderr)
                 else:
                     print(f"resuming {out} from episode {done}", file=sys.stderr)
+                checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)  # before the folder changes
                 if episodes is not None and episodes != config.episodes:
                     if episodes < done:
                         raise ConfigError(f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}")
@@ -413,16 +437,19 @@ class RunFolder:
                 checkpoint.truncate_metrics(run_dir, done)
                 earlier = checkpoint.wall_at(run_dir, done)
             else:
-                # Before the run folder: a bad device count or demonstrations file loses nothing.
+                # Everything that can refuse comes before the run folder is touched (with --overwrite,
+                # before the old run is deleted): the device count, the folder, the demonstrations,
+                # the initial state and the disk's room for its checkpoints.
                 mesh = sharding.seed_mesh(config.seeds, devices)
+                check_run_dir(out, overwrite)
                 pipeline = make_pipeline(config)
+                done, ts = 0, initial_state(config, pipeline, mesh, init_ahead, init_log)
+                check_room_for_run(out, overwrite, _nbytes(ts), config.keep_checkpoints)
                 run_dir = prepare_run_dir(out, overwrite)
                 started = run_dir
                 checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-                done, ts = 0, initial_state(config, pipeline, mesh, init_ahead, init_log)
                 earlier = 0.0
-            checkpoint.check_free_space(run_dir, _nbytes(ts), config.keep_checkpoints)
         except BaseException:  # a refused resume or a full disk: the manager opened so far is closed, nothing else changes
             if self.mngr is not None:
                 self.mngr.close()

@@ -164,3 +164,23 @@ def test_an_archived_run_reads_the_same_and_resumes(tmp_path):
     assert not (r / "metrics.jsonl.gz").exists() and _rows(r) == rows[:2]
     with pytest.raises(FileNotFoundError, match="no metrics.jsonl or metrics.jsonl.gz"):
         logger.read_metrics(tmp_path)
+
+
+def test_overwrite_refused_for_room_keeps_the_old_run(tmp_path, monkeypatch):
+    """--overwrite checks the disk before it deletes: a refused replacement loses nothing. The old
+    run's own bytes count as free (they would be deleted first)."""
+    import shutil
+    from collections import namedtuple
+
+    runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+    before = sorted(str(f.relative_to(tmp_path)) for f in (tmp_path / "r").rglob("*"))
+    old_bytes = sum(f.stat().st_size for f in (tmp_path / "r").rglob("*") if f.is_file())
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 1000, 1000))
+    with pytest.raises(ConfigError, match=r"--out '.*r' has 0.00 GiB free"):
+        runner.train(_cfg(2).replace(episodes=4), str(tmp_path / "r"), overwrite=True, progress=False)
+    assert sorted(str(f.relative_to(tmp_path)) for f in (tmp_path / "r").rglob("*")) == before
+    # With the old run's bytes (plus the 1000 free) enough for the new one's checkpoints, the replacement goes ahead.
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 1000, 1000 + 10 * old_bytes))
+    runner.train(_cfg(2).replace(episodes=4), str(tmp_path / "r"), overwrite=True, progress=False)
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["episodes"] == 4
