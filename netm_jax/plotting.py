@@ -59,6 +59,13 @@ def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 
         axes[0].legend(fontsize=8)
         fig.tight_layout()
     out = out or str(pathlib.Path(run_dirs[0]) / "curves.png")
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        pathlib.Path(out).parent.mkdir(parents=True, exist_ok=True)  # as `netm-jax demos --out` does
+        fig.savefig(out, dpi=110)
+    except OSError as err:
+        raise ConfigError(f"--out {out!r} cannot be written: {err.strerror} ({err.filename})") from None
+    except ValueError as err:  # matplotlib's unknown format, from the name's suffix
+        raise ConfigError(f"--out {out!r}: {err}") from None
+    finally:
+        plt.close(fig)
     return out

@@ -35,6 +35,17 @@ def test_eval_and_plot(run_dir, capsys):
     assert (run_dir / "curves.png").stat().st_size > 10_000
 
 
+def test_plot_out_makes_its_folder_and_refuses_in_one_line(run_dir, tmp_path, capsys):
+    assert main(["plot", str(run_dir), "--out", str(tmp_path / "new" / "c.png")]) == 0
+    assert (tmp_path / "new" / "c.png").is_file()
+    (tmp_path / "afile").write_text("x")
+    for out, message in [(tmp_path / "c.xyz", "Format 'xyz' is not supported"), (tmp_path / "afile" / "c.png", "cannot be written")]:
+        capsys.readouterr()
+        assert _exit_code(["plot", str(run_dir), "--out", str(out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and err.count("\n") == 0, err
+
+
 def test_existing_run_is_refused_and_kept(run_dir, capsys):
     before = (run_dir / "metrics.jsonl").read_bytes()
     assert main(["train", "--out", str(run_dir), *SMALL]) == 2
