@@ -119,8 +119,9 @@ def _train_config(args):
         },
     }
 
-    def prune(d):
-        return {k: prune(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None and v != {}}
+    def prune(d):  # the flags not given, and the sections left empty by that
+        kept = {k: prune(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None}
+        return {k: v for k, v in kept.items() if v != {}}
 
     data = config_io.merge(data, prune(flags))
     for item in args.set or []:

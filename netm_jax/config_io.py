@@ -39,22 +39,49 @@ def _build(cls, data: dict, where: str):
             close = difflib.get_close_matches(key, list(fields), n=1)
             hint = f"; did you mean {(where + '.' if where else '') + close[0]!r}?" if close else ""
             raise ConfigError(f"unknown config key {(where + '.' if where else '') + key!r}{hint}")
-        if key in _NESTED and isinstance(value, dict):
-            value = _build(_NESTED[key], value, f"{where}.{key}" if where else key)
-        elif isinstance(value, list) and typing.get_origin(hints[key]) is tuple:
-            value = tuple(value)
+        name = f"{where}.{key}" if where else key
+        if key in _NESTED:  # a section: a mapping of its fields (a bare value would reach the dataclass as it is)
+            value = _build(_NESTED[key], value, name)
+        else:
+            value = _as_field_type(name, value, hints[key])
         kwargs[key] = value
     return cls(**kwargs)
+
+
+def _as_field_type(name: str, value, hint):
+    """A file's or flag's value in its field's type where that is unambiguous: a list for a tuple
+    field, and numbers written the way YAML and JSON read them (YAML 1.1 reads ``3e-4`` and ``1e5``
+    as strings, JSON reads ``1e6`` as a float). Everything else is left to the dataclass's checks."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    base = args[0] if typing.get_origin(hint) is typing.Union and len(args) == 1 else hint  # Optional[X] -> X
+    if typing.get_origin(base) is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{name}={value!r} must be a list, e.g. {name.split('.')[-1]}: [...]")
+        return tuple(value)
+    if base in (int, float) and isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            return value
+        value = number if base is float else (int(number) if number.is_integer() else value)
+    elif base is int and isinstance(value, float) and value.is_integer():
+        value = int(value)
+    return value
 
 
 def from_dict(data: dict) -> TrainConfig:
     return _build(TrainConfig, data, "")
 
 
-def merge(base: dict, override: dict) -> dict:
+def merge(base: dict, override: dict, where: str = "") -> dict:
+    """``override``'s values over ``base``'s, section by section. A section that ``base`` holds as a
+    bare value (``env: 3`` in a file) is refused, not silently replaced by the flags' fields."""
     out = dict(base)
     for k, v in override.items():
-        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        name = f"{where}.{k}" if where else k
+        if isinstance(v, dict) and k in out and not isinstance(out[k], dict):
+            raise ConfigError(f"{name} must be a mapping, got {type(out[k]).__name__}")
+        out[k] = merge(out[k], v, name) if isinstance(v, dict) and k in out else v
     return out
 
 
@@ -71,7 +98,8 @@ def load_file(path: str) -> dict:
         else:
             data = json.loads(text)
     except Exception as err:  # noqa: BLE001 - any parse error becomes one clear line
-        raise ConfigError(f"--config {path!r} does not parse: {err}") from None
+        message = " ".join(str(err).split())  # YAML's message spans lines (its context and a caret): one line
+        raise ConfigError(f"--config {path!r} does not parse: {message}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"--config {path!r} must hold a mapping at the top level")
     return data
