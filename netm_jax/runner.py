@@ -662,6 +662,12 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
         raise ConfigError("train_lockstep: compile_ahead and precompile both compile the program ahead; choose one")
     if not (len(configs) == len(outs) == len(resume)) or not configs:
         raise ConfigError(f"train_lockstep: {len(configs)} configs, {len(outs)} folders, {len(resume)} resume flags: expected as many of each, >= 1")
+    for o, r in zip(outs, resume):  # every folder's refusal before any run's folder (or sibling) starts
+        if r and not (pathlib.Path(o) / "config.json").is_file():
+            raise ConfigError(f"--resume: {o!r} holds no run (config.json is missing)")
+        if not r:
+            check_run_dir(o, overwrite)
+    _check_stops(None, stop_after)
     at = None
     if any(resume):
         held = [set(checkpoint.steps(pathlib.Path(o))) if r else {0} for o, r in zip(outs, resume)]

@@ -90,6 +90,20 @@ def test_runs_that_do_not_share_an_environment_are_refused():
         lockstep.make_lockstep([A, tiny(seeds=2, reward_sweep=({}, {"c3": 0.0}))])
 
 
+def test_train_lockstep_refuses_a_folder_before_any_run_starts(tmp_path):
+    """The third folder holds a run: the first two are not made (nor, with --overwrite, replaced)."""
+    from netm_jax import runner
+
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "config.json").write_text("{}")
+    outs = [str(tmp_path / n) for n in "abc"]
+    with pytest.raises(ConfigError, match="already holds a run"):
+        runner.train_lockstep([A, A, A], outs, [False] * 3, progress=False)
+    with pytest.raises(ConfigError, match="holds no run"):
+        runner.train_lockstep([A, A], outs[:2], [False, True], progress=False)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
 def test_the_gail_schedule_of_runs_in_one_program():
     """Only NETM runs that refresh get GAIL rounds between blocks: one with gail.every = 0 (the
     netm_refresh ablation) keeps to its pre-fill, as in a program of its own."""
