@@ -157,6 +157,8 @@ def load(path: str, env_cfg: EnvConfig) -> Demos:
     p = pathlib.Path(path)
     if not p.is_file():
         raise ConfigError(f"gail.demos {path!r}: no such file (make one with `netm-jax demos --out {path}`)")
+    if not zipfile.is_zipfile(p):  # else np.load reads a .npy as one array, and anything else as a refused pickle
+        raise ConfigError(f"gail.demos {path!r} is not an .npz archive (make one with `netm-jax demos --out {path}`)")
     try:
         with np.load(p, allow_pickle=False) as z:
             missing = [k for k in (*FIELDS, "env_config") if k not in z.files]

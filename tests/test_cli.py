@@ -107,5 +107,5 @@ def test_a_bad_demonstrations_file_leaves_no_run_folder(capsys, tmp_path, monkey
     monkeypatch.chdir(tmp_path)
     (tmp_path / "junk.npz").write_text("not a zip")
     assert _exit_code(["train", "--out", "X", "--backend", "cpu", "--replay", "netm", "--demos", "junk.npz"]) == 2
-    assert "gail.demos 'junk.npz' does not read as an .npz file" in capsys.readouterr().err
+    assert "gail.demos 'junk.npz' is not an .npz archive" in capsys.readouterr().err
     assert not (tmp_path / "X").exists()

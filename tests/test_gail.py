@@ -279,8 +279,11 @@ def test_demos_round_trip_and_validation(tmp_path):
     with pytest.raises(ConfigError, match="no such file"):
         demos.load(str(tmp_path / "missing.npz"), cfg)
     (tmp_path / "junk.npz").write_text("not a zip")
-    with pytest.raises(ConfigError, match="does not read as an .npz file"):
+    with pytest.raises(ConfigError, match="is not an .npz archive"):
         demos.load(str(tmp_path / "junk.npz"), cfg)
+    np.save(tmp_path / "one.npy", d.obs)  # np.load would give an array, not an archive
+    with pytest.raises(ConfigError, match="is not an .npz archive"):
+        demos.load(str(tmp_path / "one.npy"), cfg)
     np.savez(tmp_path / "partial.npz", obs=d.obs)
     with pytest.raises(ConfigError, match="missing action, reward, next_obs, env_config"):
         demos.load(str(tmp_path / "partial.npz"), cfg)
