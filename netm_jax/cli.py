@@ -35,6 +35,17 @@ def positive_int(text: str) -> int:
     return value
 
 
+def seed_int(text: str) -> int:
+    """A seed as ``TrainConfig.seed`` allows it, for every command's ``--seed``."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, 2147483647], got {text!r}") from None
+    if not 0 <= value <= 2**31 - 1:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, 2147483647], got {value}")
+    return value
+
+
 def _env_flags(p: argparse.ArgumentParser):
     from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS
     from netm_jax.rewards import REWARDS
@@ -223,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dynamics", choices=DYNAMICS)
     p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS)
     p.add_argument("--seeds", type=positive_int)
-    p.add_argument("--seed", type=int)
+    p.add_argument("--seed", type=seed_int)
     p.add_argument("--episodes", type=positive_int)
     p.add_argument("--num-envs", type=positive_int)
     p.add_argument("--updates-per-step", type=int)
@@ -247,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     p.add_argument("--episodes", type=positive_int, default=100)
     p.add_argument("--backend", choices=BACKENDS, help="default: the run's own")
-    p.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
+    p.add_argument("--seed", type=seed_int, default=12345, help="seed of the evaluation episodes")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_eval)
 
@@ -259,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("expert", help="run the scripted expert and print its metrics")
     _env_flags(p)
     p.add_argument("--episodes", type=positive_int, default=5)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--json", action="store_true", help="also print the summary as JSON")
     p.set_defaults(func=cmd_expert)
 
@@ -268,7 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(dynamics="physics")
     p.add_argument("--episodes", type=positive_int, default=200, help="episodes rolled (only the successful ones are kept)")
     p.add_argument("--episode-length", type=positive_int, help="steps per episode (default: the environment's, 100)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--out", required=True, help=".npz file to write")
     p.set_defaults(func=cmd_demos)
     return parser

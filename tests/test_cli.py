@@ -90,6 +90,7 @@ def _exit_code(argv) -> int:
         (["train", "--out", "X", "--stop-accuracy", "62.69"],
          "stop_accuracy=62.69 is out of range: allowed in (0.0, 1.0] (a fraction of episodes: 0.6269 for 62.69 %)"),
         (["eval", "X"], "is not a finished run folder: config.json is missing"),
+        (["expert", "--seed", "-1"], "--seed: must be an integer in [0, 2147483647], got -1"),
         (["plot", "X"], "has no metrics.jsonl"),
     ],
 )
