@@ -164,6 +164,14 @@ def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
     return new
 
 
+def check_only(names: Sequence[str], only: Optional[Sequence[str]]) -> None:
+    """``--only``'s words each match a run's name (a typo would otherwise train nothing and write an
+    empty table)."""
+    unmatched = [o for o in only or () if not any(o in n for n in names)]
+    if unmatched:
+        raise ConfigError(f"--only {' '.join(map(repr, unmatched))} matches none of the runs: {', '.join(names)}")
+
+
 def run_all(named: Iterable[Tuple[str, list, TrainConfig]], out: pathlib.Path, results_name: str, progress: bool = True,
             only: Optional[Sequence[str]] = None, lockstep: bool = False, checkpoint_every: Optional[int] = None,
             precompile: bool = False) -> dict:  # fmt: skip

@@ -89,7 +89,8 @@ def run_grid(preset_name: str, out: pathlib.Path, progress: bool = True, only=No
     ``fk``: the MJX env's kinematics implementation for the runs made now (None: the preset's; envs/config.py),
     a speed choice over the same equations, so a folder may hold runs of several (a resumed run keeps its own)."""
     preset = dataclasses.replace(PRESETS[preset_name], dynamics=dynamics, fk=fk or PRESETS[preset_name].fk)
-    named = runs(preset, ALPHAS[preset_name], reward_changes)
+    named = list(runs(preset, ALPHAS[preset_name], reward_changes))  # a generator: read twice below
+    grid.check_only([n for n, _, _ in named], only)
     return grid.run_all(named, out, "table2.json", progress, only, lockstep=lockstep, checkpoint_every=checkpoint_every, precompile=precompile)
 
 
@@ -166,7 +167,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default="smoke")
     p.add_argument("--out", default="experiments/results/table2")
-    p.add_argument("--only", nargs="*", help="run only the runs whose name contains one of these (e.g. sac-netm dynamic)")
+    p.add_argument("--only", nargs="*", help="run only the runs whose name contains one of these (e.g. sac-netm ddpg-per; a word matching none is refused)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--no-run", action="store_true", help="train nothing: rewrite table2.md and the figures from the results file")
     p.add_argument("--lockstep", action="store_true",
@@ -214,6 +215,10 @@ def main(argv=None):
         if made_with is not None and made_with != args.dynamics:
             p.error(f"{out} holds runs made with dynamics {made_with!r}, and --dynamics asks for {args.dynamics!r}: "
                     "one folder holds one grid (use another --out)")  # fmt: skip
+        try:
+            grid.check_only([n for n, _, _ in runs(PRESETS[args.preset], ALPHAS[args.preset], changes or None)], args.only)
+        except ConfigError as err:
+            p.error(str(err))
         results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
                            checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile,
                            dynamics=args.dynamics, fk=args.fk)  # fmt: skip

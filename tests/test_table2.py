@@ -59,6 +59,16 @@ def test_fk_reaches_every_run_it_makes(monkeypatch):
     assert {c.env.fk for c in seen["cfgs"]} == {table2.PRESETS["paper"].fk}
 
 
+def test_only_with_a_word_that_matches_no_run_is_refused(tmp_path, capsys):
+    """The runs sweep both scenarios in one program (``-both``): ``--only dynamic``, once the help's
+    example, matched nothing, trained nothing and wrote an empty table."""
+    with pytest.raises(SystemExit) as exit_:
+        table2.main(["--preset", "smoke", "--only", "sac-netm", "dynamic", "--out", str(tmp_path / "t2")])
+    assert exit_.value.code == 2
+    assert "--only 'dynamic' matches none of the runs: ddpg-uniform-osr-both" in capsys.readouterr().err
+    assert not (tmp_path / "t2").exists()
+
+
 def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path, capsys):
     only = ["sac-per-sweep-osr-both"]
     table2.main(["--preset", "smoke", "--out", str(tmp_path), "--only", *only, "--quiet"])
