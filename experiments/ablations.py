@@ -45,6 +45,7 @@ from experiments import grid  # noqa: E402
 from netm_jax import plotting  # noqa: E402
 from netm_jax.logger import has_metrics, read_metrics  # noqa: E402
 from netm_jax.rewards import RewardConfig  # noqa: E402
+from netm_jax.validation import ConfigError  # noqa: E402
 
 RESULTS = "ablations.json"
 GSR_DROPS = {"velocity": {"c3": 0.0}, "global repulsion": {"c2": 0.0}, "R1 (progress)": {"tau": 0.0}, "R2 (arrival)": {"delta": 0.0}}
@@ -228,7 +229,15 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.lockstep and grid.PRESETS[args.preset].backend != "mjx":
         p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {grid.PRESETS[args.preset].backend!r} (use --preset paper)")
-    for study in STUDIES if args.study == "all" else (args.study,):
+    studies = STUDIES if args.study == "all" else (args.study,)
+    # The names the studies' runs will have (pool_ratios' fixed-at-learned run named before its weights are known).
+    preset, placeholder = grid.PRESETS[args.preset], (1.0, 1.0, 1.0)
+    names = list(dict.fromkeys(r[0] for st in studies for _, r, _ in study_configs(st, preset, placeholder if st == "pool_ratios" else None)))
+    try:
+        grid.check_only(names, args.only)
+    except ConfigError as err:
+        p.error(str(err))
+    for study in studies:
         show(run_study(study, args.preset, args.out, not args.quiet, args.only, args.lockstep))
     grid.exit_if_failed(json.loads((pathlib.Path(args.out) / RESULTS).read_text()))
 

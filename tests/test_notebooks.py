@@ -23,6 +23,15 @@ def test_every_study_has_a_notebook():
     assert sorted(p.stem for p in NOTEBOOKS) == sorted(ablations.STUDIES)
 
 
+def test_ablations_only_refuses_a_word_that_matches_no_run(tmp_path, capsys):
+    """pool_ratios' third run is named before the learned weights it needs are known, so --only finds it."""
+    with pytest.raises(SystemExit) as exit_:
+        ablations.main(["all", "--only", "fixed-learned", "no-such-run", "--out", str(tmp_path / "ab")])
+    assert exit_.value.code == 2
+    assert "--only 'no-such-run' matches none of the runs: sac-uniform-gsr-sweep-dynamic" in capsys.readouterr().err
+    assert not (tmp_path / "ab").exists()
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs_at_smoke_size(path, shared_out, monkeypatch, capsys):
     nb = json.loads(path.read_text())
