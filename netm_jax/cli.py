@@ -170,8 +170,10 @@ def cmd_train(args) -> int:
         print(f"netm-jax train: stopped: {err}", file=sys.stderr)
         return 1
     f = summary["final_100"]
+    earlier = summary.get("wall_s_earlier") or 0.0  # a resumed run: the calls before this one (None: not recorded)
+    took = f"{summary['wall_s']:.1f} s" + (f" ({earlier + summary['wall_s']:.1f} s with the earlier calls)" if earlier else "")
     print(
-        f"{args.out}: {summary['episodes']} episodes x {summary['seeds']} seeds in {summary['wall_s']:.1f} s on {summary['device']}; "
+        f"{args.out}: {summary['episodes']} episodes x {summary['seeds']} seeds in {took} on {summary['device']}; "
         f"last-100 accuracy {100 * f['accuracy']['mean']:.1f}% (std {100 * f['accuracy']['std_over_seeds']:.1f}), "
         f"safe rate {100 * f['safe_rate']['mean']:.1f}%, reward {f['reward']['mean']:.0f}"
     )

@@ -46,6 +46,18 @@ def test_plot_out_makes_its_folder_and_refuses_in_one_line(run_dir, tmp_path, ca
         assert message in err and err.count("\n") == 0, err
 
 
+def test_a_resumed_run_reports_its_wall_clock_with_the_earlier_calls(run_dir, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(run_dir, tmp_path / "run")
+    capsys.readouterr()
+    assert main(["train", "--resume", "--out", str(tmp_path / "run"), "--episodes", "3", "--quiet"]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["episodes"] == 3 and summary["wall_s_earlier"] > 0
+    total = summary["wall_s_earlier"] + summary["wall_s"]
+    assert f"3 episodes x 2 seeds in {summary['wall_s']:.1f} s ({total:.1f} s with the earlier calls)" in capsys.readouterr().out
+
+
 def test_existing_run_is_refused_and_kept(run_dir, capsys):
     before = (run_dir / "metrics.jsonl").read_bytes()
     assert main(["train", "--out", str(run_dir), *SMALL]) == 2
