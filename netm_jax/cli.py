@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
 
 
@@ -97,7 +98,17 @@ def cmd_demos(args) -> int:
     if args.episode_length is not None:
         overrides["episode_length"] = args.episode_length
     cfg = envs.make_config(args.scenario, args.reward, "mjx", **overrides)
+    out = pathlib.Path(args.out)
+    # Refused before the rollout (minutes on a CPU): a file there already, or a folder in the way.
+    if out.is_dir():
+        raise _usage(f"--out {args.out!r} is a folder; name the .npz file to write")
+    if out.exists() and not args.overwrite:
+        raise _usage(f"--out {args.out!r} exists; pass --overwrite to replace it (nothing was changed)")
     d = demos.generate(cfg, args.episodes, args.seed)
+    if d.episodes == 0:
+        print(f"netm-jax demos: none of the {d.episodes_tried} scripted-expert episodes succeeded; nothing written "
+              "(try more --episodes)", file=sys.stderr)  # fmt: skip
+        return 1
     path = demos.save(args.out, d)
     print(f"{path}: {d.episodes} successful of {d.episodes_tried} scripted-expert episodes "
           f"({d.transitions:,} transitions), {args.scenario} scenario, {args.dynamics} dynamics")  # fmt: skip
@@ -282,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=positive_int, default=200, help="episodes rolled (only the successful ones are kept)")
     p.add_argument("--episode-length", type=positive_int, help="steps per episode (default: the environment's, 100)")
     p.add_argument("--seed", type=seed_int, default=0)
-    p.add_argument("--out", required=True, help=".npz file to write")
+    p.add_argument("--out", required=True, help=".npz file to write (refused if it exists)")
+    p.add_argument("--overwrite", action="store_true", help="replace the file already at --out")
     p.set_defaults(func=cmd_demos)
     return parser
 

@@ -297,6 +297,24 @@ def test_demos_round_trip_and_validation(tmp_path):
         demos.load(str(tmp_path / "empty.npz"), cfg)
 
 
+def test_demos_command_keeps_what_is_there(tmp_path, capsys, monkeypatch):
+    """`netm-jax demos` refuses an existing file (before its rollout) unless --overwrite, and writes
+    nothing when no episode succeeded."""
+    from netm_jax import cli
+
+    (tmp_path / "d.npz").write_bytes(b"kept")
+    argv = ["demos", "--episodes", "2", "--out"]
+    calls = []
+    monkeypatch.setattr(demos, "generate", lambda cfg, n, seed: calls.append(n) or _fake_demos(0))
+    assert cli.main([*argv, str(tmp_path / "d.npz")]) == 2
+    assert "exists; pass --overwrite to replace it" in capsys.readouterr().err and calls == []
+    assert cli.main([*argv, str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err and calls == []
+    assert cli.main([*argv, str(tmp_path / "d.npz"), "--overwrite"]) == 1  # rolled, none succeeded
+    assert "nothing written" in capsys.readouterr().err and calls == [2]
+    assert (tmp_path / "d.npz").read_bytes() == b"kept"
+
+
 def test_generated_demos_are_memoised_per_config_episodes_and_seed(monkeypatch):
     rolls = []
 
