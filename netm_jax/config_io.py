@@ -73,6 +73,20 @@ def from_dict(data: dict) -> TrainConfig:
     return _build(TrainConfig, data, "")
 
 
+def read_run_config(run_dir) -> TrainConfig:
+    """A run folder's saved ``config.json`` (resume, eval): a file that does not parse, or holds
+    what no TrainConfig allows (edited by hand, or from another version), is one line naming it."""
+    path = pathlib.Path(run_dir) / "config.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path} does not read: {err}") from None
+    try:
+        return from_dict(data)
+    except (ConfigError, TypeError) as err:
+        raise ConfigError(f"{path}: {err}") from None
+
+
 def merge(base: dict, override: dict, where: str = "") -> dict:
     """``override``'s values over ``base``'s, section by section. A section that ``base`` holds as a
     bare value (``env: 3`` in a file) is refused, not silently replaced by the flags' fields."""

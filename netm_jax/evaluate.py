@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 import pathlib
 from typing import Optional
 
@@ -24,10 +23,7 @@ def load_run(run_dir: str, backend: Optional[str] = None):
     for name in ("config.json", "agent.msgpack"):
         if not (d / name).is_file():
             raise ConfigError(f"{run_dir!r} is not a finished run folder: {name} is missing")
-    try:
-        config = config_io.from_dict(json.loads((d / "config.json").read_text()))
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"{run_dir}/config.json does not parse: {err}") from None
+    config = config_io.read_run_config(d)
     if backend is not None:
         config = config.replace(env=config.env.replace(backend=backend))
     env = envs.from_config(config.env)

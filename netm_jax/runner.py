@@ -415,7 +415,7 @@ class RunFolder:
                 run_dir = pathlib.Path(out)
                 if not (run_dir / "config.json").is_file():
                     raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
-                config = config_io.from_dict(json.loads((run_dir / "config.json").read_text()))
+                config = config_io.read_run_config(run_dir)
                 mesh = sharding.seed_mesh(config.seeds, devices)
                 pipeline = make_pipeline(config)
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
@@ -618,9 +618,8 @@ def _start_precompile(configs, outs, resume, done: int) -> dict:
     from netm_jax.precompile import Precompile
 
     try:
-        cfgs = [config_io.from_dict(json.loads((pathlib.Path(o) / "config.json").read_text())) if r else c
-                for c, o, r in zip(configs, outs, resume)]  # fmt: skip
-    except (OSError, ValueError, ConfigError):
+        cfgs = [config_io.read_run_config(o) if r else c for c, o, r in zip(configs, outs, resume)]
+    except ConfigError:
         return {}
     if any(c is None for c in cfgs):
         return {}

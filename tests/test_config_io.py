@@ -59,3 +59,18 @@ def test_a_file_that_does_not_parse_is_one_line(tmp_path):
     with pytest.raises(ConfigError, match="does not parse") as err:
         config_io.load_file(str(tmp_path / "c.yaml"))
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{", "config.json does not read: Expecting property name"),
+    ('{"seeds": 0}', "config.json: seeds=0 is out of range"),
+    ("[1]", "config.json: config must be a mapping, got list"),
+])
+def test_a_damaged_run_config_is_one_line_for_resume_and_eval(tmp_path, capsys, text, message):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.json").write_text(text)
+    (tmp_path / "run" / "agent.msgpack").write_bytes(b"")
+    for argv in (["train", "--resume", "--out", str(tmp_path / "run")], ["eval", str(tmp_path / "run")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and err.count("\n") == 0, err
