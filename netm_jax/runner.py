@@ -30,6 +30,7 @@ from netm_jax import checkpoint, config_io, envs, sharding, validation, xla_flag
 from netm_jax.agents.base import Transition
 from netm_jax.compile_ahead import CompileAhead, calling_compiled
 from netm_jax.envs.cpu_env import stack_states
+from netm_jax.envs.scene import load_scene
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.sharding import vmap_seeds
 from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_parts, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
@@ -417,6 +418,7 @@ class RunFolder:
                     raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
                 config = config_io.read_run_config(run_dir)
                 mesh = sharding.seed_mesh(config.seeds, devices)
+                load_scene(config.env.scene_path, config.env.contacts)  # a scene moved since: refused before the folder changes
                 pipeline = make_pipeline(config)
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
                 fresh = initial_state(config, pipeline, mesh, init_ahead, init_log)
@@ -438,10 +440,12 @@ class RunFolder:
                 earlier = checkpoint.wall_at(run_dir, done)
             else:
                 # Everything that can refuse comes before the run folder is touched (with --overwrite,
-                # before the old run is deleted): the device count, the folder, the demonstrations,
-                # the initial state and the disk's room for its checkpoints.
+                # before the old run is deleted): the device count, the folder, the scene file (the
+                # env itself is built later, by the run), the demonstrations, the initial state and
+                # the disk's room for its checkpoints.
                 mesh = sharding.seed_mesh(config.seeds, devices)
                 check_run_dir(out, overwrite)
+                load_scene(config.env.scene_path, config.env.contacts)  # MuJoCo's compile of the MJCF: milliseconds
                 pipeline = make_pipeline(config)
                 done, ts = 0, initial_state(config, pipeline, mesh, init_ahead, init_log)
                 check_room_for_run(out, overwrite, _nbytes(ts), config.keep_checkpoints)

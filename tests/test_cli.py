@@ -115,6 +115,20 @@ def test_cli_errors_are_one_line_with_exit_2(argv, message, capsys, tmp_path, mo
 
 
 
+@pytest.mark.parametrize("scene, message", [
+    ("<mujoco><bad", "is not a valid MJCF file: XML parse error"),
+    ("<mujoco><worldbody/></mujoco>", "must have 7 joints and actuators"),
+])
+def test_a_bad_scene_file_leaves_no_run_folder(scene, message, capsys, tmp_path, monkeypatch):
+    """The env is built by the run, after the folder is made: its scene is checked before that."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.xml").write_text(scene)
+    assert _exit_code(["train", "--out", "X", *SMALL, "--set", "env.scene_path=s.xml"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and err.count("\n") == 0, err
+    assert not (tmp_path / "X").exists()
+
+
 def test_a_bad_demonstrations_file_leaves_no_run_folder(capsys, tmp_path, monkeypatch):
     """The file is read before the run folder is made: a retry with a good file needs no --overwrite."""
     monkeypatch.chdir(tmp_path)

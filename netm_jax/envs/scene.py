@@ -63,7 +63,8 @@ def load_scene(path: Optional[str] = None, contacts: bool = False) -> Scene:
     try:
         model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as err:
-        raise ConfigError(f"scene_path={str(path)!r} is not a valid MJCF file: {err}") from None
+        message = " ".join(str(err).split())  # MuJoCo's parse error spans lines: one line
+        raise ConfigError(f"scene_path={str(path)!r} is not a valid MJCF file: {message}") from None
     if model.nq != N_JOINTS or model.nu != N_JOINTS:
         raise ConfigError(f"scene file {path} must have {N_JOINTS} joints and actuators (has nq={model.nq}, nu={model.nu})")
     geom = mujoco.mjtObj.mjOBJ_GEOM
