@@ -22,7 +22,8 @@ def load_run(run_dir: str, backend: Optional[str] = None):
     d = pathlib.Path(run_dir)
     for name in ("config.json", "agent.msgpack"):
         if not (d / name).is_file():
-            raise ConfigError(f"{run_dir!r} is not a finished run folder: {name} is missing")
+            hint = f" (a run stopped early: `netm-jax train --resume --out {run_dir}` finishes it)" if name == "agent.msgpack" else ""
+            raise ConfigError(f"{run_dir!r} is not a finished run folder: {name} is missing{hint}")
     config = config_io.read_run_config(d)
     if backend is not None:
         config = config.replace(env=config.env.replace(backend=backend))

@@ -58,6 +58,15 @@ def test_a_resumed_run_reports_its_wall_clock_with_the_earlier_calls(run_dir, tm
     assert f"3 episodes x 2 seeds in {summary['wall_s']:.1f} s ({total:.1f} s with the earlier calls)" in capsys.readouterr().out
 
 
+def test_eval_of_a_run_stopped_early_says_how_to_finish_it(run_dir, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(run_dir, tmp_path / "run")
+    (tmp_path / "run" / "agent.msgpack").unlink()
+    assert main(["eval", str(tmp_path / "run")]) == 2
+    assert f"agent.msgpack is missing (a run stopped early: `netm-jax train --resume --out {tmp_path / 'run'}`" in capsys.readouterr().err
+
+
 def test_existing_run_is_refused_and_kept(run_dir, capsys):
     before = (run_dir / "metrics.jsonl").read_bytes()
     assert main(["train", "--out", str(run_dir), *SMALL]) == 2
