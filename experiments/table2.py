@@ -216,12 +216,11 @@ def main(argv=None):
             p.error(f"{out} holds runs made with dynamics {made_with!r}, and --dynamics asks for {args.dynamics!r}: "
                     "one folder holds one grid (use another --out)")  # fmt: skip
         try:
-            grid.check_only([n for n, _, _ in runs(PRESETS[args.preset], ALPHAS[args.preset], changes or None)], args.only)
-        except ConfigError as err:
+            results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
+                               checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile,
+                               dynamics=args.dynamics, fk=args.fk)  # fmt: skip
+        except ConfigError as err:  # run_grid's refusals before any run (a run's own errors are recorded, not raised)
             p.error(str(err))
-        results = run_grid(args.preset, out, progress=not args.quiet, only=args.only, lockstep=args.lockstep,
-                           checkpoint_every=args.checkpoint_every, reward_changes=changes or None, precompile=args.precompile,
-                           dynamics=args.dynamics, fk=args.fk)  # fmt: skip
     physics = args.dynamics != "kinematic"
     flags = (f" --reward-set{reward_flags(changes)}" if changes else "") + (f" --dynamics {args.dynamics}" if physics else "")
     title = (", OSR with" + reward_flags(changes) if changes else "") + (f", {args.dynamics} dynamics" if physics else "")

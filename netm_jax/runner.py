@@ -55,9 +55,14 @@ def holds_run(run_dir: pathlib.Path) -> bool:
     return run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS)
 
 
-def check_run_dir(out: str, overwrite: bool) -> pathlib.Path:
-    """The refusals that change nothing: ``out`` is a file, or holds a run and ``overwrite`` is off."""
+def check_run_dir(out: str, overwrite: bool, resume: bool = False) -> pathlib.Path:
+    """The refusals that change nothing: ``out`` is a file, or holds a run and ``overwrite`` is off;
+    with ``resume``, ``out`` holds no run to continue."""
     run_dir = pathlib.Path(out)
+    if resume:
+        if not (run_dir / "config.json").is_file():
+            raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
+        return run_dir
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError(f"--out {out!r} exists and is not a folder")
     if holds_run(run_dir) and not overwrite:
@@ -413,9 +418,7 @@ class RunFolder:
         _check_stops(stop_accuracy, stop_after)  # before the run folder is touched
         try:
             if resume:
-                run_dir = pathlib.Path(out)
-                if not (run_dir / "config.json").is_file():
-                    raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
+                run_dir = check_run_dir(out, overwrite, resume=True)
                 config = config_io.read_run_config(run_dir)
                 mesh = sharding.seed_mesh(config.seeds, devices)
                 load_scene(config.env.scene_path, config.env.contacts)  # a scene moved since: refused before the folder changes
@@ -666,10 +669,7 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
     if not (len(configs) == len(outs) == len(resume)) or not configs:
         raise ConfigError(f"train_lockstep: {len(configs)} configs, {len(outs)} folders, {len(resume)} resume flags: expected as many of each, >= 1")
     for o, r in zip(outs, resume):  # every folder's refusal before any run's folder (or sibling) starts
-        if r and not (pathlib.Path(o) / "config.json").is_file():
-            raise ConfigError(f"--resume: {o!r} holds no run (config.json is missing)")
-        if not r:
-            check_run_dir(o, overwrite)
+        check_run_dir(o, overwrite, resume=r)
     _check_stops(None, stop_after)
     at = None
     if any(resume):
