@@ -22,6 +22,9 @@ block of environments (:func:`build`), one thread an environment.
 interpreter, for the tests). The kernel is batched by ``jax.custom_batching.custom_vmap``: however
 many vmaps (envs, seeds, runs) surround the step, they flatten into one launch over all their
 environments, instead of Pallas's own batching rule adding a grid axis per vmap.
+
+Pallas's Triton backend, which this kernel is written for, is deprecated from JAX 0.11 (not removed);
+when a JAX drops it, the kernel needs a Mosaic GPU port (``docs/environment.md``).
 """
 
 from __future__ import annotations
