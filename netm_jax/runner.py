@@ -32,13 +32,11 @@ from netm_jax.compile_ahead import CompileAhead, calling_compiled
 from netm_jax.envs.cpu_env import stack_states
 from netm_jax.envs.scene import load_scene
 from netm_jax.logger import RunLogger, read_metrics
+from netm_jax.run_dir import check_room_for_run, check_run_dir, prepare_run_dir
 from netm_jax.sharding import vmap_seeds
 from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_parts, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
-
-RUN_MARKERS = ("config.json", "metrics.jsonl", "metrics.jsonl.gz", "checkpoints")
-
 
 class NonFiniteError(RuntimeError):
     """Training met a NaN/inf; ``diagnostic`` says which seed, episode and quantity."""
@@ -49,55 +47,6 @@ class NonFiniteError(RuntimeError):
             f"non-finite {diagnostic['quantity']} in seed {diagnostic['seed']} at episode {diagnostic['episode']}; "
             f"last good checkpoint: episode {diagnostic['last_checkpoint_episode']}"
         )
-
-
-def holds_run(run_dir: pathlib.Path) -> bool:
-    return run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS)
-
-
-def check_run_dir(out: str, overwrite: bool, resume: bool = False) -> pathlib.Path:
-    """The refusals that change nothing: ``out`` is a file, or holds a run and ``overwrite`` is off;
-    with ``resume``, ``out`` holds no run to continue."""
-    run_dir = pathlib.Path(out)
-    if resume:
-        if not (run_dir / "config.json").is_file():
-            raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
-        return run_dir
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ConfigError(f"--out {out!r} exists and is not a folder")
-    if holds_run(run_dir) and not overwrite:
-        raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
-    return run_dir
-
-
-def check_room_for_run(out: str, overwrite: bool, state_bytes: int, keep: int) -> None:
-    """Whether ``out``'s disk holds a new run's checkpoints, before anything there is replaced: the
-    space of the run that ``overwrite`` would delete counts as free."""
-    run_dir = pathlib.Path(out).absolute()
-    existing = run_dir
-    while not existing.exists():
-        existing = existing.parent
-    freed = 0
-    if overwrite and holds_run(run_dir):
-        freed = sum(f.stat().st_size for f in run_dir.rglob("*") if f.is_file() and not f.is_symlink())
-    checkpoint.check_free_space(existing, state_bytes, keep, freed=freed, out=out)
-
-
-def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
-    run_dir = check_run_dir(out, overwrite)
-    if holds_run(run_dir):
-        for m in ("config.json", "metrics.jsonl", "metrics.jsonl.gz", "agent.msgpack", "summary.json", checkpoint.WALL_FILE):
-            (run_dir / m).unlink(missing_ok=True)
-        for d in ("tensorboard", "checkpoints"):
-            shutil.rmtree(run_dir / d, ignore_errors=True)
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".write-test"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as err:
-        raise ConfigError(f"--out {out!r} is not writable: {err.strerror}") from None
-    return run_dir
 
 
 def _nbytes(tree) -> int:
