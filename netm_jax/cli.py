@@ -47,13 +47,15 @@ def seed_int(text: str) -> int:
     return value
 
 
-def _env_flags(p: argparse.ArgumentParser):
+def _env_flags(p: argparse.ArgumentParser, backend: bool = True):
+    """The environment's flags; ``backend=False`` where the command has one backend only (demos roll in MJX)."""
     from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS
     from netm_jax.rewards import REWARDS
 
     p.add_argument("--scenario", choices=SCENARIOS, default="static")
     p.add_argument("--reward", choices=REWARDS, default="osr")
-    p.add_argument("--backend", choices=BACKENDS, default="cpu")
+    if backend:
+        p.add_argument("--backend", choices=BACKENDS, default="cpu")
     p.add_argument("--dynamics", choices=DYNAMICS, default="physics")
     p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS, default="all")
 
@@ -288,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_expert)
 
     p = sub.add_parser("demos", help="roll the scripted expert in MJX and save its successful episodes (NETM's demonstrations)")
-    _env_flags(p)
+    _env_flags(p, backend=False)  # always MJX: a --backend here would be accepted and ignored
     p.set_defaults(dynamics="physics")
     p.add_argument("--episodes", type=positive_int, default=200, help="episodes rolled (only the successful ones are kept)")
     p.add_argument("--episode-length", type=positive_int, help="steps per episode (default: the environment's, 100)")

@@ -113,6 +113,8 @@ def _exit_code(argv) -> int:
         (["eval", "X"], "is not a finished run folder: config.json is missing"),
         (["expert", "--seed", "-1"], "--seed: must be an integer in [0, 2147483647], got -1"),
         (["plot", "X"], "has no metrics.jsonl"),
+        # demos always roll in MJX: a --backend would be accepted and ignored.
+        (["demos", "--out", "X", "--backend", "cpu"], "unrecognized arguments: --backend cpu"),
     ],
 )
 def test_cli_errors_are_one_line_with_exit_2(argv, message, capsys, tmp_path, monkeypatch):
