@@ -38,6 +38,7 @@ from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_pa
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
+
 class NonFiniteError(RuntimeError):
     """Training met a NaN/inf; ``diagnostic`` says which seed, episode and quantity."""
 
