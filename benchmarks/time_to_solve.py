@@ -5,6 +5,7 @@ paper's best, in the fast ``num_envs`` regime.
     python benchmarks/time_to_solve.py --settings 4x1 --episodes 4 --chunk 2 --seeds 1 \
         --capacity 2000 --budget-s 120                                                    # CPU smoke
     python benchmarks/time_to_solve.py --reward gsr --reward-set c2=0 c3=0 tau=0 c2_local=15   # OSR + arrival bonus
+    python benchmarks/time_to_solve.py ... --target-entropy -6        # SAC's temperature aiming lower than -|A|
 
 "Solved": the last-100-episode mean accuracy (mean over seeds) reaches the paper's best, 62.69 %
 (NETM-SAC, environment 2, Table 2), and the safe rate 99.5 %. With ``num_envs`` environments an
@@ -74,7 +75,7 @@ def reward_label(args) -> str:
 def solve(num_envs: int, updates: int, args) -> dict:
     cfg = TrainConfig(
         env=env_config(args),
-        agent=AgentConfig(algo="sac"),
+        agent=AgentConfig(algo="sac", target_entropy=args.target_entropy),
         replay=ReplayConfig(capacity=args.capacity),
         seeds=args.seeds,
         num_envs=num_envs,
@@ -136,9 +137,15 @@ def main(argv=None):
     p.add_argument("--reward-set", type=parse_reward_set, nargs="*", default=[], metavar="KEY=VALUE",
                    help="reward constants over the reward's defaults, e.g. c2_local=15 (netm_jax.rewards.RewardConfig)")
     p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic")
+    p.add_argument("--target-entropy", type=float, default=None,
+                   help="SAC's target entropy in nats (agent.target_entropy; default -|A| = -3)")
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
     args = p.parse_args(argv)
     env_config(args)  # a bad --reward-set stops here, before anything is compiled
+    try:
+        AgentConfig(algo="sac", target_entropy=args.target_entropy)
+    except ConfigError as err:
+        raise SystemExit(f"time_to_solve: --target-entropy: {err}") from None
     device = jax.devices()[0]
     meta = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__, "python": platform.python_version(),
             "target_accuracy": PAPER_BEST, "target_safe_rate": SAFE, "reward_label": reward_label(args),

@@ -131,6 +131,29 @@ def test_sac_temperature_moves_toward_target_entropy():
         assert np.sign(float(info["temperature"]) - alpha0) == direction
 
 
+def test_sac_temperature_loss_uses_the_configured_target_entropy():
+    """-mean(log alpha (log pi + H)) by hand, H = -|A| by default and agent.target_entropy where set; the
+    gradient's sign says which way alpha moves (down when the policy's entropy is above H)."""
+    logp = jnp.asarray([-1.0, 2.5, 4.0])  # entropy estimate -mean(logp) = -1.833
+    for target, expect_h in ((None, -3.0), (-6.0, -6.0), (-1.0, -1.0)):
+        st = sac.init(jax.random.PRNGKey(0), OBS, ACT, AgentConfig(algo="sac", hidden=(8,), target_entropy=target), LOW, HIGH)
+        la = jnp.asarray(np.log(0.7), jnp.float32)
+        want = -np.mean(np.log(0.7) * (np.asarray(logp) + expect_h))
+        np.testing.assert_allclose(float(sac.temperature_loss(st, la, logp)), want, rtol=1e-6)
+        grad = float(jax.grad(lambda x: sac.temperature_loss(st, x, logp))(la))
+        # entropy -1.833 above H = -3 or -6: alpha falls (positive gradient); below H = -1: alpha rises.
+        assert np.sign(grad) == (1.0 if expect_h < -1.833 else -1.0)
+
+
+def test_sac_target_entropy_is_validated():
+    with pytest.raises(ConfigError, match="agent.target_entropy"):
+        AgentConfig(algo="sac", target_entropy=float("nan"))
+    # Above |A| log 2 (2.079 for 3 dimensions) no policy on [-1, 1]^3 reaches it: refused when |A| is known.
+    with pytest.raises(ConfigError, match=r"agent.target_entropy=2.5 .*at most .*2.0794"):
+        sac.init(jax.random.PRNGKey(0), OBS, ACT, AgentConfig(algo="sac", hidden=(8,), target_entropy=2.5), LOW, HIGH)
+    sac.init(jax.random.PRNGKey(0), OBS, ACT, AgentConfig(algo="sac", hidden=(8,), target_entropy=2.0), LOW, HIGH)
+
+
 @pytest.mark.parametrize("algo", ["ddpg", "sac"])
 def test_act_stays_in_the_action_box_and_greedy_is_deterministic(algo):
     agent = agents.get(algo)

@@ -27,6 +27,9 @@ def test_numbers_as_yaml_and_json_read_them(tmp_path):
     assert cfg.env.ik_iterations == 3 and isinstance(cfg.env.ik_iterations, int)
     cfg = config_io.from_dict(config_io.parse_set("replay.capacity=1e6"))
     assert cfg.replay.capacity == 1_000_000 and isinstance(cfg.replay.capacity, int)
+    # An optional number: set, and back to its default (None: SAC's -|A|) with JSON's null.
+    assert config_io.from_dict(config_io.parse_set("agent.target_entropy=-6")).agent.target_entropy == -6
+    assert config_io.from_dict(config_io.parse_set("agent.target_entropy=null")).agent.target_entropy is None
 
 
 @pytest.mark.parametrize("text, message", [

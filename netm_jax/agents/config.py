@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Tuple
+from typing import Optional, Tuple
 
 from netm_jax import validation
 
@@ -20,9 +20,12 @@ class AgentConfig:
     hidden: Tuple[int, ...] = (256, 256)  # not in the paper; the common choice for both algorithms
     # DDPG: Gaussian exploration noise, as a fraction of the action box's half-width.
     exploration_noise: float = 0.2
-    # SAC: learned temperature with target entropy -|A| (in the normalised action space [-1, 1]^3).
+    # SAC: learned temperature with target entropy -|A| (in the normalised action space [-1, 1]^3), or
+    # target_entropy where set (nats). A reaching task that wants a sharper policy than -|A| allows drives alpha up
+    # for as long as it trains (benchmarks/NOTES.md, session 39): a lower target lets it settle.
     alpha_lr: float = 3e-4
     init_alpha: float = 1.0
+    target_entropy: Optional[float] = None
     log_std_min: float = -5.0
     log_std_max: float = 2.0
 
@@ -33,6 +36,8 @@ class AgentConfig:
         validation.number("agent.gamma", self.gamma, 0.0, 1.0)
         validation.number("agent.tau", self.tau, 0.0, 1.0, lo_open=True)
         validation.number("agent.exploration_noise", self.exploration_noise, 0.0, None)
+        if self.target_entropy is not None:  # its upper bound, |A| log 2, needs |A|: sac.init checks it
+            validation.number("agent.target_entropy", self.target_entropy)
         if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
             raise validation.ConfigError(f"agent.hidden={self.hidden!r} must be a non-empty sequence of positive integers")
         if not self.log_std_min < self.log_std_max:

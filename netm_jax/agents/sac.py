@@ -14,6 +14,7 @@ The target entropy is defined in the normalised space: in the environment's unit
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import jax
@@ -24,6 +25,7 @@ from flax import struct
 from netm_jax.agents.base import ActionScale, Transition, actor_adam_step, soft_update, weighted_mse
 from netm_jax.agents.config import AgentConfig
 from netm_jax.agents.networks import Critic, GaussianActor
+from netm_jax.validation import ConfigError
 
 
 @struct.dataclass
@@ -50,6 +52,10 @@ def _optimisers(cfg: AgentConfig):
 
 
 def init(key, obs_size: int, action_size: int, config: AgentConfig, action_low=None, action_high=None) -> SACState:
+    if config.target_entropy is not None and config.target_entropy > action_size * math.log(2.0):
+        # Above the uniform distribution's entropy on [-1, 1]^|A| no policy reaches it: alpha would grow without end.
+        raise ConfigError(f"agent.target_entropy={config.target_entropy!r} is out of range: allowed at most "
+                          f"|A| log 2 = {action_size * math.log(2.0):.4f} for {action_size} action dimensions")
     actor, critic = _nets(config, action_size)
     k_a, k_c, k_u = jax.random.split(key, 3)
     obs, act_ = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
@@ -89,8 +95,11 @@ def _q(critic, params, obs, a):
 
 
 def temperature_loss(state: SACState, log_alpha, logp):
-    """-mean(log alpha (log pi + H_target)), H_target = -|A| (normalised space); logp held fixed."""
-    target_entropy = -float(state.scale.half.shape[-1])
+    """-mean(log alpha (log pi + H_target)), H_target = -|A| (normalised space) or the config's
+    target_entropy; logp held fixed."""
+    target_entropy = state.config.target_entropy
+    if target_entropy is None:
+        target_entropy = -float(state.scale.half.shape[-1])
     return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
 
 
