@@ -32,6 +32,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from netm_jax import envs, rewards, sharding  # noqa: E402
+from netm_jax.agents import sac  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.runner import seed_keys  # noqa: E402
@@ -142,8 +143,8 @@ def main(argv=None):
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
     args = p.parse_args(argv)
     env_config(args)  # a bad --reward-set stops here, before anything is compiled
-    try:
-        AgentConfig(algo="sac", target_entropy=args.target_entropy)
+    try:  # its range needs the action size: checked here, not from inside the first compile
+        sac.target_entropy(AgentConfig(algo="sac", target_entropy=args.target_entropy), env_config(args).action_size)
     except ConfigError as err:
         raise SystemExit(f"time_to_solve: --target-entropy: {err}") from None
     device = jax.devices()[0]

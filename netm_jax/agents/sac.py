@@ -52,10 +52,7 @@ def _optimisers(cfg: AgentConfig):
 
 
 def init(key, obs_size: int, action_size: int, config: AgentConfig, action_low=None, action_high=None) -> SACState:
-    if config.target_entropy is not None and config.target_entropy > action_size * math.log(2.0):
-        # Above the uniform distribution's entropy on [-1, 1]^|A| no policy reaches it: alpha would grow without end.
-        raise ConfigError(f"agent.target_entropy={config.target_entropy!r} is out of range: allowed at most "
-                          f"|A| log 2 = {action_size * math.log(2.0):.4f} for {action_size} action dimensions")
+    target_entropy(config, action_size)  # a target no policy reaches is refused here, before anything is built
     actor, critic = _nets(config, action_size)
     k_a, k_c, k_u = jax.random.split(key, 3)
     obs, act_ = jnp.zeros((1, obs_size)), jnp.zeros((1, action_size))
@@ -94,13 +91,21 @@ def _q(critic, params, obs, a):
     return jax.vmap(lambda p: critic.apply(p, obs, a))(params)
 
 
+def target_entropy(config: AgentConfig, action_size: int) -> float:
+    """The temperature's entropy target in nats (normalised space): the config's, or -|A|. Above |A| log 2, the
+    uniform distribution's entropy on [-1, 1]^|A|, no policy reaches it and alpha would grow without end: refused."""
+    if config.target_entropy is None:
+        return -float(action_size)
+    if config.target_entropy > action_size * math.log(2.0):
+        raise ConfigError(f"agent.target_entropy={config.target_entropy!r} is out of range: allowed at most "
+                          f"|A| log 2 = {action_size * math.log(2.0):.4f} for {action_size} action dimensions")
+    return float(config.target_entropy)
+
+
 def temperature_loss(state: SACState, log_alpha, logp):
-    """-mean(log alpha (log pi + H_target)), H_target = -|A| (normalised space) or the config's
-    target_entropy; logp held fixed."""
-    target_entropy = state.config.target_entropy
-    if target_entropy is None:
-        target_entropy = -float(state.scale.half.shape[-1])
-    return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+    """-mean(log alpha (log pi + H_target)), H_target = target_entropy(...); logp held fixed."""
+    h_target = target_entropy(state.config, state.scale.half.shape[-1])
+    return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + h_target))
 
 
 def act(state: SACState, obs, key, explore: bool | jax.Array = True):
