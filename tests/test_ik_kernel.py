@@ -2,9 +2,9 @@
 frames and against MuJoCo C's mj_kinematics; the kernel (Pallas's interpreter on this CPU) against
 its arithmetic under nested vmaps; the env with fk="kernel" against the CPU backend.
 
-The interpreter compiles the kernel's straight-line body slowly on a CPU (about 100 s at the
-default four iterations), so the kernel's tests use one IK iteration: the launch, the packing and
-the batching are the same code at any count, and the arithmetic at four is checked eagerly."""
+The kernel's IK iterations are a loop (its body about 2,000 scalar ops): unrolled, the interpreter
+took about 80-100 s to compile four of them on this CPU, the loop about 5 s, so these tests run
+the default four iterations."""
 
 import dataclasses
 
@@ -66,7 +66,7 @@ def test_arithmetic_equals_dls_update_and_mujoco(setup):
 
 def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     env, plan, q, target = setup
-    one = dataclasses.replace(plan, iterations=1)
+    one = plan  # the default four iterations
     fused = ik_kernel.build(one)
     want_q = components(one, q, target)[0]
     # Two vmap levels (2 x 8), the target shared along the inner one.
@@ -105,12 +105,16 @@ def test_kernel_lowers_to_one_triton_call_for_a_gpu(setup):
     assert "stablehlo.while" not in text  # nothing of the interpreter
     cpu_text = traced.lower().as_text()
     assert "triton" not in cpu_text and "stablehlo.while" in cpu_text
+    # The iterations stay a loop inside the kernel (one scan), not four unrolled copies of its body:
+    # unrolled, the kernel did not finish compiling in 3.5 minutes on an H200.
+    kernel_jaxpr = str(jax.make_jaxpr(jax.vmap(ik_kernel.build(plan, interpret=False)))(jnp.zeros((256, q.shape[1])), jnp.zeros((256, 3))))
+    assert kernel_jaxpr.count("pallas_call") == 1 and kernel_jaxpr.count("scan[") == 1
 
 
 def test_kernel_env_step_matches_cpu(cpu_env_factory):
-    """fk="kernel" in kinematic dynamics (one IK iteration, the kernel's compile on this CPU): the
-    episode equals MuJoCo C's, as fk="chain"'s does (test_env_mjx.py)."""
-    kw = dict(dynamics="kinematic", ik_iterations=1, episode_length=10, success_window=2)
+    """fk="kernel" in kinematic dynamics (the kernel in the interpreter on this CPU): the episode
+    equals MuJoCo C's, as fk="chain"'s does (test_env_mjx.py)."""
+    kw = dict(dynamics="kinematic", episode_length=10, success_window=2)
     env = envs.make("dynamic", "gsr", "mjx", fk="kernel", **kw)
     assert not env._frames_current
     cpu = cpu_env_factory("dynamic", "gsr", **kw)

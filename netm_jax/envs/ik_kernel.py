@@ -8,7 +8,8 @@ does not fuse into fewer: ``fk="chain"`` (``envs/chain_fk.py``), the same arithm
 component, became 807 kernels, because XLA's GPU fusion will not duplicate a value into many
 consumers and so splits a long dependent chain at nearly every shared value. A kernel of our own
 has no such limit: here each GPU thread takes one environment and runs the whole IK in registers,
-every iteration's forward kinematics, Jacobian and update, then the frames, as straight-line code.
+a loop over the iterations whose body (forward kinematics, Jacobian, update) is straight-line code,
+then the frames.
 
 The arithmetic is ``chain_fk.forward`` and ``ik.dls_update``'s, written on components: a vector is a
 tuple of 3 arrays (or Python floats, where it is a constant of the scene), a quaternion a tuple of 4,
@@ -236,10 +237,15 @@ def solve(p: Plan, q, target):
     result. Returns (q, site_pos, site_mat, geom_pos list, geom_mat list), the last four None
     without ``final_frames``. The chain is hinges only, so joint j's qpos entry is j (as
     ``ik.dls_update`` takes it too)."""
-    q = list(q)
-    for _ in range(p.iterations):
-        ee, rot, axes, anchors, _ = forward(p.chain, q)
-        q = dls_update(p, q, ee, rot, axes, anchors, target)
+    def iteration(_, q):
+        ee, rot, axes, anchors, _ = forward(p.chain, list(q))
+        return tuple(dls_update(p, list(q), ee, rot, axes, anchors, target))
+
+    # A loop, not unrolled: the body is about 2,000 scalar ops; four copies of it made a kernel that did
+    # not finish compiling in 3.5 minutes on an H200 and took 80 s in the CPU's interpreter (the loop: 5 s).
+    # See benchmarks/NOTES.md, session 40.
+    dtype = jnp.result_type(*q)
+    q = list(jax.lax.fori_loop(0, p.iterations, iteration, tuple(jnp.asarray(x, dtype) for x in q)))
     if not p.final_frames:
         return q, None, None, None, None
     ee, rot, _, _, geoms = forward(p.chain, q)
