@@ -29,6 +29,7 @@ from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts
 apply_cpu_flags()
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from netm_jax import envs, rewards, sharding  # noqa: E402
@@ -42,6 +43,22 @@ from netm_jax.validation import ConfigError  # noqa: E402
 
 PAPER_BEST = 0.6269  # NETM-SAC, environment 2 (dynamic), Table 2
 SAFE = 0.995
+PROBE = 4096  # latest stored observations an agent's policy statistics are taken at
+POLICY_STATS = ("entropy", "entropy_gaussian", "entropy_tanh", "log_std", "saturated")
+
+
+@jax.jit
+def probe_policy(ts, key):
+    """sac.policy_stats at each agent's latest PROBE stored observations (uniform replay's ring buffer), means
+    over the agents: where the policy's entropy goes while the temperature climbs."""
+
+    def one(agent, buf, k):
+        n = jnp.maximum(buf.size, 1)
+        idx = (buf.insert - 1 - jnp.arange(PROBE) % n) % buf.data.obs.shape[0]
+        return sac.policy_stats(agent, buf.data.obs[idx], k)
+
+    keys = jax.random.split(key, ts.key.shape[0])
+    return jax.tree.map(jnp.mean, jax.vmap(one)(ts.agent, ts.replay, keys))
 
 
 def parse_setting(text: str):
@@ -79,6 +96,7 @@ def solve(num_envs: int, updates: int, args) -> dict:
         agent=AgentConfig(algo="sac", target_entropy=args.target_entropy),
         replay=ReplayConfig(capacity=args.capacity),
         seeds=args.seeds,
+        seed=args.seed,
         num_envs=num_envs,
         updates_per_step=updates,
         episodes=args.episodes,
@@ -89,11 +107,11 @@ def solve(num_envs: int, updates: int, args) -> dict:
     chunk = sharding.jit_chunk(run)
     t0 = time.perf_counter()
     ts = jax.jit(jax.vmap(init))(seed_keys(cfg))
-    acc, safe, first_call, done, solved_at = [], [], None, 0, None
+    acc, safe, first_call, done, solved_at, solved_episodes = [], [], None, 0, None, None
     best, best_safe = 0.0, 0.0
     # Per chunk: the last-100 figures and the chunk's learning signals (means over seeds and episodes), to
     # see what goes with a fall in accuracy past its peak (benchmarks/results/time_to_solve_r2.md).
-    trace = {k: [] for k in ("episodes", "s", "accuracy", "safe_rate", "reward", "critic_loss", "actor_loss", "temperature")}
+    trace = {k: [] for k in ("episodes", "s", "accuracy", "safe_rate", "reward", "critic_loss", "actor_loss", "temperature", *POLICY_STATS)}
     while done < args.episodes and time.perf_counter() - t0 < args.budget_s:
         n = min(args.chunk, args.episodes - done)
         c0 = time.perf_counter()
@@ -108,17 +126,22 @@ def solve(num_envs: int, updates: int, args) -> dict:
             best_safe = max(best_safe, float(a)) if s >= SAFE else best_safe
         row = {"episodes": done, "s": round(time.perf_counter() - t0, 2), "accuracy": round(float(a), 4), "safe_rate": round(float(s), 5)}
         row.update({k: float(np.nanmean(np.asarray(m[k]))) for k in ("reward", "critic_loss", "actor_loss", "temperature") if k in m})
+        p0 = time.perf_counter()  # the probe is a diagnostic: its time (and its compile) is kept off the clock
+        row.update({k: float(v) for k, v in probe_policy(ts, jax.random.fold_in(jax.random.PRNGKey(0), done)).items()})
+        t0 += time.perf_counter() - p0
         for k in trace:
             trace[k].append(row.get(k))
-        if done >= min(100, args.episodes) and a >= PAPER_BEST and s >= SAFE:
+        if solved_at is None and done >= min(100, args.episodes) and a >= PAPER_BEST and s >= SAFE:
             solved_at = time.perf_counter() - t0
-            break
+            solved_episodes = done
+            if not args.keep_going:
+                break
     wall = time.perf_counter() - t0
     a_all, s_all = np.concatenate(acc, 1), np.concatenate(safe, 1)
     return {
         "num_envs": num_envs, "updates_per_step": updates, "seeds": args.seeds, "solved": solved_at is not None,
         "solved_s_incl_compile": solved_at, "wall_s": wall, "first_call_s_incl_compile": first_call,
-        "episodes": done, "env_steps_per_agent": done * num_envs * 100,
+        "solved_at_episode": solved_episodes, "episodes": done, "env_steps_per_agent": done * num_envs * 100,
         "last100_accuracy": float(a_all[:, -100:].mean()), "last100_safe_rate": float(s_all[:, -100:].mean()),
         "best_last100_accuracy": best, "best_last100_accuracy_while_safe": best_safe,
         "trace": trace,
@@ -129,6 +152,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--settings", type=parse_setting, nargs="+", default=[parse_setting(s) for s in ("64x1", "256x1", "256x4")])
     p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0, help="the first agent's seed (agent i gets seed + i)")
     p.add_argument("--episodes", type=int, default=2000, help="most episodes per agent before giving up")
     p.add_argument("--budget-s", type=float, default=150.0, help="most wall-clock per setting, compile included")
     p.add_argument("--chunk", type=int, default=10, help="episodes per jitted call (the check runs between calls)")
@@ -140,6 +164,8 @@ def main(argv=None):
     p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic")
     p.add_argument("--target-entropy", type=float, default=None,
                    help="SAC's target entropy in nats (agent.target_entropy; default -|A| = -3)")
+    p.add_argument("--keep-going", action="store_true",
+                   help="train on past the solve (to --episodes or --budget-s): does accuracy hold after its peak?")
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
     args = p.parse_args(argv)
     env_config(args)  # a bad --reward-set stops here, before anything is compiled

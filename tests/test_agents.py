@@ -101,6 +101,27 @@ def test_tanh_log_det_is_stable_for_large_preactivations():
     assert np.isfinite(np.asarray(logp)).all() and (np.abs(np.asarray(a)) <= 1).all()
 
 
+def test_sac_policy_stats_split_the_entropy_by_hand():
+    """H = sum(log sigma) + |A|/2 log(2 pi e) + E[sum log(1 - tanh(u)^2)] by numpy at the actor's own mean and
+    spread and the same noise. With the weights scaled up the means leave the box: the squashing term falls
+    and every component saturates."""
+    st = sac.init(jax.random.PRNGKey(0), OBS, ACT, AgentConfig(algo="sac", hidden=(8,)), LOW, HIGH)
+    obs, key = _batch().obs, jax.random.PRNGKey(3)
+    actor = GaussianActor((8,), ACT, st.config.log_std_min, st.config.log_std_max)
+    mean, log_std = (np.asarray(x, np.float64) for x in actor.apply(st.actor_params, obs))
+    u = mean + np.exp(log_std) * np.asarray(jax.random.normal(key, mean.shape), np.float64)
+    gauss = log_std.sum(-1) + 1.5 * np.log(2 * np.pi * np.e)
+    tanh_term = np.log(1 - np.tanh(u) ** 2).sum(-1)
+    got = sac.policy_stats(st, obs, key)
+    np.testing.assert_allclose(float(got["entropy_gaussian"]), gauss.mean(), rtol=1e-5)
+    np.testing.assert_allclose(float(got["entropy_tanh"]), tanh_term.mean(), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(float(got["entropy"]), (gauss + tanh_term).mean(), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(float(got["saturated"]), (np.abs(np.tanh(mean)) > 0.99).mean())
+    big = st.replace(actor_params=jax.tree.map(lambda x: 100.0 * x, st.actor_params))
+    sat = sac.policy_stats(big, obs, key)
+    assert float(sat["saturated"]) > 0.9 and float(sat["entropy_tanh"]) < float(got["entropy_tanh"]) - 10
+
+
 @pytest.mark.parametrize("module", [ddpg, sac])
 def test_target_update_is_the_soft_update(module):
     cfg = AgentConfig(algo=module.__name__.split(".")[-1], hidden=(8,), tau=0.1)

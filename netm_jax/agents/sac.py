@@ -86,6 +86,27 @@ def sample_action(actor, params, obs, key):
     return a, jnp.sum(log_normal - log_det, axis=-1)
 
 
+def policy_stats(state: SACState, obs, key) -> dict:
+    """Where the policy's entropy goes, at observations ``obs`` (batch, O), one sample each:
+    H = H_gauss + E[log|d tanh(u)/du|], with H_gauss = sum(log sigma) + |A|/2 log(2 pi e) the
+    Gaussian's own, analytic, and the second term (<= 0) what the squashing takes away; it falls
+    without bound as the means move past the box's edges. ``saturated``: the fraction of action
+    components whose greedy value |tanh(mu)| exceeds 0.99. Means over the batch."""
+    actor, _ = _nets(state.config, state.scale.half.shape[-1])
+    mean, log_std = actor.apply(state.actor_params, obs)
+    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+    log_det = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+    gauss = jnp.sum(log_std, axis=-1) + 0.5 * mean.shape[-1] * math.log(2 * math.pi * math.e)
+    tanh_term = jnp.sum(log_det, axis=-1)
+    return {
+        "entropy": jnp.mean(gauss + tanh_term),
+        "entropy_gaussian": jnp.mean(gauss),
+        "entropy_tanh": jnp.mean(tanh_term),
+        "log_std": jnp.mean(log_std),
+        "saturated": jnp.mean(jnp.abs(jnp.tanh(mean)) > 0.99),
+    }
+
+
 def _q(critic, params, obs, a):
     """Both critics' values, shape (2, batch)."""
     return jax.vmap(lambda p: critic.apply(p, obs, a))(params)
