@@ -6,6 +6,7 @@ paper's best, in the fast ``num_envs`` regime.
         --capacity 2000 --budget-s 120                                                    # CPU smoke
     python benchmarks/time_to_solve.py --reward gsr --reward-set c2=0 c3=0 tau=0 c2_local=15   # OSR + arrival bonus
     python benchmarks/time_to_solve.py ... --target-entropy -6        # SAC's temperature aiming lower than -|A|
+    python benchmarks/time_to_solve.py ... --no-backup-entropy --keep-going    # no entropy term in the critic's target
 
 "Solved": the last-100-episode mean accuracy (mean over seeds) reaches the paper's best, 62.69 %
 (NETM-SAC, environment 2, Table 2), and the safe rate 99.5 %. With ``num_envs`` environments an
@@ -93,7 +94,7 @@ def reward_label(args) -> str:
 def solve(num_envs: int, updates: int, args) -> dict:
     cfg = TrainConfig(
         env=env_config(args),
-        agent=AgentConfig(algo="sac", target_entropy=args.target_entropy),
+        agent=AgentConfig(algo="sac", target_entropy=args.target_entropy, backup_entropy=not args.no_backup_entropy),
         replay=ReplayConfig(capacity=args.capacity),
         seeds=args.seeds,
         seed=args.seed,
@@ -164,6 +165,8 @@ def main(argv=None):
     p.add_argument("--dynamics", choices=("kinematic", "physics"), default="kinematic")
     p.add_argument("--target-entropy", type=float, default=None,
                    help="SAC's target entropy in nats (agent.target_entropy; default -|A| = -3)")
+    p.add_argument("--no-backup-entropy", action="store_true",
+                   help="the critic's target without SAC's entropy term (agent.backup_entropy=false)")
     p.add_argument("--keep-going", action="store_true",
                    help="train on past the solve (to --episodes or --budget-s): does accuracy hold after its peak?")
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")

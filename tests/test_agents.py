@@ -91,6 +91,13 @@ def test_sac_losses_match_hand_formulas():
     assert np.allclose(a_loss, np.mean(alpha * lpi - qpi), rtol=1e-4, atol=1e-4)
     assert np.allclose(al_loss, -np.mean(np.log(alpha) * (lpi - ACT)), rtol=1e-4)
     assert np.allclose(td, y - 0.5 * (q0 + q1), atol=1e-4)
+    # backup_entropy=False: the same target without the entropy term; the actor's and temperature's losses unchanged.
+    st_nb = st.replace(config=AgentConfig(algo="sac", hidden=(8,), gamma=0.95, init_alpha=0.3, backup_entropy=False))
+    c_nb, a_nb, al_nb, td_nb, _ = sac.losses(st_nb, st.actor_params, st.critic_params, st.log_alpha, b, w, key)
+    y_nb = np.asarray(b.reward) + 0.95 * (1 - np.asarray(b.terminal)) * nq
+    assert np.allclose(c_nb, np.mean((q0 - y_nb) ** 2) + np.mean((q1 - y_nb) ** 2), rtol=1e-4)
+    assert np.allclose(td_nb, y_nb - 0.5 * (q0 + q1), atol=1e-4)
+    assert np.allclose(a_nb, a_loss) and np.allclose(al_nb, al_loss)
 
 
 def test_tanh_log_det_is_stable_for_large_preactivations():
@@ -194,3 +201,5 @@ def test_bad_agent_config():
         agents.get("td3")
     with pytest.raises(ConfigError, match="agent.hidden"):
         AgentConfig(hidden=())
+    with pytest.raises(ConfigError, match="agent.backup_entropy='no' must be true or false"):
+        AgentConfig(backup_entropy="no")

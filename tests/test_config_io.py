@@ -30,6 +30,7 @@ def test_numbers_as_yaml_and_json_read_them(tmp_path):
     # An optional number: set, and back to its default (None: SAC's -|A|) with JSON's null.
     assert config_io.from_dict(config_io.parse_set("agent.target_entropy=-6")).agent.target_entropy == -6
     assert config_io.from_dict(config_io.parse_set("agent.target_entropy=null")).agent.target_entropy is None
+    assert config_io.from_dict(config_io.parse_set("agent.backup_entropy=false")).agent.backup_entropy is False
 
 
 @pytest.mark.parametrize("text, message", [

@@ -26,6 +26,10 @@ class AgentConfig:
     alpha_lr: float = 3e-4
     init_alpha: float = 1.0
     target_entropy: Optional[float] = None
+    # SAC: whether the critic's target carries the entropy term, y = r + gamma (Q' - alpha log pi'), as in the
+    # SAC paper, SB3 and brax; False drops it (jaxrl's backup_entropy): with a negative target, log pi' > 0
+    # and the term costs alpha |H| every step, which at alpha ~ 1 outweighs this task's rewards.
+    backup_entropy: bool = True
     log_std_min: float = -5.0
     log_std_max: float = 2.0
 
@@ -38,6 +42,8 @@ class AgentConfig:
         validation.number("agent.exploration_noise", self.exploration_noise, 0.0, None)
         if self.target_entropy is not None:  # its upper bound, |A| log 2, needs |A|: sac.init checks it
             validation.number("agent.target_entropy", self.target_entropy)
+        if not isinstance(self.backup_entropy, bool):
+            raise validation.ConfigError(f"agent.backup_entropy={self.backup_entropy!r} must be true or false")
         if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
             raise validation.ConfigError(f"agent.hidden={self.hidden!r} must be a non-empty sequence of positive integers")
         if not self.log_std_min < self.log_std_max:

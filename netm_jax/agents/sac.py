@@ -3,6 +3,7 @@
 With a = tanh(u), u ~ N(mu(s), sigma(s)) in the normalised box [-1, 1]^A:
 
     critic:      y = r + gamma (1 - terminal) (min_i Q'_i(s', a') - alpha log pi(a'|s')),  a' ~ pi(s')
+                 (without the alpha log pi term where agent.backup_entropy is False)
                  L_Q = sum_i mean(w (Q_i(s, a) - y)^2)
     actor:       L_pi = mean(alpha log pi(a~|s) - min_i Q_i(s, a~)),  a~ ~ pi(s) (reparameterised)
     temperature: L_alpha = -mean(log alpha (log pi(a~|s) + H_target)),  H_target = -|A|
@@ -144,7 +145,8 @@ def losses(state: SACState, actor_params, critic_params, log_alpha, batch: Trans
     alpha = jnp.exp(log_alpha)
     next_a, next_logp = sample_action(actor, state.actor_params, batch.next_obs, k_next)
     next_q = jnp.min(_q(critic, state.target_critic_params, batch.next_obs, next_a), axis=0)
-    y = batch.reward + cfg.gamma * (1.0 - batch.terminal) * (next_q - jax.lax.stop_gradient(alpha) * next_logp)
+    entropy_backup = jax.lax.stop_gradient(alpha) * next_logp if cfg.backup_entropy else 0.0
+    y = batch.reward + cfg.gamma * (1.0 - batch.terminal) * (next_q - entropy_backup)
     y = jax.lax.stop_gradient(y)
     q = _q(critic, critic_params, batch.obs, state.scale.to_unit(batch.action))
     critic_loss = weighted_mse(q[0], y, weights) + weighted_mse(q[1], y, weights)
