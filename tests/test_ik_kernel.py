@@ -106,7 +106,7 @@ def test_kernel_lowers_to_one_triton_call_for_a_gpu(setup):
     cpu_text = traced.lower().as_text()
     assert "triton" not in cpu_text and "stablehlo.while" in cpu_text
     # The iterations stay a loop inside the kernel (one scan), not four unrolled copies of its body:
-    # unrolled, the kernel did not finish compiling in 3.5 minutes on an H200.
+    # unrolled, the env step with the kernel did not finish compiling in 3 minutes on an H200.
     kernel_jaxpr = str(jax.make_jaxpr(jax.vmap(ik_kernel.build(plan, interpret=False)))(jnp.zeros((256, q.shape[1])), jnp.zeros((256, 3))))
     assert kernel_jaxpr.count("pallas_call") == 1 and kernel_jaxpr.count("scan[") == 1
 

@@ -241,9 +241,9 @@ def solve(p: Plan, q, target):
         ee, rot, axes, anchors, _ = forward(p.chain, list(q))
         return tuple(dls_update(p, list(q), ee, rot, axes, anchors, target))
 
-    # A loop, not unrolled: the body is about 2,000 scalar ops; four copies of it made a kernel that did
-    # not finish compiling in 3.5 minutes on an H200 and took 80 s in the CPU's interpreter (the loop: 5 s).
-    # See benchmarks/NOTES.md, session 40.
+    # A loop, not unrolled: the body is about 2,000 scalar ops. With four copies of it the env step did
+    # not finish compiling in 3 minutes on an H200 (nor a training chunk in 5), and the CPU's interpreter
+    # took 80 s (the loop: 5 s). See benchmarks/NOTES.md, session 40.
     dtype = jnp.result_type(*q)
     q = list(jax.lax.fori_loop(0, p.iterations, iteration, tuple(jnp.asarray(x, dtype) for x in q)))
     if not p.final_frames:
