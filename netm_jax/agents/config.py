@@ -22,7 +22,7 @@ class AgentConfig:
     exploration_noise: float = 0.2
     # SAC: learned temperature with target entropy -|A| (in the normalised action space [-1, 1]^3), or
     # target_entropy where set (nats). A reaching task that wants a sharper policy than -|A| allows drives alpha up
-    # for as long as it trains (benchmarks/NOTES.md, session 39): a lower target lets it settle.
+    # for as long as it trains; a lower target slows the climb (benchmarks/NOTES.md, sessions 39-40).
     alpha_lr: float = 3e-4
     init_alpha: float = 1.0
     target_entropy: Optional[float] = None
