@@ -66,15 +66,14 @@ def test_arithmetic_equals_dls_update_and_mujoco(setup):
 
 def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     env, plan, q, target = setup
-    one = plan  # the default four iterations
-    fused = ik_kernel.build(one)
-    want_q = components(one, q, target)[0]
+    fused = ik_kernel.build(plan)  # the default four iterations
+    want_q = components(plan, q, target)[0]
     # Two vmap levels (2 x 8), the target shared along the inner one.
     qb = q.reshape(2, 8, -1)
     tb = target.reshape(2, 8, 3)[:, 0]
     nested = jax.vmap(jax.vmap(fused, in_axes=(0, None)), in_axes=(0, 0))
     got_q, frames = jax.jit(nested)(qb, tb)
-    want_q_b, want_ee_b, _, _, want_gmat_b = components(one, q, np.repeat(tb, 8, axis=0))
+    want_q_b, want_ee_b, _, _, want_gmat_b = components(plan, q, np.repeat(tb, 8, axis=0))
     np.testing.assert_allclose(np.asarray(got_q).reshape(N, -1), want_q_b, atol=1e-5)
     np.testing.assert_allclose(np.asarray(frames.site_pos).reshape(N, 3), want_ee_b, atol=1e-5)
     np.testing.assert_allclose(np.asarray(frames.geom_mat).reshape(want_gmat_b.shape), want_gmat_b, atol=1e-5)
@@ -86,7 +85,7 @@ def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     text = jax.jit(nested).trace(qb, tb).lower(lowering_platforms=("cuda",)).as_text()
     assert text.count("__gpu$xla.gpu.triton") == 1 and "grid_x = 1 : i32" in text
     # Unbatched, one environment, and without the frames (physics dynamics: mjx.kinematics after the substeps gives them).
-    got1, f1 = jax.jit(ik_kernel.build(dataclasses.replace(one, final_frames=False)))(q[3], target[3])
+    got1, f1 = jax.jit(ik_kernel.build(dataclasses.replace(plan, final_frames=False)))(q[3], target[3])
     np.testing.assert_allclose(got1, want_q[3], atol=1e-5)
     assert f1 is None
 

@@ -76,15 +76,18 @@ def init(key, obs_size: int, action_size: int, config: AgentConfig, action_low=N
     )
 
 
+def _tanh_log_det(u):
+    """log|d tanh(u)/du| = log(1 - tanh(u)^2), written stably (per component)."""
+    return 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+
+
 def sample_action(actor, params, obs, key):
     """Reparameterised tanh-Gaussian sample and its log-probability (normalised space)."""
     mean, log_std = actor.apply(params, obs)
     u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
     a = jnp.tanh(u)
     log_normal = -0.5 * (((u - mean) / jnp.exp(log_std)) ** 2 + 2 * log_std + jnp.log(2 * jnp.pi))
-    # log|d tanh(u)/du| = log(1 - tanh(u)^2), written stably.
-    log_det = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
-    return a, jnp.sum(log_normal - log_det, axis=-1)
+    return a, jnp.sum(log_normal - _tanh_log_det(u), axis=-1)
 
 
 def policy_stats(state: SACState, obs, key) -> dict:
@@ -96,9 +99,8 @@ def policy_stats(state: SACState, obs, key) -> dict:
     actor, _ = _nets(state.config, state.scale.half.shape[-1])
     mean, log_std = actor.apply(state.actor_params, obs)
     u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
-    log_det = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
     gauss = jnp.sum(log_std, axis=-1) + 0.5 * mean.shape[-1] * math.log(2 * math.pi * math.e)
-    tanh_term = jnp.sum(log_det, axis=-1)
+    tanh_term = jnp.sum(_tanh_log_det(u), axis=-1)
     return {
         "entropy": jnp.mean(gauss + tanh_term),
         "entropy_gaussian": jnp.mean(gauss),
