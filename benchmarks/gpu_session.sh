@@ -5,7 +5,9 @@
 # or the working tree is over the device's 64 MiB), results under $OUT:
 #   bash benchmarks/gpu_session.sh env train learn replay    # any subset, in this order
 # CALL_BUDGET: see cap() below.
-# Parts: env learn train replay netm determinism table2 lockstep grid figures ablations census census1 scaling expert solve aheadab flagsab gailcache.
+# Parts: env learn train replay netm determinism table2 lockstep grid figures ablations census census1 scaling expert solve aheadab flagsab gailcache
+# kcompile.
+# kcompile: the IK kernel alone, lowered and compiled by iterations and final frames, each in its own process (benchmarks/kernel_compile.py).
 # aheadab: the lockstep program compiled during the pre-fill or after it, and without XLA's autotuning (benchmarks/compile_ahead_ab.py).
 # flagsab: one benchmark under several XLA_FLAGS, each leg a fresh process (benchmarks/xla_flags_ab.py; FLAGS_AB_ARGS holds
 # its arguments, e.g. CUDA graphs for loops: --metric lockstep.ms_per_step --lower-is-better --leg default= --leg
@@ -83,6 +85,7 @@ for part in "$@"; do
     grid)   study ${GRID_NAME:-table2_lockstep} ${GRID_TIMEOUT:-570} python3 -m experiments.table2 --preset paper --lockstep --checkpoint-every 1000 ${GRID_ARGS:-} ;;
     figures) study figures ${FIGURES_TIMEOUT:-570} python3 -m experiments.figures --preset paper ${FIGURES_ARGS:-} ;;
     ablations) study ablations ${ABLATIONS_TIMEOUT:-570} python3 -m experiments.ablations ${ABLATIONS_ARGS:-all} --preset paper ;;
+    kcompile) timeout "$(cap ${KCOMPILE_TIMEOUT:-400})" python3 benchmarks/kernel_compile.py ${KCOMPILE_ARGS:-} --out "$OUT/kernel_compile.json" > "$OUT/kernel_compile.md" 2> "$OUT/kernel_compile.log" ;;
     census) timeout "$(cap 300)" python3 benchmarks/kernel_census.py ${CENSUS_ARGS:-} --out "$OUT/kernel_census.json" > "$OUT/kernel_census.md" 2> "$OUT/kernel_census.log" ;;
     census1) timeout 200 python3 benchmarks/kernel_census.py --agents 1 ${CENSUS_ARGS:-} --out "$OUT/kernel_census_1agent.json" > "$OUT/kernel_census_1agent.md" 2> "$OUT/kernel_census_1agent.log" ;;
     scaling) timeout 400 python3 benchmarks/scaling.py --out "$OUT/scaling.json" > "$OUT/scaling.md" 2> "$OUT/scaling.log" ;;

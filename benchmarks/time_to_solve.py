@@ -7,6 +7,7 @@ paper's best, in the fast ``num_envs`` regime.
     python benchmarks/time_to_solve.py --reward gsr --reward-set c2=0 c3=0 tau=0 c2_local=15   # OSR + arrival bonus
     python benchmarks/time_to_solve.py ... --target-entropy -6        # SAC's temperature aiming lower than -|A|
     python benchmarks/time_to_solve.py ... --no-backup-entropy --keep-going    # no entropy term in the critic's target
+    python benchmarks/time_to_solve.py ... --set agent.critic_lr=3e-4          # any config field, as `netm-jax train --set`
 
 "Solved": the last-100-episode mean accuracy (mean over seeds) reaches the paper's best, 62.69 %
 (NETM-SAC, environment 2, Table 2), and the safe rate 99.5 %. With ``num_envs`` environments an
@@ -33,7 +34,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from netm_jax import envs, rewards, sharding  # noqa: E402
+from netm_jax import config_io, envs, rewards, sharding  # noqa: E402
 from netm_jax.agents import sac  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
@@ -91,7 +92,8 @@ def reward_label(args) -> str:
     return args.reward.upper() + "".join(f", {k} = {v:g}" for k, v in args.reward_set)
 
 
-def solve(num_envs: int, updates: int, args) -> dict:
+def train_config(num_envs: int, updates: int, args) -> TrainConfig:
+    """The setting's config: this script's flags, then ``--set``'s fields over them (validated as a run's are)."""
     cfg = TrainConfig(
         env=env_config(args),
         agent=AgentConfig(algo="sac", target_entropy=args.target_entropy, backup_entropy=not args.no_backup_entropy),
@@ -104,6 +106,19 @@ def solve(num_envs: int, updates: int, args) -> dict:
         warmup_steps=args.warmup_steps,
         chunk_episodes=args.chunk,
     )
+    if not args.set:
+        return cfg
+    data = config_io.to_dict(cfg)
+    for item in args.set:
+        data = config_io.merge(data, config_io.parse_set(item))
+    try:
+        return config_io.from_dict(data)
+    except TypeError as err:  # a value of the wrong type reaching a dataclass's own checks
+        raise ConfigError(f"--set: {err}") from None
+
+
+def solve(num_envs: int, updates: int, args) -> dict:
+    cfg = train_config(num_envs, updates, args)
     init, run = make_chunk(cfg)
     chunk = sharding.jit_chunk(run)
     t0 = time.perf_counter()
@@ -169,9 +184,16 @@ def main(argv=None):
                    help="the critic's target without SAC's entropy term (agent.backup_entropy=false)")
     p.add_argument("--keep-going", action="store_true",
                    help="train on past the solve (to --episodes or --budget-s): does accuracy hold after its peak?")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="any config field over the flags' (netm-jax train's --set), e.g. agent.critic_lr=3e-4")
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
     args = p.parse_args(argv)
     env_config(args)  # a bad --reward-set stops here, before anything is compiled
+    try:
+        for num_envs, updates in args.settings:
+            train_config(num_envs, updates, args)
+    except ConfigError as err:
+        raise SystemExit(f"time_to_solve: {err}") from None
     try:  # its range needs the action size: checked here, not from inside the first compile
         sac.target_entropy(AgentConfig(algo="sac", target_entropy=args.target_entropy), env_config(args).action_size)
     except ConfigError as err:

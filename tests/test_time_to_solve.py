@@ -30,3 +30,17 @@ def test_the_env_config_carries_the_constants_and_bad_ones_stop_with_the_field(t
         with pytest.raises(SystemExit, match=message):
             time_to_solve.main([*flags, "--out", str(out)])
     assert not out.exists()  # stopped before any setting ran
+
+
+def test_set_reaches_the_config_and_a_bad_field_stops_before_compiling(tmp_path):
+    args = time_to_solve.argparse.Namespace(
+        reward="osr", reward_set=[], dynamics="kinematic", target_entropy=None, no_backup_entropy=True, capacity=2000,
+        seeds=1, seed=0, episodes=4, warmup_steps=10, chunk=2, set=["agent.critic_lr=3e-4", "batch_size=32"],
+    )  # fmt: skip
+    cfg = time_to_solve.train_config(4, 1, args)
+    assert (cfg.agent.critic_lr, cfg.batch_size, cfg.agent.backup_entropy, cfg.num_envs) == (3e-4, 32, False, 4)
+    out = tmp_path / "never.json"
+    for item, message in (("agent.critic_lrr=1", "unknown config key 'agent.critic_lrr'"), ("agent.critic_lr=-1", "agent.critic_lr")):
+        with pytest.raises(SystemExit, match=message):
+            time_to_solve.main(["--set", item, "--out", str(out)])
+    assert not out.exists()
