@@ -39,7 +39,8 @@ def parse_variant(text: str):
         iterations, frames = (int(x) for x in text.split(":"))
         assert iterations >= 1 and frames in (0, 1)
     except (ValueError, AssertionError):
-        raise argparse.ArgumentTypeError(f"--variants: {text!r} is not ITERATIONS:FRAMES with ITERATIONS >= 1, FRAMES 0 or 1") from None
+        message = f"--variants: {text!r} is not ITERATIONS:FRAMES with ITERATIONS >= 1, FRAMES 0 or 1"
+        raise argparse.ArgumentTypeError(message) from None
     return iterations, frames
 
 
@@ -52,8 +53,14 @@ def _steady_us(f, args, calls: int) -> float:
     return 1e6 * (time.perf_counter() - t0) / calls
 
 
+def _stage(name: str) -> None:
+    """The child's progress on stderr: a variant cut by its timeout says which stage it was in."""
+    print(f"stage: {name}", file=sys.stderr, flush=True)
+
+
 def measure(iterations: int, frames: int, batch: int, calls: int) -> dict:
     """One variant, in this process: the kernel's lower, compile, first and steady call; then the XLA ops'."""
+    _stage("making the env")
     from netm_jax import envs
     from netm_jax.envs import ik_kernel
 
@@ -62,17 +69,21 @@ def measure(iterations: int, frames: int, batch: int, calls: int) -> dict:
     p = ik_kernel.plan(env._chain, env.cfg, c.q_rest, c.q_low, c.q_high, c.rot_des, final_frames=bool(frames))
     p = dataclasses.replace(p, iterations=iterations)
     rng = np.random.default_rng(0)
-    q = jnp.asarray(rng.uniform(env.scene.joint_low, env.scene.joint_high, size=(batch, env.scene.model.nq)), jnp.float32)
+    q = rng.uniform(env.scene.joint_low, env.scene.joint_high, size=(batch, env.scene.model.nq))
+    q = jnp.asarray(q, jnp.float32)
     target = jnp.asarray(rng.uniform([-0.2, -0.6, 0.1], [0.8, 0.6, 0.9], size=(batch, 3)), jnp.float32)
     row = {"iterations": iterations, "final_frames": bool(frames), "batch": batch}
 
     kernel = jax.jit(ik_kernel.build(p))
+    _stage("tracing and lowering the kernel")
     t0 = time.perf_counter()
     lowered = kernel.lower(q, target)
     row["lower_s"] = time.perf_counter() - t0
+    _stage(f"compiling the kernel (lowered in {row['lower_s']:.1f} s)")
     t0 = time.perf_counter()
     compiled = lowered.compile()
     row["compile_s"] = time.perf_counter() - t0
+    _stage(f"running the kernel (compiled in {row['compile_s']:.1f} s)")
     t0 = time.perf_counter()
     jax.block_until_ready(compiled(q, target))
     row["first_call_s"] = time.perf_counter() - t0
@@ -82,6 +93,7 @@ def measure(iterations: int, frames: int, batch: int, calls: int) -> dict:
         out = ik_kernel.solve(p, list(q), target)
         return jnp.stack(out[0])
 
+    _stage("compiling the XLA ops")
     t0 = time.perf_counter()
     xla_compiled = jax.jit(jax.vmap(xla)).lower(q, target).compile()
     row["xla_compile_s"] = time.perf_counter() - t0
@@ -97,7 +109,8 @@ def main(argv=None):
                    help="ITERATIONS:FRAMES, each in a process of its own")  # fmt: skip
     p.add_argument("--batch", type=int, default=48, help="environments a call")
     p.add_argument("--calls", type=int, default=200, help="calls the steady time is the mean of")
-    p.add_argument("--timeout", type=float, default=150.0, help="seconds a variant may take before it is a row saying so")
+    p.add_argument("--timeout", type=float, default=150.0,
+                   help="seconds a variant may take before it is a row saying so")  # fmt: skip
     p.add_argument("--one", type=parse_variant, help=argparse.SUPPRESS)  # the child: measure one, print its JSON
     p.add_argument("--out", default="benchmarks/results/kernel_compile.json")
     args = p.parse_args(argv)
@@ -111,14 +124,19 @@ def main(argv=None):
             "batch": args.batch, "calls": args.calls, "timeout_s": args.timeout}  # fmt: skip
     rows = []
     for iterations, frames in args.variants:
-        cmd = [sys.executable, __file__, "--one", f"{iterations}:{frames}", "--batch", str(args.batch), "--calls", str(args.calls)]
+        cmd = [sys.executable, __file__, "--one", f"{iterations}:{frames}",
+               "--batch", str(args.batch), "--calls", str(args.calls)]  # fmt: skip
         t0 = time.perf_counter()
         try:
             done = subprocess.run(cmd, capture_output=True, text=True, timeout=args.timeout)
             lines = [ln for ln in done.stdout.splitlines() if ln.startswith("{")]
-            row = json.loads(lines[-1]) if done.returncode == 0 and lines else {"error": done.stderr.strip().splitlines()[-1:]}
-        except subprocess.TimeoutExpired:
-            row = {"error": f"not done in {args.timeout:.0f} s"}
+            last = done.stderr.strip().splitlines()[-1:]  # the child's last line: its exception
+            failed = {"error": last[0] if last else f"exit status {done.returncode}"}
+            row = json.loads(lines[-1]) if done.returncode == 0 and lines else failed
+        except subprocess.TimeoutExpired as cut:
+            err = cut.stderr.decode() if isinstance(cut.stderr, bytes) else (cut.stderr or "")
+            stages = [ln[len("stage: ") :] for ln in err.splitlines() if ln.startswith("stage: ")]
+            row = {"error": f"not done in {args.timeout:.0f} s" + (f", while {stages[-1]}" if stages else "")}
         row.update(iterations=iterations, final_frames=bool(frames), process_s=time.perf_counter() - t0)
         rows.append(row)
         print(json.dumps(row), file=sys.stderr, flush=True)
