@@ -189,15 +189,12 @@ def main(argv=None):
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
     args = p.parse_args(argv)
     env_config(args)  # a bad --reward-set stops here, before anything is compiled
-    try:
+    try:  # every setting's config, and the target entropy, whose range needs the action size: not from the first compile
         for num_envs, updates in args.settings:
-            train_config(num_envs, updates, args)
+            cfg = train_config(num_envs, updates, args)
+            sac.target_entropy(cfg.agent, cfg.env.action_size)
     except ConfigError as err:
         raise SystemExit(f"time_to_solve: {err}") from None
-    try:  # its range needs the action size: checked here, not from inside the first compile
-        sac.target_entropy(AgentConfig(algo="sac", target_entropy=args.target_entropy), env_config(args).action_size)
-    except ConfigError as err:
-        raise SystemExit(f"time_to_solve: --target-entropy: {err}") from None
     device = jax.devices()[0]
     meta = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__, "python": platform.python_version(),
             "target_accuracy": PAPER_BEST, "target_safe_rate": SAFE, "reward_label": reward_label(args),

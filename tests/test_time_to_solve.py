@@ -40,7 +40,12 @@ def test_set_reaches_the_config_and_a_bad_field_stops_before_compiling(tmp_path)
     cfg = time_to_solve.train_config(4, 1, args)
     assert (cfg.agent.critic_lr, cfg.batch_size, cfg.agent.backup_entropy, cfg.num_envs) == (3e-4, 32, False, 4)
     out = tmp_path / "never.json"
-    for item, message in (("agent.critic_lrr=1", "unknown config key 'agent.critic_lrr'"), ("agent.critic_lr=-1", "agent.critic_lr")):
+    for flags, message in (
+        (["--set", "agent.critic_lrr=1"], "unknown config key 'agent.critic_lrr'"),
+        (["--set", "agent.critic_lr=-1"], r"agent.critic_lr=-1 is out of range: allowed in \(0.0, inf\]"),
+        (["--target-entropy", "3"], "agent.target_entropy=3.0 is out of range: allowed at most"),
+        (["--set", "agent.target_entropy=3"], "agent.target_entropy=3 is out of range: allowed at most"),
+    ):
         with pytest.raises(SystemExit, match=message):
-            time_to_solve.main(["--set", item, "--out", str(out)])
+            time_to_solve.main([*flags, "--out", str(out)])
     assert not out.exists()
