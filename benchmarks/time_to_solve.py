@@ -108,17 +108,14 @@ def train_config(num_envs: int, updates: int, args) -> TrainConfig:
     )
     if not args.set:
         return cfg
-    data = config_io.to_dict(cfg)
-    for item in args.set:
-        data = config_io.merge(data, config_io.parse_set(item))
     try:
-        return config_io.from_dict(data)
+        return config_io.from_dict(config_io.apply_sets(config_io.to_dict(cfg), args.set))
     except TypeError as err:  # a value of the wrong type reaching a dataclass's own checks
         raise ConfigError(f"--set: {err}") from None
 
 
-def solve(num_envs: int, updates: int, args) -> dict:
-    cfg = train_config(num_envs, updates, args)
+def solve(cfg: TrainConfig, args) -> dict:
+    """Train ``cfg`` (a setting's ``train_config``) chunk by chunk until solved, ``cfg.episodes`` or ``--budget-s``."""
     init, run = make_chunk(cfg)
     chunk = sharding.jit_chunk(run)
     t0 = time.perf_counter()
@@ -128,8 +125,8 @@ def solve(num_envs: int, updates: int, args) -> dict:
     # Per chunk: the last-100 figures and the chunk's learning signals (means over seeds and episodes), to
     # see what goes with a fall in accuracy past its peak (benchmarks/results/time_to_solve_r2.md).
     trace = {k: [] for k in ("episodes", "s", "accuracy", "safe_rate", "reward", "critic_loss", "actor_loss", "temperature", *POLICY_STATS)}
-    while done < args.episodes and time.perf_counter() - t0 < args.budget_s:
-        n = min(args.chunk, args.episodes - done)
+    while done < cfg.episodes and time.perf_counter() - t0 < args.budget_s:
+        n = min(cfg.chunk_episodes, cfg.episodes - done)
         c0 = time.perf_counter()
         ts, m = chunk(ts, n)
         acc.append(np.asarray(m["accuracy"]))  # (seeds, n): the sync point
@@ -137,7 +134,7 @@ def solve(num_envs: int, updates: int, args) -> dict:
         first_call = time.perf_counter() - c0 if first_call is None else first_call
         done += n
         a, s = np.concatenate(acc, 1)[:, -100:].mean(), np.concatenate(safe, 1)[:, -100:].mean()
-        if done >= min(100, args.episodes):
+        if done >= min(100, cfg.episodes):
             best = max(best, float(a))
             best_safe = max(best_safe, float(a)) if s >= SAFE else best_safe
         row = {"episodes": done, "s": round(time.perf_counter() - t0, 2), "accuracy": round(float(a), 4), "safe_rate": round(float(s), 5)}
@@ -147,7 +144,7 @@ def solve(num_envs: int, updates: int, args) -> dict:
         t0 += time.perf_counter() - p0
         for k in trace:
             trace[k].append(row.get(k))
-        if solved_at is None and done >= min(100, args.episodes) and a >= PAPER_BEST and s >= SAFE:
+        if solved_at is None and done >= min(100, cfg.episodes) and a >= PAPER_BEST and s >= SAFE:
             solved_at = time.perf_counter() - t0
             solved_episodes = done
             if not args.keep_going:
@@ -155,9 +152,9 @@ def solve(num_envs: int, updates: int, args) -> dict:
     wall = time.perf_counter() - t0
     a_all, s_all = np.concatenate(acc, 1), np.concatenate(safe, 1)
     return {
-        "num_envs": num_envs, "updates_per_step": updates, "seeds": args.seeds, "solved": solved_at is not None,
+        "num_envs": cfg.num_envs, "updates_per_step": cfg.updates_per_step, "seeds": cfg.seeds, "solved": solved_at is not None,
         "solved_s_incl_compile": solved_at, "wall_s": wall, "first_call_s_incl_compile": first_call,
-        "solved_at_episode": solved_episodes, "episodes": done, "env_steps_per_agent": done * num_envs * 100,
+        "solved_at_episode": solved_episodes, "episodes": done, "env_steps_per_agent": done * cfg.num_envs * 100,
         "last100_accuracy": float(a_all[:, -100:].mean()), "last100_safe_rate": float(s_all[:, -100:].mean()),
         "best_last100_accuracy": best, "best_last100_accuracy_while_safe": best_safe,
         "trace": trace,
@@ -188,10 +185,11 @@ def main(argv=None):
                    help="any config field over the flags' (netm-jax train's --set), e.g. agent.critic_lr=3e-4")
     p.add_argument("--out", default="benchmarks/results/time_to_solve.json")
     args = p.parse_args(argv)
-    env_config(args)  # a bad --reward-set stops here, before anything is compiled
-    try:  # every setting's config, and the target entropy, whose range needs the action size: not from the first compile
-        for num_envs, updates in args.settings:
-            cfg = train_config(num_envs, updates, args)
+    # Every setting's config (a bad --reward-set or --set stops here, before anything is compiled), and the
+    # target entropy, whose range needs the action size.
+    try:
+        configs = [train_config(num_envs, updates, args) for num_envs, updates in args.settings]
+        for cfg in configs:
             sac.target_entropy(cfg.agent, cfg.env.action_size)
     except ConfigError as err:
         raise SystemExit(f"time_to_solve: {err}") from None
@@ -200,12 +198,12 @@ def main(argv=None):
             "target_accuracy": PAPER_BEST, "target_safe_rate": SAFE, "reward_label": reward_label(args),
             **{k: v for k, v in vars(args).items() if k not in ("settings", "out")}}  # fmt: skip
     rows = []
-    for num_envs, updates in args.settings:
-        rows.append(solve(num_envs, updates, args))
+    for cfg in configs:
+        rows.append(solve(cfg, args))
         print(json.dumps(rows[-1]), flush=True)
         with open(args.out, "w") as f:  # after every setting: a cut call keeps what it measured
             json.dump({"meta": meta, "rows": rows}, f, indent=2)
-    print(f"\n# Time to solve, dynamic scenario, {reward_label(args)}, SAC, {args.seeds} seeds ({meta['device']})\n")
+    print(f"\n# Time to solve, dynamic scenario, {reward_label(args)}, SAC, {configs[0].seeds} seeds ({meta['device']})\n")
     print("| envs per agent | updates per step | solved | time (compile incl.) | first call | episodes | last-100 accuracy | safe rate |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:

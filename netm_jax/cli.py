@@ -147,9 +147,7 @@ def _train_config(args):
         kept = {k: prune(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None}
         return {k: v for k, v in kept.items() if v != {}}
 
-    data = config_io.merge(data, prune(flags))
-    for item in args.set or []:
-        data = config_io.merge(data, config_io.parse_set(item))
+    data = config_io.apply_sets(config_io.merge(data, prune(flags)), args.set or [])
     return config_io.from_dict(data)
 
 

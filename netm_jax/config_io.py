@@ -119,6 +119,13 @@ def load_file(path: str) -> dict:
     return data
 
 
+def apply_sets(data: dict, items) -> dict:
+    """``--set`` items (``section.field=value``) over ``data``, in order: the last one given for a field wins."""
+    for item in items:
+        data = merge(data, parse_set(item))
+    return data
+
+
 def parse_set(item: str) -> dict:
     """``agent.hidden=[128,128]`` -> {"agent": {"hidden": [128, 128]}} (values parsed as JSON, else strings)."""
     if "=" not in item:
