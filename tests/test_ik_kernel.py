@@ -145,3 +145,20 @@ def test_kernel_refuses_a_backend_without_triton(setup, monkeypatch):
     with pytest.raises(ConfigError, match=r"env\.fk='kernel'.*'tpu'.*env\.fk='mjx'"):
         ik_kernel.build(plan)
     ik_kernel.build(plan, interpret=True)  # an explicit choice is the caller's
+
+
+def test_kernel_refuses_one_iteration_on_a_gpu(setup, monkeypatch):
+    """One IK iteration's kernel did not finish compiling on an H200 (the compilers inline a one-trip
+    loop): on a GPU host fk="kernel" with env.ik_iterations=1 is refused when the env is built,
+    naming both fields; on this CPU (the interpreter) it runs."""
+    from netm_jax.validation import ConfigError
+
+    env, _, _, _ = setup
+    c = env.consts
+    one = dataclasses.replace(env.cfg, ik_iterations=1)
+    args = (env._chain, one, c.q_rest, c.q_low, c.q_high, c.rot_des)
+    assert ik_kernel.plan(*args, final_frames=False).iterations == 1
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    with pytest.raises(ConfigError, match=r"env\.ik_iterations=1 with env\.fk='kernel'.*>= 2.*env\.fk='mjx'"):
+        ik_kernel.plan(*args, final_frames=False)
+    assert ik_kernel.plan(env._chain, env.cfg, c.q_rest, c.q_low, c.q_high, c.rot_des, final_frames=True).iterations == 4

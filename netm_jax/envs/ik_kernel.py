@@ -167,6 +167,12 @@ class Plan:
 
 
 def plan(chain: chain_fk.Chain, cfg, q_rest, q_low, q_high, rot_des, final_frames: bool) -> Plan:
+    if int(cfg.ik_iterations) < 2 and jax.default_backend() == "gpu":
+        # With one trip the compilers inline the loop, and the straight-line body is what would not compile:
+        # on an H200 one iteration's kernel did not finish in 90 s in three of four tries (with and without
+        # the final frames), four iterations compile in 3-36 s (benchmarks/results/kernel_compile_h200.md).
+        raise ConfigError(f"env.ik_iterations={cfg.ik_iterations} with env.fk='kernel': on a GPU the kernel needs env.ik_iterations >= 2 "
+                          "(one iteration's kernel did not finish compiling in 90 s on an H200); use env.ik_iterations >= 2 or env.fk='mjx'")  # fmt: skip
     return Plan(chain=chain, iterations=int(cfg.ik_iterations), damping=float(cfg.ik_damping), orientation_gain=float(cfg.ik_orientation_gain),
                 rest_gain=float(cfg.ik_rest_gain), max_step=float(cfg.ik_max_step), q_rest=_floats(q_rest),
                 q_low=tuple(x + ik.LIMIT_MARGIN for x in _floats(q_low)), q_high=tuple(x - ik.LIMIT_MARGIN for x in _floats(q_high)),
