@@ -138,6 +138,7 @@ def _train_config(args):
             "scenario": args.scenario,
             "backend": args.backend,
             "dynamics": args.dynamics,
+            "fk": args.fk,
             "obstacle_obs": args.obstacle_obs,
             "reward": {"name": args.reward},
         },
@@ -229,7 +230,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     from netm_jax.agents.config import ALGOS
-    from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS
+    from netm_jax.envs.config import BACKENDS, DYNAMICS, FK, OBSTACLE_OBS, SCENARIOS
     from netm_jax.replay import REPLAYS
     from netm_jax.rewards import REWARDS
 
@@ -245,6 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", choices=SCENARIOS)
     p.add_argument("--backend", choices=BACKENDS)
     p.add_argument("--dynamics", choices=DYNAMICS)
+    p.add_argument("--fk", choices=FK, help="the MJX backend's IK kinematics (default mjx; kernel: one GPU kernel, "
+                   "the fast path on a GPU, docs/environment.md)")  # fmt: skip
     p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS)
     p.add_argument("--seeds", type=positive_int)
     p.add_argument("--seed", type=seed_int)

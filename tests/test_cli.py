@@ -89,6 +89,16 @@ def test_config_file_and_flags(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+def test_fk_flag_sets_the_env_kinematics():
+    """--fk is env.fk (the GPU's fast path, fk="kernel"), as --set env.fk=... would set it; a --set given after wins."""
+    from netm_jax.cli import _train_config, build_parser
+
+    parse = build_parser().parse_args
+    assert _train_config(parse(["train", "--out", "X", "--backend", "mjx", "--fk", "kernel"])).env.fk == "kernel"
+    assert _train_config(parse(["train", "--out", "X"])).env.fk == "mjx"
+    assert _train_config(parse(["train", "--out", "X", "--fk", "kernel", "--set", "env.fk=chain"])).env.fk == "chain"
+
+
 def _exit_code(argv) -> int:
     """main()'s status, whether it returns it or argparse exits with it."""
     try:
@@ -107,6 +117,7 @@ def _exit_code(argv) -> int:
         (["train", "--out", "X", "--resume", "--seeds", "4", "--set", "env.ik_iterations=3"],
          "--seeds, --set cannot change it (only --episodes may, to extend the run)"),
         (["train", "--out", "X", "--set", "env.eps=1"], "unknown config key 'env.eps'"),
+        (["train", "--out", "X", "--fk", "kernels"], "argument --fk: invalid choice: 'kernels'"),
         # Accuracy is a fraction: the paper's 62.69 (a percentage) would never stop the run.
         (["train", "--out", "X", "--stop-accuracy", "62.69"],
          "stop_accuracy=62.69 is out of range: allowed in (0.0, 1.0] (a fraction of episodes: 0.6269 for 62.69 %)"),
