@@ -22,7 +22,8 @@
 # GRID_NAME=table2_lockstep_phi005 GRID_ARGS="--reward-set phi=0.05" makes the grid with other OSR constants in a folder of its own;
 # GRID_NAME=table2_lockstep_physics GRID_ARGS="--precompile --dynamics physics" the grid in physics dynamics (target 4's 20 minutes).
 # Without SPLIT the grid is one program of all eight runs: on an H200 about 400 s projected for the kinematic grid against
-# 341 s with SPLIT="ddpg sac" (results/grid_h200.md, session 26: one program runs the DDPG and SAC updates one after the other).
+# 341 s with SPLIT="ddpg sac" (results/grid_h200.md, session 26: one program runs the DDPG and SAC updates one after the other);
+# 284 s with SPLIT="ddpg sac" and GRID_ARGS="--precompile --fk kernel" (session 42, GRID_NAME=table2_lockstep_kernel).
 # The physics grid the other way round: one program about 600 s projected, SPLIT about 780 s (session 27: there the
 # two processes' steps slow each other, 6.0-6.5 ms for 36 agents against 4.0 ms for 72 in one program).
 # ENV_ARGS (e.g. "--batches 48 1 --dynamics kinematic": fk chain vs mjx in two minutes) / TRAIN_ARGS / REPLAY_ARGS pass extra flags (e.g. REPLAY_ARGS="--algos sac" to finish a cut-short run); TRAIN_TIMEOUT
