@@ -110,12 +110,16 @@ def test_kernel_lowers_to_one_triton_call_for_a_gpu(setup):
     assert kernel_jaxpr.count("pallas_call") == 1 and kernel_jaxpr.count("scan[") == 1
 
 
-def test_kernel_env_step_matches_cpu(cpu_env_factory):
-    """fk="kernel" in kinematic dynamics (the kernel in the interpreter on this CPU): the episode
-    equals MuJoCo C's, as fk="chain"'s does (test_env_mjx.py)."""
-    kw = dict(dynamics="kinematic", episode_length=10, success_window=2)
+@pytest.mark.parametrize("dynamics", ["kinematic", "physics"])
+def test_kernel_env_step_matches_cpu(cpu_env_factory, dynamics):
+    """fk="kernel" (the kernel in the interpreter on this CPU): the episode equals MuJoCo C's, as
+    fk="chain"'s does (test_env_mjx.py). Kinematic: the kernel gives the IK and the step's frames;
+    physics: the IK's joints only (no final frames), then the servos' substeps in MJX."""
+    kw = dict(dynamics=dynamics, episode_length=10, success_window=2)
     env = envs.make("dynamic", "gsr", "mjx", fk="kernel", **kw)
-    assert not env._frames_current
+    assert env._ik_kernel is not None
+    if dynamics == "kinematic":
+        assert not env._frames_current
     cpu = cpu_env_factory("dynamic", "gsr", **kw)
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     key = jax.random.PRNGKey(5)
