@@ -27,6 +27,7 @@ FIRST = re.compile(r"first chunk ([\d.]+) s")
 AHEAD = re.compile(r"(precompile|compile-ahead): used \((.*)\)")  # the program compiled ahead: its seconds
 SIBLING = re.compile(r"precompile \((.*?)\): used \((.*)\)")  # NETM's init or GAIL round compiled in a sibling
 HEADER = re.compile(r"lockstep: \d+ runs in one program: (.*)")
+FOLDER_PARTS = re.compile(r"lockstep: run folder (\S+): (.*)$")  # a NETM folder's set-up by part (since session 42)
 RUN_ROW = re.compile(r"\| `(\S+)` \| \d+ \| (\d+) s, one program")  # experiments.table2's table of runs
 
 
@@ -44,6 +45,9 @@ def parse(text: str, episode_length: int = 100) -> dict:
             out["run_folders_s"] = {name: float(s) for name, s in (p.rsplit(" ", 1) for p in m.group(2).split(", "))}
             out["learners_and_program_s"] = float(m.group(3))
             out["gail_prefill_s"] = float(m.group(4)) if m.re is SETUP else 0.0
+        elif m := FOLDER_PARTS.search(line):
+            parts = (p.rsplit(" ", 2) for p in m.group(2).split(", "))  # "demonstrations 60.1 s"
+            out.setdefault("run_folder_parts_s", {})[m.group(1)] = {name.replace(" ", "_"): float(v) for name, v, _ in parts}
         elif m := CHUNK.search(line):
             episode, pace, agents = int(m.group(1)), float(m.group(3).replace(",", "")), int(m.group(5))
             steps = agents * (episode - previous) * episode_length

@@ -351,6 +351,19 @@ def _check_stops(stop_accuracy, stop_after) -> None:
         validation.number("stop_after", stop_after, 1, None, integer=True)
 
 
+def _timed(parts: dict, name: str, fn, *args):
+    """``fn(*args)``, its seconds stored as ``parts[name]``."""
+    t0 = time.perf_counter()
+    out = fn(*args)
+    parts[name] = time.perf_counter() - t0
+    return out
+
+
+def folder_parts_line(name: str, parts: dict) -> str:
+    """A NETM run folder's set-up by part, the line ``train_lockstep`` prints (benchmarks/grid_log.py reads it)."""
+    return f"lockstep: run folder {name}: " + ", ".join(f"{part} {s:.1f} s" for part, s in parts.items())
+
+
 class RunFolder:
     """One run's folder through one training call: opened (fresh, or resumed from its latest
     checkpoint, or the one at ``resume_at``), fed each chunk's state and metrics (the metrics log,
@@ -365,6 +378,10 @@ class RunFolder:
         it was used (:func:`initial_state`'s ``ahead`` and ``log``)."""
         self.t_call = time.perf_counter()
         self.mngr, started = None, None
+        # Seconds of the set-up's two slow parts: NETM's pipeline (the expert's demonstrations, rolled and
+        # compiled here) and the initial state (NETM's behaviour-cloned generator). train_lockstep prints them.
+        self.setup_parts = {}
+        timed = functools.partial(_timed, self.setup_parts)
         _check_stops(stop_accuracy, stop_after)  # before the run folder is touched
         try:
             if resume:
@@ -372,9 +389,9 @@ class RunFolder:
                 config = config_io.read_run_config(run_dir)
                 mesh = sharding.seed_mesh(config.seeds, devices)
                 load_scene(config.env.scene_path, config.env.contacts)  # a scene moved since: refused before the folder changes
-                pipeline = make_pipeline(config)
+                pipeline = timed("demonstrations", make_pipeline, config)
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-                fresh = initial_state(config, pipeline, mesh, init_ahead, init_log)
+                fresh = timed("initial state", initial_state, config, pipeline, mesh, init_ahead, init_log)
                 done, ts = checkpoint.restore_latest(self.mngr, fresh, resume_at)
                 ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
                 if ts is None:  # stopped before its first checkpoint: the same config and seed start again
@@ -399,8 +416,8 @@ class RunFolder:
                 mesh = sharding.seed_mesh(config.seeds, devices)
                 check_run_dir(out, overwrite)
                 load_scene(config.env.scene_path, config.env.contacts)  # MuJoCo's compile of the MJCF: milliseconds
-                pipeline = make_pipeline(config)
-                done, ts = 0, initial_state(config, pipeline, mesh, init_ahead, init_log)
+                pipeline = timed("demonstrations", make_pipeline, config)
+                done, ts = 0, timed("initial state", initial_state, config, pipeline, mesh, init_ahead, init_log)
                 check_room_for_run(out, overwrite, _nbytes(ts), config.keep_checkpoints)
                 run_dir = prepare_run_dir(out, overwrite)
                 started = run_dir
@@ -659,6 +676,9 @@ def train_lockstep(configs: Sequence[Optional[TrainConfig]], outs: Sequence[str]
                 runs = ", ".join(f"{pathlib.Path(o).name} {t:.1f}" for o, t in zip(outs, setup_s))
                 print(f"lockstep: setup {t_prefill - t_setup:.1f} s (run folders: {runs}; learners and program {t_prefill - t_setup - sum(setup_s):.1f}), "
                       f"GAIL pre-fill {time.perf_counter() - t_prefill:.1f} s", file=sys.stderr)  # fmt: skip
+                for o, f in zip(outs, folders):  # a NETM folder's set-up is most of the line's (72 s of 90 on an H200)
+                    if f.pipeline is not None:
+                        print(folder_parts_line(pathlib.Path(o).name, f.setup_parts), file=sys.stderr)
             if sibling is not None and done < total:  # after the line above: a wait for the sibling is its own figure (waited_s)
                 if sibling.static != (first,):
                     sibling.close()  # it would only take cores from the training

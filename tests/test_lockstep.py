@@ -116,3 +116,16 @@ def test_the_gail_schedule_of_runs_in_one_program():
     assert lockstep_gail_schedule([A, A], [None, None]) == (0, set())
     with pytest.raises(ConfigError, match=r"gail.every differ \(\[5, 10\]\)"):
         lockstep_gail_schedule([netm(10), netm(5)], [pipe, pipe])
+
+
+def test_a_run_folder_times_its_set_up_parts(tmp_path):
+    """RunFolder keeps the seconds of its set-up's slow parts (NETM's demonstrations, the initial
+    state), which train_lockstep prints for a NETM folder (benchmarks/grid_log.py reads the line)."""
+    from netm_jax.runner import RunFolder
+
+    folder = RunFolder(tiny(backend="cpu"), str(tmp_path / "r"), progress=False)
+    try:
+        assert set(folder.setup_parts) == {"demonstrations", "initial state"}
+        assert all(s >= 0 for s in folder.setup_parts.values())
+    finally:
+        folder.close()
