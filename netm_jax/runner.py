@@ -360,8 +360,9 @@ def _timed(parts: dict, name: str, fn, *args):
 
 
 def folder_parts_line(name: str, parts: dict) -> str:
-    """A NETM run folder's set-up by part, the line ``train_lockstep`` prints (benchmarks/grid_log.py reads it)."""
-    return f"lockstep: run folder {name}: " + ", ".join(f"{part} {s:.1f} s" for part, s in parts.items())
+    """A NETM run folder's set-up by part, the line ``train_lockstep`` prints, in the precompile lines'
+    ``key_s value`` form (benchmarks/grid_log.py reads both alike)."""
+    return f"lockstep: run folder {name}: " + ", ".join(f"{part}_s {s:.1f}" for part, s in parts.items())
 
 
 class RunFolder:
@@ -391,7 +392,7 @@ class RunFolder:
                 load_scene(config.env.scene_path, config.env.contacts)  # a scene moved since: refused before the folder changes
                 pipeline = timed("demonstrations", make_pipeline, config)
                 self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-                fresh = timed("initial state", initial_state, config, pipeline, mesh, init_ahead, init_log)
+                fresh = timed("initial_state", initial_state, config, pipeline, mesh, init_ahead, init_log)
                 done, ts = checkpoint.restore_latest(self.mngr, fresh, resume_at)
                 ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
                 if ts is None:  # stopped before its first checkpoint: the same config and seed start again
@@ -417,7 +418,7 @@ class RunFolder:
                 check_run_dir(out, overwrite)
                 load_scene(config.env.scene_path, config.env.contacts)  # MuJoCo's compile of the MJCF: milliseconds
                 pipeline = timed("demonstrations", make_pipeline, config)
-                done, ts = 0, timed("initial state", initial_state, config, pipeline, mesh, init_ahead, init_log)
+                done, ts = 0, timed("initial_state", initial_state, config, pipeline, mesh, init_ahead, init_log)
                 check_room_for_run(out, overwrite, _nbytes(ts), config.keep_checkpoints)
                 run_dir = prepare_run_dir(out, overwrite)
                 started = run_dir

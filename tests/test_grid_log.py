@@ -15,7 +15,7 @@ precompile (init of run 1): used (waited_s 0.0, lower_s 2.1, compile_s 11.4, loa
 precompile (round of run 1): used (waited_s 27.2, lower_s 18.4, compile_s 60.6, load_s 2.5)
 gail pre-fill: round 5 | M_e 1,200/10,000 (least-filled seed) | generator success 49%
 lockstep: setup 12.5 s (run folders: sac-uniform-osr-both 2.5, sac-netm-osr-both 9.8; learners and program 0.2), GAIL pre-fill 20.0 s
-lockstep: run folder sac-netm-osr-both: demonstrations 7.1 s, initial state 2.6 s
+lockstep: run folder sac-netm-osr-both: demonstrations_s 7.1, initial_state_s 2.6
 precompile: used (waited_s 3.5, lower_s 30.1, compile_s 80.0, load_s 1.2)
 lockstep: episode 50/150 | 1,000 steps/s | 2 runs, 12 agents | acc % by run: 3 9 | first chunk 61.0 s, compile included
 lockstep: episode 100/150 | 12,000 steps/s | 2 runs, 12 agents | acc % by run: 7 24
@@ -31,16 +31,16 @@ lockstep: episode 150/150 | 6,000 steps/s | 2 runs, 12 agents | acc % by run: 9 
 def test_reads_the_folder_parts_line_train_lockstep_prints():
     from netm_jax.runner import folder_parts_line
 
-    line = folder_parts_line("sac-netm-osr-both", {"demonstrations": 60.14, "initial state": 11.9})
-    assert line == "lockstep: run folder sac-netm-osr-both: demonstrations 60.1 s, initial state 11.9 s"
-    assert grid_log.parse(LOG + line + "\n")["run_folder_parts_s"]["sac-netm-osr-both"] == {"demonstrations": 60.1, "initial_state": 11.9}
+    line = folder_parts_line("sac-netm-osr-both", {"demonstrations": 60.14, "initial_state": 11.9})
+    assert line == "lockstep: run folder sac-netm-osr-both: demonstrations_s 60.1, initial_state_s 11.9"
+    assert grid_log.parse(LOG + line + "\n")["run_folder_parts_s"]["sac-netm-osr-both"] == {"demonstrations_s": 60.1, "initial_state_s": 11.9}
 
 
 def test_a_log_by_hand():
     r = grid_log.parse(LOG)
     assert r["setup_s"] == 12.5 and r["gail_prefill_s"] == 20.0 and r["learners_and_program_s"] == 0.2
     assert r["run_folders_s"] == {"sac-uniform-osr-both": 2.5, "sac-netm-osr-both": 9.8}
-    assert r["run_folder_parts_s"] == {"sac-netm-osr-both": {"demonstrations": 7.1, "initial_state": 2.6}}
+    assert r["run_folder_parts_s"] == {"sac-netm-osr-both": {"demonstrations_s": 7.1, "initial_state_s": 2.6}}
     # 12 agents x 50 episodes x 100 steps = 60,000 steps a chunk: 5 s at 12,000 steps/s, 10 s at 6,000.
     assert [c["s"] for c in r["chunks"]] == [60.0, 5.0, 10.0]
     assert r["first_chunk_s"] == 61.0 and r["steady_s"] == 15.0 and r["steady_median_steps_per_s"] == 9000.0

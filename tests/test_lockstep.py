@@ -125,7 +125,7 @@ def test_a_run_folder_times_its_set_up_parts(tmp_path):
 
     folder = RunFolder(tiny(backend="cpu"), str(tmp_path / "r"), progress=False)
     try:
-        assert set(folder.setup_parts) == {"demonstrations", "initial state"}
+        assert set(folder.setup_parts) == {"demonstrations", "initial_state"}
         assert all(s >= 0 for s in folder.setup_parts.values())
     finally:
         folder.close()
