@@ -112,6 +112,14 @@ def dynamics_of(results: dict) -> Optional[str]:
     return next(iter(seen), None)
 
 
+def fk_of(results: dict) -> Optional[str]:
+    """The MJX env's kinematics implementation the results' runs were made with, where one is
+    common to all; None without runs or where they differ (allowed: the same equations, a speed
+    choice, so a grid resumed with another --fk is still one grid)."""
+    seen = {r["config"]["env"].get("fk", "mjx") for r in results["runs"].values() if "env" in r.get("config", {})}
+    return next(iter(seen)) if len(seen) == 1 else None
+
+
 def reward_flags(changes: dict) -> str:
     return "".join(f" {k}={v:g}" for k, v in sorted(changes.items()))
 
@@ -222,7 +230,9 @@ def main(argv=None):
         except ConfigError as err:  # run_grid's refusals before any run (a run's own errors are recorded, not raised)
             p.error(str(err))
     physics = args.dynamics != "kinematic"
-    flags = (f" --reward-set{reward_flags(changes)}" if changes else "") + (f" --dynamics {args.dynamics}" if physics else "")
+    fk = fk_of(results)  # named in the "Made by" line where it is not the preset's: the command then remakes these runs
+    flags = ((f" --reward-set{reward_flags(changes)}" if changes else "") + (f" --dynamics {args.dynamics}" if physics else "")
+             + (f" --fk {fk}" if fk not in (None, PRESETS[args.preset].fk) else ""))  # fmt: skip
     title = (", OSR with" + reward_flags(changes) if changes else "") + (f", {args.dynamics} dynamics" if physics else "")
     md = f"# Table 2, preset `{args.preset}`{title}\n\nMade by `python -m experiments.table2 --preset {args.preset}{flags}`.\n\n" + table(results) + "\n"
     (out / "table2.md").write_text(md)

@@ -106,10 +106,16 @@ def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(
         results["runs"]["new"]["summary"] = {"final_100": {"reward": m, "accuracy": m, "safe_rate": m}}
         del results["runs"]["old"]
         results["runs"]["new"]["config"]["env"]["backend"], results["runs"]["new"]["config"]["episodes"] = "mjx", 1000
+        results["runs"]["new"]["config"]["env"]["fk"] = table2.PRESETS["paper"].fk
     monkeypatch.setattr(table2.plotting, "plot_runs", lambda *a, **k: None)
     table2.main(["--no-run", "--out", str(dst)])
     md = (dst / "table2.md").read_text()
     assert "--preset paper" in md and "| SAC | 0 ± 0 | 50.00 ± 10.00 % |" in md and "| `new` | 2 |" in md
+    assert "--fk" not in md  # the preset's own
+    with grid._locked_results(dst / "table2.json") as results:
+        results["runs"]["new"]["config"]["env"]["fk"] = "kernel"
+    table2.main(["--no-run", "--out", str(dst)])
+    assert "Made by `python -m experiments.table2 --preset paper --fk kernel`." in (dst / "table2.md").read_text()
     with pytest.raises(SystemExit):  # a results file that is not there: one line, exit 2
         merge.main([str(tmp_path / "nowhere"), str(dst)])
     with pytest.raises(SystemExit):  # --no-run with nothing to write from

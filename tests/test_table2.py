@@ -59,6 +59,19 @@ def test_fk_reaches_every_run_it_makes(monkeypatch):
     assert {c.env.fk for c in seen["cfgs"]} == {table2.PRESETS["paper"].fk}
 
 
+def test_fk_is_read_back_from_the_saved_configs():
+    """The table's "Made by" line names --fk where every run was made with one other than the preset's."""
+    import dataclasses
+
+    from netm_jax import config_io
+
+    cfgs = [cfg for _, _, cfg in table2.runs(dataclasses.replace(table2.PRESETS["paper"], fk="kernel"), table2.ALPHAS["paper"])]
+    saved = {"runs": {n: {"config": config_io.to_dict(c)} for n, c in zip("ab", cfgs)}}
+    assert table2.fk_of(saved) == "kernel" and table2.fk_of({"runs": {}}) is None
+    saved["runs"]["b"]["config"] = config_io.to_dict(cfgs[1].replace(env=cfgs[1].env.replace(fk="mjx")))
+    assert table2.fk_of(saved) is None  # mixed: a grid resumed with another --fk
+
+
 def test_only_with_a_word_that_matches_no_run_is_refused(tmp_path, capsys):
     """The runs sweep both scenarios in one program (``-both``): ``--only dynamic``, once the help's
     example, matched nothing, trained nothing and wrote an empty table."""
