@@ -8,6 +8,8 @@
     netm-jax demos --scenario dynamic --episodes 200 --out demos/dynamic.npz   # NETM's demonstrations
 
 Errors in flags or values print one line and exit with status 2, like argparse's own.
+Compiled programs are kept in JAX's persistent compilation cache, ``~/.cache/netm-jax/jax`` by default
+(``NETM_JAX_COMPILE_CACHE=DIR`` or ``off``; ``netm_jax/compile_cache.py``).
 """
 
 from __future__ import annotations
@@ -234,7 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
     from netm_jax.replay import REPLAYS
     from netm_jax.rewards import REWARDS
 
-    parser = _Parser(prog="netm-jax", description="Expert-guided replay for obstacle-avoiding Panda trajectories.")
+    parser = _Parser(prog="netm-jax", description="Expert-guided replay for obstacle-avoiding Panda trajectories.",
+                     epilog="Compiled programs are kept in JAX's persistent compilation cache, ~/.cache/netm-jax/jax by default "
+                            "(XDG_CACHE_HOME moves it; NETM_JAX_COMPILE_CACHE=DIR picks another folder, NETM_JAX_COMPILE_CACHE=off turns "
+                            "it off; JAX_COMPILATION_CACHE_DIR, if set, wins).")  # fmt: skip
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("train", help="train agents side by side over seeds and write a run folder")
@@ -306,9 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     _cpu_flags()
     parser = build_parser()
     args = parser.parse_args(argv)
+    from netm_jax import compile_cache
     from netm_jax.validation import ConfigError
 
     try:
+        compile_cache.enable()  # before anything compiles: a second run of the same shapes skips XLA's compile
         return args.func(args)
     except (ConfigError, _UsageError) as err:
         print(f"netm-jax {args.command}: error: {err}", file=sys.stderr)

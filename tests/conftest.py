@@ -14,6 +14,9 @@ from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
 # compiles them 2-4x faster (netm_jax/xla_flags.py). Subprocesses the tests start inherit the flags.
 apply_cpu_flags(fast_compile=True)
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The commands' own compile cache (netm_jax/compile_cache.py) stays off in the processes the tests start,
+# so the suite writes nothing under the user's home; this process uses _CACHE below.
+os.environ.setdefault("NETM_JAX_COMPILE_CACHE", "off")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
