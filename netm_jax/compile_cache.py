@@ -20,7 +20,11 @@ JAX keeps only programs that took at least ``jax_persistent_cache_min_compile_ti
 compile: 1 s by default in JAX, 0 here (every program) unless
 ``JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS`` is set. The CPU backend's env step is a few dozen
 programs that each compile in under a second, and at JAX's 1 s the quickstart kept 2 of its 35.
-The folder is not pruned (the quickstart's: 0.9 MB): delete it to free the space.
+The folder is not pruned (the quickstart's: 0.9 MB): delete it to free the space. JAX writes an
+entry in place, so a run killed while writing one leaves it cut short. Later runs read such an
+entry as a miss with JAX's warning ("Error reading persistent compilation cache entry") and
+compile that program again, with the same results (tests/test_compile_cache.py); deleting the
+folder stops the warning.
 
 The ``experiments`` and ``benchmarks`` scripts leave the cache off unless JAX's setting turns it
 on: they report wall-clock with the compile included, and a warm cache would hide it.

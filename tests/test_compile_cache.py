@@ -95,6 +95,13 @@ def test_a_command_in_a_fresh_process_fills_the_cache_and_gives_the_same_run(tmp
     rows = lambda d: (d / "metrics.jsonl").read_text()  # noqa: E731
     assert rows(tmp_path / "warm") == rows(tmp_path / "cold")
     assert (tmp_path / "warm" / "agent.msgpack").read_bytes() == (tmp_path / "cold" / "agent.msgpack").read_bytes()
+    # Entries cut short (a run killed while JAX wrote them): read as misses, with JAX's warning; the run is the same.
+    for e in cache.iterdir():
+        if e.is_file():
+            e.write_bytes(e.read_bytes()[: e.stat().st_size // 2])
+    log = _train(config, tmp_path / "cut", env)
+    assert "Error reading persistent compilation cache entry" in log
+    assert rows(tmp_path / "cut") == rows(tmp_path / "cold")
     off = tmp_path / "off-cache"
     _train(config, tmp_path / "off", {**env, "NETM_JAX_COMPILE_CACHE": "off", "XDG_CACHE_HOME": str(off)})
     assert not off.exists() and sorted(p.name for p in cache.iterdir()) == entries
