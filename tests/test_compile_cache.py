@@ -84,8 +84,8 @@ def test_a_command_in_a_fresh_process_fills_the_cache_and_gives_the_same_run(tmp
     config = tmp_path / "config.json"
     config.write_text(json.dumps(config_io.to_dict(cfg)))
     cache = tmp_path / "cache"
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    env = {k: v for k, v in env.items() if k != "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"}
+    jax_own = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")  # so the module's defaults apply
+    env = {k: v for k, v in os.environ.items() if k not in jax_own}
     env.update(JAX_PLATFORMS="cpu", NETM_JAX_COMPILE_CACHE=str(cache))
     _train(config, tmp_path / "cold", env)
     entries = sorted(p.name for p in cache.iterdir())
