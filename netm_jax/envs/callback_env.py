@@ -1,0 +1,156 @@
+"""The CPU backend as a jittable environment: MuJoCo C's physics reached through ``jax.pure_callback``.
+
+:class:`~netm_jax.envs.cpu_env.PandaCpuEnv` steps on the host: a step is six jitted calls (the
+action and motion, one call per IK iteration, the task's scoring) around MuJoCo C, and the CPU
+training loop around it makes two more a step (act, learn). Here the step is one pure JAX function,
+so ``jit``, ``vmap`` and ``lax.scan`` work and the CPU backend trains through the MJX backend's loop
+(``TrainConfig.cpu_loop="jit"``: one call per chunk of episodes, ``train.make_chunk``).
+
+What comes from where:
+- the physics (``n_substeps`` of ``mj_step``, or the joints set in kinematic dynamics) and the frames
+  after it: MuJoCo C, one callback a step on a scratch ``MjData`` loaded from the state
+  (``qacc_warmstart`` zeroed, so that a step depends on its state alone), as ``PandaCpuEnv`` does;
+- the IK's kinematics: ``chain_fk`` in JAX (tested against ``mj_kinematics``), not MuJoCo C. A
+  callback costs about 130 us on a 2-core CPU, as much as a jitted call's dispatch, and the IK
+  needs four a step;
+- the rest (action, motion, distances, rewards, observation): the same ``task`` functions as both
+  other backends.
+The joints are carried in float32 between steps (MJX's precision) where ``PandaCpuEnv`` keeps
+MuJoCo's float64; a rollout of the same actions agrees with ``PandaCpuEnv``'s to about 1e-5
+(tests/test_callback_env.py).
+
+The callback gets a batch (``vmap_method="broadcast_all"``, flattened over any number of leading
+axes: seeds, environments) and loops over it in Python on one scratch ``MjData`` under a lock, as
+several CPU devices may run their shards' callbacks at once. (An ``MjData`` a thread, in a
+``threading.local``, crashed the process: XLA's threads get a Python thread state only for the
+callback, and the local's ``MjData`` went with it.)
+"""
+
+from __future__ import annotations
+
+import threading
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import State
+
+from netm_jax.envs import chain_fk, ik, loops, motion, task
+from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.cpu_env import CpuPandaState
+from netm_jax.envs.mjx_env import substeps
+from netm_jax.envs.scene import load_scene
+from netm_jax.validation import ConfigError
+
+
+class PandaCallbackEnv:
+    backend = "cpu"
+
+    def __init__(self, cfg: EnvConfig):
+        self.cfg = cfg
+        self.scene = load_scene(cfg.scene_path, cfg.contacts)
+        self.model = self.scene.model
+        self.n_substeps = substeps(cfg, self.model.opt.timestep)
+        self.consts = task.constants(self.scene)
+        self._lock = threading.Lock()
+        self._scratch = mujoco.MjData(self.model)
+        m, nq, ncap = self.model, self.model.nq, len(self.scene.capsule_geoms)
+        self._nq, self._ncap = nq, ncap
+        try:
+            self._chain = chain_fk.chain(m, self.scene.ee_site, self.scene.capsule_geoms)
+        except ConfigError as e:  # its advice (fk='mjx') is the MJX backend's; here the way out is the host loop
+            raise ConfigError(f"{str(e).split(';')[0]}; the cpu backend's jitted loop takes the IK's kinematics from the hinge chain: "
+                              "set cpu_loop='host'") from None
+        # Every episode starts at the rest pose, so its frames are computed once (as the MJX backend does).
+        d = self._scratch
+        d.qpos[:], d.qvel[:] = np.asarray(self.consts.q_rest, np.float64), 0.0
+        mujoco.mj_kinematics(m, d)
+        self._rest_frames = tuple(jnp.asarray(x, jnp.float32) for x in self._frames(d))
+
+    @property
+    def observation_size(self) -> int:
+        return self.cfg.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self.cfg.action_size
+
+    # -- the env ------------------------------------------------------------------------------
+    def reset(self, rng, dynamic=None, reward_values=None) -> State:
+        """As :meth:`PandaCpuEnv.reset <netm_jax.envs.cpu_env.PandaCpuEnv.reset>`, traceable:
+        ``dynamic`` None, a bool or a traced bool; ``reward_values`` None or a dict of scalars."""
+        c = self.consts
+        m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand, dynamic)
+        ee, _, cx, cm = self._rest_frames
+        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm, reward_values)
+        q = jnp.asarray(c.q_rest, jnp.float32)
+        zero = jnp.zeros(())
+        return State(CpuPandaState(q, jnp.zeros_like(q), q, t), obs, zero, zero, task.zero_metrics(), info)
+
+    def step(self, state: State, action) -> State:
+        cfg, c = self.cfg, self.consts
+        ps = state.pipeline_state
+        t = ps.task
+        action, invalid = task.clean_action(cfg, action)
+        target = task.ik_target(cfg, t.ee_pos, action)
+        m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
+
+        def iteration(q):
+            f = chain_fk.forward(self._chain, q)
+            return ik.dls_update(q, f.site_pos, f.site_mat, *ik.hinge_jacobian(f.xaxis, f.xanchor, f.site_pos), target,
+                                 c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)  # fmt: skip
+
+        q = loops.repeat(cfg.ik_iterations, iteration, jnp.asarray(ps.qpos, jnp.float32))
+        qpos, qvel, ctrl, ee, cx, cm = self.physics(ps.qpos, ps.qvel, ps.ctrl, m_new.obstacle_pos, m_new.target_pos, q)
+        t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
+        new = CpuPandaState(qpos, qvel, ctrl, t)
+        return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
+
+    # -- MuJoCo C, through callbacks ------------------------------------------------------------
+    def physics(self, qpos, qvel, ctrl, obstacle_pos, target_pos, q):
+        """The step's motion from (qpos, qvel, ctrl) with the cubes and target at their new
+        positions and the joints commanded to ``q``: ``n_substeps`` of ``mj_step`` in physics
+        dynamics, the joints set to ``q`` in kinematic; then the frames. Returns (qpos, qvel,
+        ctrl, end-effector position (3,), capsule positions (ncap, 3), capsule orientations
+        (ncap, 3, 3))."""
+        nq, ncap = self._nq, self._ncap
+        shapes = (_f32(nq), _f32(nq), _f32(nq), _f32(3), _f32(ncap, 3), _f32(ncap, 3, 3))
+        return jax.pure_callback(self._physics_host, shapes, qpos, qvel, ctrl, obstacle_pos, target_pos, q, vmap_method="broadcast_all")
+
+    def _physics_host(self, qpos, qvel, ctrl, obstacle_pos, target_pos, q):
+        nq, ncap = self._nq, self._ncap
+        lead = np.shape(q)[:-1]
+        qpos, qvel, ctrl, q = (np.asarray(x, np.float64).reshape(-1, nq) for x in (qpos, qvel, ctrl, q))
+        n = len(q)
+        obstacle_pos, target_pos = np.asarray(obstacle_pos).reshape(n, -1, 3), np.asarray(target_pos).reshape(n, 3)
+        out = (np.empty((n, nq), np.float32), np.empty((n, nq), np.float32), np.empty((n, nq), np.float32),
+               np.empty((n, 3), np.float32), np.empty((n, ncap, 3), np.float32), np.empty((n, ncap, 3, 3), np.float32))  # fmt: skip
+        m, d, sc, cfg = self.model, self._scratch, self.scene, self.cfg
+        with self._lock:
+            for i in range(n):  # PandaCpuEnv.step_many's calls, in its order
+                d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], ctrl[i]
+                d.qacc_warmstart[:] = 0.0
+                d.time = 0.0
+                d.mocap_pos[sc.obstacle_mocap] = obstacle_pos[i]
+                d.mocap_pos[sc.target_mocap] = target_pos[i]
+                if cfg.dynamics == "kinematic":
+                    d.qvel[:] = (q[i] - qpos[i]) / cfg.ctrl_dt
+                    d.qpos[:], d.ctrl[:] = q[i], q[i]
+                else:
+                    d.ctrl[:] = q[i]
+                    for _ in range(self.n_substeps):
+                        mujoco.mj_step(m, d)
+                mujoco.mj_kinematics(m, d)
+                ee, _, cx, cm = self._frames(d)
+                out[0][i], out[1][i], out[2][i] = d.qpos, d.qvel, d.ctrl
+                out[3][i], out[4][i], out[5][i] = ee, cx, cm
+        return tuple(x.reshape(lead + x.shape[1:]) for x in out)
+
+    def _frames(self, d):
+        s, caps = self.scene.ee_site, self.scene.capsule_geoms
+        return d.site_xpos[s], d.site_xmat[s].reshape(3, 3), d.geom_xpos[caps], d.geom_xmat[caps].reshape(-1, 3, 3)
+
+
+def _f32(*shape):
+    return jax.ShapeDtypeStruct(shape, jnp.float32)
