@@ -133,6 +133,7 @@ def _train_config(args):
         "warmup_steps": args.warmup_steps,
         "chunk_episodes": args.chunk_episodes,
         "checkpoint_every": args.checkpoint_every,
+        "cpu_loop": args.cpu_loop,
         "agent": {"algo": args.algo},
         "replay": {"name": args.replay, "capacity": args.capacity},
         "gail": {"demos": args.demos},
@@ -235,6 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     from netm_jax.envs.config import BACKENDS, DYNAMICS, FK, OBSTACLE_OBS, SCENARIOS
     from netm_jax.replay import REPLAYS
     from netm_jax.rewards import REWARDS
+    from netm_jax.train_config import CPU_LOOPS
 
     parser = _Parser(prog="netm-jax", description="Expert-guided replay for obstacle-avoiding Panda trajectories.",
                      epilog="Compiled programs are kept in JAX's persistent compilation cache, ~/.cache/netm-jax/jax by default "
@@ -254,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fk", choices=FK, help="the MJX backend's IK kinematics (default mjx; kernel: one GPU kernel, "
                    "the fast path on a GPU, docs/environment.md)")  # fmt: skip
     p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS)
+    p.add_argument("--cpu-loop", choices=CPU_LOOPS, help="how the cpu backend trains (default host: MuJoCo C stepped from Python; "
+                   "jit: each chunk one program, MuJoCo C through a callback, docs/training.md)")  # fmt: skip
     p.add_argument("--seeds", type=positive_int)
     p.add_argument("--seed", type=seed_int)
     p.add_argument("--episodes", type=positive_int)

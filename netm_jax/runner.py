@@ -6,7 +6,8 @@ Run folder: ``config.json`` (the resolved config), ``metrics.jsonl`` (per episod
 ``tensorboard/``, ``agent.msgpack`` (final agent states of all seeds), ``summary.json``.
 The MJX backend runs each chunk as one ``jit(vmap(...))`` program over the seeds; the CPU
 backend steps MuJoCo C from Python and calls the same learner functions, jitted and vmapped over
-the seeds, around it.
+the seeds, around it, or with ``cpu_loop="jit"`` runs the MJX backend's chunks around its jittable
+env (``envs/callback_env.py``), each call's program keeping its updates as the host loop would.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from netm_jax.envs.scene import load_scene
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.run_dir import check_room_for_run, check_run_dir, prepare_run_dir
 from netm_jax.sharding import vmap_seeds
-from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_parts, gail_rounds, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
+from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_parts, gail_rounds, jitted_loop, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -223,12 +224,24 @@ def run_blocks(episodes, rounds, ts, n: int, every: int):
 
 
 def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
-    _, run = make_episodes(config, pipeline=pipeline, learner=learner)
     every = gail_every(config, pipeline)
-    episodes = sharding.jit_chunk(run, mesh)
+    schedule = None
+    if config.env.backend == "mjx":
+        episodes = sharding.jit_chunk(make_episodes(config, pipeline=pipeline, learner=learner)[1], mesh)
+    else:
+        # The cpu backend's jitted loop (cpu_loop="jit"): each call's program keeps its updates as the
+        # host loop's steps do (KeepSchedule), here a whole call at a time. On a CPU a program compiles in
+        # seconds, and the select over the agent state costs 5-17 % of a step (the mjx backend on a GPU
+        # keeps one program: its compile is a minute, a large part of a protocol run).
+        learner = make_learner(config, config.env.observation_size, pipeline) if learner is None else learner
+        programs = {keep: sharding.jit_chunk(make_episodes(config, pipeline=pipeline, learner=learner, keep=keep)[1], mesh) for keep in KEEP}
+        schedule = _keep_schedule(config, ts, done, learner, mesh)
+        episodes = lambda ts, k: programs[schedule.chunk(k * config.env.episode_length)](ts, k)  # noqa: E731  (compiled at first use)
     while done < config.episodes:
         n = next_chunk(config, every, done)
         ts, metrics = run_blocks(episodes, rounds, ts, n, every)
+        if schedule is not None:
+            schedule.saw(metrics["replay_size"])
         done += n
         if on_chunk(done, n, ts, metrics):
             break
@@ -273,10 +286,30 @@ class KeepSchedule:
             return "never"
         return "always" if self.nonempty else "select"
 
+    def chunk(self, steps: int) -> str:
+        """The mode of a call of ``steps`` env steps a env (its episodes' steps, every one the same
+        call's program); counts them. "never" where the last step's count is still in the warm-up,
+        "always" where the first step's has reached it and the replay is known non-empty; else
+        "select". Each step's flag is then the one :meth:`next` would give it."""
+        if self.steps is None:
+            return "select"
+        first, last = self.steps + self.n_envs, self.steps + steps * self.n_envs
+        self.steps = last
+        if last < self.warmup:
+            return "never"
+        return "always" if first >= self.warmup and self.nonempty else "select"
+
     def saw(self, replay_size):
         """An episode's ``replay_size`` metric (one per agent, or per agent and episode); read, a host
         sync, only until it has shown every agent's replay non-empty."""
         self.nonempty = self.nonempty or bool(np.all(np.asarray(replay_size) > 0))
+
+
+def _keep_schedule(config: TrainConfig, ts, done: int, learner, mesh) -> KeepSchedule:
+    schedule = KeepSchedule(ts.env_steps, config.warmup_steps, config.num_envs)
+    if done:  # resumed: the schedule starts where the straight run's was, so both call the same programs
+        schedule.saw(jax.jit(vmap_seeds(learner.replay_size, mesh))(ts))
+    return schedule
 
 
 def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
@@ -289,9 +322,7 @@ def _run_cpu(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
     # into two, session 12's workaround for a copy at one seed, is no faster since that copy is
     # gone: benchmarks/results/cpu_update_session13.md).
     calls = {keep: learner_call(learner, mesh, keep) for keep in KEEP}  # each compiled at its first use
-    schedule = KeepSchedule(ts.env_steps, config.warmup_steps, config.num_envs)
-    if done:  # resumed: the schedule starts where the straight run's was, so both call the same programs
-        schedule.saw(jax.jit(vmap_seeds(learner.replay_size, mesh))(ts))
+    schedule = _keep_schedule(config, ts, done, learner, mesh)
     every = gail_every(config, pipeline)
     chunk = chunk_length(config, every)
 
@@ -560,7 +591,7 @@ def train(
     folder = RunFolder(config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after)
     config, mesh, pipeline = folder.config, folder.mesh, folder.pipeline
     with _ctrl_c_stops([folder]):
-        run = _run_mjx if config.env.backend == "mjx" else _run_cpu
+        run = _run_mjx if jitted_loop(config) else _run_cpu
         # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
         learner = make_learner(config, config.env.observation_size, pipeline)
         rounds = jit_gail_rounds(learner, mesh) if pipeline is not None else None

@@ -1,6 +1,6 @@
 """The training loop: pure, jitted, vmapped across seeds (PureJaxRL / Brax style).
 
-    train = make_train(config)                     # config.env.backend == "mjx"
+    train = make_train(config)                     # the mjx backend, or the cpu backend with cpu_loop="jit"
     final, metrics = jax.jit(jax.vmap(train))(jax.random.split(key, seeds))
 
 One episode is a ``lax.scan`` over its 100 steps; each step the agent acts (uniform random
@@ -343,7 +343,18 @@ def reset_kwargs_of(config: TrainConfig):
     return kwargs
 
 
+def jitted_loop(config: TrainConfig) -> bool:
+    """Whether the run trains through the chunks of :func:`make_chunk` (the mjx backend, and the cpu
+    backend with ``cpu_loop="jit"``) rather than the cpu backend's host loop (``runner._run_cpu``)."""
+    return config.env.backend == "mjx" or config.cpu_loop == "jit"
+
+
 def make_env(config: TrainConfig):
+    """The run's environment: for the cpu backend's jitted loop the jittable one (envs/callback_env.py)."""
+    if config.env.backend == "cpu" and config.cpu_loop == "jit":
+        from netm_jax.envs.callback_env import PandaCallbackEnv
+
+        return PandaCallbackEnv(config.env)
     return envs.from_config(config.env)
 
 
@@ -369,8 +380,9 @@ def gail_rounds(learner: Learner):
     return rounds
 
 
-def _episode_fn(config: TrainConfig, env, learner: Learner):
-    """One learner episode (the scan body of the chunks): reset, 100 steps of act / step / learn, end."""
+def _episode_fn(config: TrainConfig, env, learner: Learner, keep: str = "select"):
+    """One learner episode (the scan body of the chunks): reset, 100 steps of act / step / learn, end.
+    ``keep``: ``learn``'s (:data:`KEEP`), for every step of the episode."""
     reset_kwargs = reset_kwargs_of(config)
 
     def episode(ts: TrainState, _):
@@ -386,7 +398,7 @@ def _episode_fn(config: TrainConfig, env, learner: Learner):
                 nxt = jax.vmap(env.step)(es, action)
             tr = Transition(es.obs, action, nxt.reward, nxt.obs, jnp.zeros_like(nxt.reward))
             with jax.named_scope("learn"):
-                ts, info = learner.learn(ts, tr, k_learn)
+                ts, info = learner.learn(ts, tr, k_learn, keep)
             return (ts, nxt), info
 
         (ts, env_state), infos = jax.lax.scan(step, (ts, env_state), step_keys)
@@ -395,21 +407,23 @@ def _episode_fn(config: TrainConfig, env, learner: Learner):
     return episode
 
 
-def _parts(config: TrainConfig, env, pipeline, learner):
-    if config.env.backend != "mjx":
-        raise ValueError("make_chunk runs the MJX backend; the cpu backend trains through netm_jax.runner")
+def _parts(config: TrainConfig, env, pipeline, learner, keep: str = "select"):
+    if not jitted_loop(config):
+        raise ValueError("make_chunk runs the mjx backend, or the cpu backend with cpu_loop='jit'; the cpu backend's host loop is netm_jax.runner's")
     env = make_env(config) if env is None else env
     pipeline = make_pipeline(config) if pipeline == "auto" else pipeline
     learner = make_learner(config, env.observation_size, pipeline) if learner is None else learner
-    return pipeline, learner, _episode_fn(config, env, learner)
+    return pipeline, learner, _episode_fn(config, env, learner, keep)
 
 
-def make_episodes(config: TrainConfig, env=None, pipeline="auto", learner: Optional[Learner] = None):
+def make_episodes(config: TrainConfig, env=None, pipeline="auto", learner: Optional[Learner] = None, keep: str = "select"):
     """(init(key) -> TrainState, run(TrainState, n_episodes static) -> (TrainState, metrics (n,))):
     learner episodes alone, no GAIL round (the runner interleaves NETM's rounds as calls of their
     own: one program each compiles faster than the two in one, and the round's program is the
-    pre-fill's). ``learner``: reuse one (the runner's, whose GAIL round is already compiled)."""
-    _, learner, episode = _parts(config, env, pipeline, learner)
+    pre-fill's). ``learner``: reuse one (the runner's, whose GAIL round is already compiled).
+    ``keep``: ``learn``'s for every step (:data:`KEEP`; "always"/"never" where the caller knows
+    every step of the call is past the warm-up, or in it: ``runner.KeepSchedule.chunk``)."""
+    _, learner, episode = _parts(config, env, pipeline, learner, keep)
 
     def run(ts: TrainState, n_episodes: int):
         return jax.lax.scan(episode, ts, None, length=n_episodes)

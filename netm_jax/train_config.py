@@ -14,6 +14,7 @@ from netm_jax.replay.ring_buffer import nbytes
 
 # Bytes of device memory a run may plan for its replay buffers before we refuse up front.
 DEFAULT_MEMORY_LIMIT = 16 * 2**30
+CPU_LOOPS = ("host", "jit")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +31,13 @@ class TrainConfig:
     batch_size: int = 64
     warmup_steps: int = 1000  # random actions and no updates before this many env steps
     chunk_episodes: int = 10  # episodes per jitted chunk; the host loop runs between chunks
+    # How the cpu backend trains (the mjx backend has one way): "host" steps MuJoCo C from Python,
+    # four jitted calls a step around it (runner._run_cpu); "jit" runs each chunk as one program like
+    # the mjx backend's, MuJoCo C's physics reached through a callback (envs/callback_env.py). "jit"
+    # trained 1.22x faster at one agent and 1.13x at eight on a 2-core EPYC (benchmarks/results/
+    # cpu_vs_sb3_session45_epyc.md), takes num_envs > 1, and takes the IK's kinematics from the hinge
+    # chain in JAX, not MuJoCo C; it compiles two or three programs a run (docs/training.md).
+    cpu_loop: str = "host"
     checkpoint_every: int = 100  # episodes between checkpoints (taken at the next chunk boundary)
     keep_checkpoints: int = 3
     memory_limit_bytes: int = DEFAULT_MEMORY_LIMIT
@@ -58,8 +66,11 @@ class TrainConfig:
         validation.number("chunk_episodes", self.chunk_episodes, 1, None, integer=True)
         validation.number("checkpoint_every", self.checkpoint_every, 1, None, integer=True)
         validation.number("keep_checkpoints", self.keep_checkpoints, 1, 1000, integer=True)
-        if self.env.backend == "cpu" and self.num_envs != 1:
-            raise validation.ConfigError(f"num_envs={self.num_envs}: the cpu backend runs one environment per agent (use backend 'mjx')")
+        validation.choice("cpu_loop", self.cpu_loop, CPU_LOOPS)
+        if self.env.backend == "cpu" and self.cpu_loop == "host" and self.num_envs != 1:
+            raise validation.ConfigError(
+                f"num_envs={self.num_envs}: the cpu backend's host loop runs one environment per agent (set cpu_loop='jit', or backend 'mjx')"
+            )
         object.__setattr__(self, "scenario_sweep", tuple(self.scenario_sweep))  # JSON gives a list
         for i, sc in enumerate(self.scenario_sweep):
             validation.choice(f"scenario_sweep[{i}]", sc, SCENARIOS)

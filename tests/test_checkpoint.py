@@ -18,22 +18,25 @@ from netm_jax.validation import ConfigError
 pytestmark = pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
 
 
-def _cfg(episodes, replay="per"):
+def _cfg(episodes, replay="per", cpu_loop="host"):
     env = envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2)
     return TrainConfig(env=env, agent=AgentConfig(hidden=(16,)), replay=ReplayConfig(name=replay, capacity=100),
-                       episodes=episodes, seeds=2, batch_size=8, warmup_steps=6, chunk_episodes=1, checkpoint_every=2)  # fmt: skip
+                       episodes=episodes, seeds=2, batch_size=8, warmup_steps=6, chunk_episodes=1, checkpoint_every=2,
+                       cpu_loop=cpu_loop)  # fmt: skip
 
 
 def _rows(d):
     return [json.loads(line) for line in (pathlib.Path(d) / "metrics.jsonl").read_text().splitlines()]
 
 
-@pytest.mark.parametrize("replay", ["per", "ntm"])
-def test_straight_equals_stop_and_resume(tmp_path, replay):
-    runner.train(_cfg(4, replay), str(tmp_path / "straight"), progress=False)
+# "jit": the cpu backend's jitted loop, whose calls' programs ("never" in episode 1, "always" after) the
+# resumed run's schedule must pick as the straight run's did.
+@pytest.mark.parametrize("replay, loop", [("per", "host"), ("ntm", "host"), ("per", "jit")])
+def test_straight_equals_stop_and_resume(tmp_path, replay, loop):
+    runner.train(_cfg(4, replay, loop), str(tmp_path / "straight"), progress=False)
     cut = tmp_path / "cut"
     if replay == "per":  # the same run stopped after 2 episodes (checkpointed), then resumed
-        runner.train(_cfg(4, replay), str(cut), progress=False, stop_after=2)
+        runner.train(_cfg(4, replay, loop), str(cut), progress=False, stop_after=2)
     else:  # a finished 2-episode run, extended to 4 (NTM has no schedule that depends on the length)
         runner.train(_cfg(2, replay), str(cut), progress=False)
         with pytest.raises(ConfigError, match="episodes=1 is below the 2 episodes .* allowed >= 2"):
@@ -50,7 +53,7 @@ def test_straight_equals_stop_and_resume(tmp_path, replay):
     assert after["2"] == before["2"] < after["4"]
     assert json.loads((cut / "config.json").read_text())["episodes"] == 4
     # Bitwise at any optimisation level: the resumed run's schedule starts where the straight run's
-    # was (runner._run_cpu reads the restored replay's size), so both call the same learner programs.
+    # was (runner._keep_schedule reads the restored replay's size), so both call the same learner programs.
     assert _rows(cut) == _rows(tmp_path / "straight")
     assert (cut / "agent.msgpack").read_bytes() == (tmp_path / "straight" / "agent.msgpack").read_bytes()
 

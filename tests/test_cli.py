@@ -99,6 +99,15 @@ def test_fk_flag_sets_the_env_kinematics():
     assert _train_config(parse(["train", "--out", "X", "--fk", "kernel", "--set", "env.fk=chain"])).env.fk == "chain"
 
 
+def test_cpu_loop_flag_sets_the_cpu_backends_loop():
+    from netm_jax.cli import _train_config, build_parser
+
+    parse = build_parser().parse_args
+    assert _train_config(parse(["train", "--out", "X", "--cpu-loop", "jit"])).cpu_loop == "jit"
+    assert _train_config(parse(["train", "--out", "X"])).cpu_loop == "host"
+    assert _train_config(parse(["train", "--out", "X", "--set", "cpu_loop=jit"])).cpu_loop == "jit"
+
+
 def _exit_code(argv) -> int:
     """main()'s status, whether it returns it or argparse exits with it."""
     try:
@@ -118,6 +127,7 @@ def _exit_code(argv) -> int:
          "--seeds, --set cannot change it (only --episodes may, to extend the run)"),
         (["train", "--out", "X", "--set", "env.eps=1"], "unknown config key 'env.eps'"),
         (["train", "--out", "X", "--fk", "kernels"], "argument --fk: invalid choice: 'kernels'"),
+        (["train", "--out", "X", "--cpu-loop", "device"], "argument --cpu-loop: invalid choice: 'device'"),
         # Accuracy is a fraction: the paper's 62.69 (a percentage) would never stop the run.
         (["train", "--out", "X", "--stop-accuracy", "62.69"],
          "stop_accuracy=62.69 is out of range: allowed in (0.0, 1.0] (a fraction of episodes: 0.6269 for 62.69 %)"),

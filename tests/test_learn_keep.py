@@ -72,3 +72,17 @@ def test_the_host_schedule():
     assert s.next() == "select"
     s = runner.KeepSchedule(np.array([6]), warmup_steps=10, n_envs=2)  # counted after the step, all envs
     assert [s.next() for _ in range(3)] == ["never", "select", "select"]
+
+
+@pytest.mark.parametrize("warmup, n_envs, start", [(3, 1, 0), (10, 2, 6), (0, 1, 0), (7, 3, 2)])
+def test_a_calls_mode_is_the_one_every_step_of_it_would_get(warmup, n_envs, start):
+    # The cpu backend's jitted loop keeps a whole call's updates one way (KeepSchedule.chunk): "never" or
+    # "always" only where every step of the call would get that mode from next(), one step at a time.
+    for calls in ([1, 1, 1, 1, 1, 1], [2, 3, 1], [4, 4], [9]):
+        steps, whole = runner.KeepSchedule(np.array([start]), warmup, n_envs), runner.KeepSchedule(np.array([start]), warmup, n_envs)
+        for i, k in enumerate(calls):
+            if i == 2:  # the replay seen non-empty from the third call on
+                steps.saw(np.array([1])), whole.saw(np.array([1]))
+            each = {steps.next() for _ in range(k)}
+            assert whole.chunk(k) == (each.pop() if len(each) == 1 and each != {"select"} else "select"), (calls, i)
+        assert whole.steps == steps.steps

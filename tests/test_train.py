@@ -61,11 +61,12 @@ def test_vmap_over_seeds_equals_separate_runs(mjx_runs):
     assert not np.allclose(metrics["reward"][0], metrics["reward"][1])  # seeds differ
 
 
-@pytest.mark.parametrize("seeds", [2, 1], ids=["vmapped", "one_seed"])
-def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path, seeds):
-    # seeds=1: seed 0's key is the same as in the two-seed MJX run.
+@pytest.mark.parametrize("seeds, loop", [(2, "host"), (1, "host"), (2, "jit")], ids=["vmapped", "one_seed", "jitted_loop"])
+def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path, seeds, loop):
+    # seeds=1: seed 0's key is the same as in the two-seed MJX run. loop="jit": the mjx backend's chunks
+    # around the callback env (its IK on the hinge chain, its frames MuJoCo C's).
     cfg, (_, metrics), _ = mjx_runs
-    runner.train(tiny("cpu", seeds=seeds), str(tmp_path / "cpu"), progress=False)
+    runner.train(tiny("cpu", seeds=seeds, cpu_loop=loop), str(tmp_path / "cpu"), progress=False)
     rows = [json.loads(line) for line in (tmp_path / "cpu" / "metrics.jsonl").read_text().splitlines()]
     assert len(rows) == seeds * cfg.episodes
     for r in rows:
@@ -104,8 +105,9 @@ def test_bad_training_configs():
         tiny(batch_size=300)
     with pytest.raises(ConfigError, match="episodes=0"):
         tiny(episodes=0)
-    with pytest.raises(ConfigError, match="cpu backend runs one environment per agent"):
+    with pytest.raises(ConfigError, match="cpu backend's host loop runs one environment per agent"):
         tiny("cpu", num_envs=4)
+    assert tiny("cpu", num_envs=4, cpu_loop="jit").num_envs == 4  # the jitted loop vmaps the callback env over them
     with pytest.raises(ConfigError, match=r"needs .* GiB"):
         tiny(replay=ReplayConfig(capacity=10**9), seeds=48)
 
