@@ -7,7 +7,10 @@ wrapper of the same environment, same machine, same run.
 Matched settings: one agent, one environment, SAC with 256x256 actor and critics, batch 64, one
 gradient update per environment step after a 1,000-step random warm-up, replay 100,000, static
 scenario, OSR, physics dynamics (the CPU backend's default). Both are timed over the same number
-of environment steps after the warm-up (ours after its compiling first episodes). Ours also with
+of environment steps after the warm-up (ours after its compiling first episodes). Ours in both of
+its CPU loops (``--loops``, ``TrainConfig.cpu_loop``): the host loop, MuJoCo C stepped from Python
+between jitted calls, and the jitted one, each episode one program with MuJoCo C through a
+callback (``netm_jax/envs/callback_env.py``). Ours also with
 several seeds side by side (one env each, vmapped learner), which SB3 runs as separate processes;
 ``--devices`` runs each of those on one XLA device (the one-device program) and split over one CPU device
 per core (the command line's default since session 23: ``netm_jax/xla_flags.py``), both in this process.
@@ -43,13 +46,14 @@ from timing import cpu_machine, first_and_steady  # noqa: E402  (benchmarks/timi
 WARMUP = 1000
 
 
-def ours(seeds: int, timed_episodes: int, dynamics: str, devices: int = 1) -> dict:
+def ours(seeds: int, timed_episodes: int, dynamics: str, devices: int = 1, loop: str = "host") -> dict:
     """Episodes 1-10 are the random warm-up (and compile); the last ``timed_episodes`` are timed.
-    ``devices``: the CPU devices the seeds split over (0: all that divide them, as ``--devices`` says)."""
+    ``devices``: the CPU devices the seeds split over (0: all that divide them, as ``--devices`` says).
+    ``loop``: ``TrainConfig.cpu_loop``, the host loop or the jitted one (one program a chunk of one episode)."""
     warm = WARMUP // 100 + 2  # warm-up episodes, then two more so the update path is compiled and warm
     cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu", dynamics=dynamics), agent=AgentConfig(algo="sac"),
                       replay=ReplayConfig(capacity=100_000), seeds=seeds, episodes=warm + timed_episodes,
-                      warmup_steps=WARMUP, chunk_episodes=1)  # fmt: skip
+                      warmup_steps=WARMUP, chunk_episodes=1, cpu_loop=loop)  # fmt: skip
     mesh = sharding.seed_mesh(seeds, devices)
     stamps = []
 
@@ -58,10 +62,11 @@ def ours(seeds: int, timed_episodes: int, dynamics: str, devices: int = 1) -> di
         stamps.append((done, time.perf_counter()))
         return False
 
-    runner._run_cpu(cfg, on_chunk, runner.initial_state(cfg, None, mesh=mesh), 0, mesh=mesh)
+    run = runner._run_cpu if loop == "host" else runner._run_mjx
+    run(cfg, on_chunk, runner.initial_state(cfg, None, mesh=mesh), 0, mesh=mesh)
     (d0, t0), (d1, t1) = stamps[warm - 1], stamps[-1]
     steps = (d1 - d0) * cfg.env.episode_length * seeds
-    return {"impl": "netm-jax (cpu backend)", "seeds": seeds, "devices": 1 if mesh is None else mesh.size, "env_steps_timed": steps,
+    return {"impl": "netm-jax (cpu backend)" if loop == "host" else "netm-jax (cpu backend, jitted loop)", "seeds": seeds, "devices": 1 if mesh is None else mesh.size, "env_steps_timed": steps,
             "seconds": t1 - t0, "env_steps_per_s": steps / (t1 - t0)}  # fmt: skip
 
 
@@ -212,6 +217,8 @@ def main(argv=None):
                    help="our side's CPU devices, each agent count run with each (0: one per core that divides the agents; "
                         "a count that gives the same devices as one before it is run once)")  # fmt: skip
     p.add_argument("--dynamics", default="physics")
+    p.add_argument("--loops", nargs="+", choices=["host", "jit"], default=["host", "jit"],
+                   help="our side's cpu_loop values (TrainConfig.cpu_loop), each run at every agent count and device count")
     p.add_argument("--mjx", action="store_true", help="also time our MJX backend on the CPU")
     p.add_argument("--out", default="cpu_vs_sb3.json")
     p.add_argument("--profile", type=int, metavar="AGENTS",
@@ -253,7 +260,7 @@ def main(argv=None):
         rows = [sb3(model, args.episodes * 100)]
         if procs is not None:
             rows.append(procs.time(args.episodes * 100))
-        rows += [ours(s, args.episodes, args.dynamics, d) for s, d in ours_runs]
+        rows += [ours(s, args.episodes, args.dynamics, d, loop) for loop in args.loops for s, d in ours_runs]
         if args.mjx:
             rows += [ours_mjx(s, args.episodes, args.dynamics) for s in args.seeds]
         for r in rows:
