@@ -20,10 +20,10 @@ MuJoCo's float64; a rollout of the same actions agrees with ``PandaCpuEnv``'s to
 (tests/test_callback_env.py).
 
 The callback gets a batch (``vmap_method="broadcast_all"``, flattened over any number of leading
-axes: seeds, environments) and loops over it in Python on one scratch ``MjData`` under a lock, as
-several CPU devices may run their shards' callbacks at once. (An ``MjData`` a thread, in a
-``threading.local``, crashed the process: XLA's threads get a Python thread state only for the
-callback, and the local's ``MjData`` went with it.)
+axes: seeds, environments) and loops over it in Python with ``PandaCpuEnv``'s own calls on its
+scratch ``MjData``, under a lock: several CPU devices may run their shards' callbacks at once. (An
+``MjData`` a thread, in a ``threading.local``, crashed the process: XLA's threads get a Python
+thread state only for the callback, and the local's ``MjData`` went with it.)
 """
 
 from __future__ import annotations
@@ -38,9 +38,7 @@ from brax.envs.base import State
 
 from netm_jax.envs import chain_fk, ik, loops, motion, task
 from netm_jax.envs.config import EnvConfig
-from netm_jax.envs.cpu_env import CpuPandaState
-from netm_jax.envs.mjx_env import substeps
-from netm_jax.envs.scene import load_scene
+from netm_jax.envs.cpu_env import CpuPandaState, PandaCpuEnv
 from netm_jax.validation import ConfigError
 
 
@@ -49,24 +47,20 @@ class PandaCallbackEnv:
 
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg
-        self.scene = load_scene(cfg.scene_path, cfg.contacts)
-        self.model = self.scene.model
-        self.n_substeps = substeps(cfg, self.model.opt.timestep)
-        self.consts = task.constants(self.scene)
+        # The host-stepped backend's scene, constants and MuJoCo C calls (its MjData the callback's scratch).
+        self.host = PandaCpuEnv(cfg)
+        self.scene, self.model, self.consts = self.host.scene, self.host.model, self.host.consts
         self._lock = threading.Lock()
-        self._scratch = mujoco.MjData(self.model)
-        m, nq, ncap = self.model, self.model.nq, len(self.scene.capsule_geoms)
-        self._nq, self._ncap = nq, ncap
+        self._nq, self._ncap = self.model.nq, len(self.scene.capsule_geoms)
         try:
-            self._chain = chain_fk.chain(m, self.scene.ee_site, self.scene.capsule_geoms)
+            self._chain = chain_fk.chain(self.model, self.scene.ee_site, self.scene.capsule_geoms)
         except ConfigError as e:  # its advice (fk='mjx') is the MJX backend's; here the way out is the host loop
             raise ConfigError(f"{str(e).split(';')[0]}; the cpu backend's jitted loop takes the IK's kinematics from the hinge chain: "
                               "set cpu_loop='host'") from None
         # Every episode starts at the rest pose, so its frames are computed once (as the MJX backend does).
-        d = self._scratch
-        d.qpos[:], d.qvel[:] = np.asarray(self.consts.q_rest, np.float64), 0.0
-        mujoco.mj_kinematics(m, d)
-        self._rest_frames = tuple(jnp.asarray(x, jnp.float32) for x in self._frames(d))
+        self.host.data.qpos[:] = np.asarray(self.consts.q_rest, np.float64)
+        mujoco.mj_kinematics(self.model, self.host.data)
+        self._rest_frames = tuple(jnp.asarray(x, jnp.float32) for x in self.host._frames())
 
     @property
     def observation_size(self) -> int:
@@ -126,30 +120,15 @@ class PandaCallbackEnv:
         obstacle_pos, target_pos = np.asarray(obstacle_pos).reshape(n, -1, 3), np.asarray(target_pos).reshape(n, 3)
         out = (np.empty((n, nq), np.float32), np.empty((n, nq), np.float32), np.empty((n, nq), np.float32),
                np.empty((n, 3), np.float32), np.empty((n, ncap, 3), np.float32), np.empty((n, ncap, 3, 3), np.float32))  # fmt: skip
-        m, d, sc, cfg = self.model, self._scratch, self.scene, self.cfg
+        host, d = self.host, self.host.data
         with self._lock:
-            for i in range(n):  # PandaCpuEnv.step_many's calls, in its order
-                d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[i], qvel[i], ctrl[i]
-                d.qacc_warmstart[:] = 0.0
-                d.time = 0.0
-                d.mocap_pos[sc.obstacle_mocap] = obstacle_pos[i]
-                d.mocap_pos[sc.target_mocap] = target_pos[i]
-                if cfg.dynamics == "kinematic":
-                    d.qvel[:] = (q[i] - qpos[i]) / cfg.ctrl_dt
-                    d.qpos[:], d.ctrl[:] = q[i], q[i]
-                else:
-                    d.ctrl[:] = q[i]
-                    for _ in range(self.n_substeps):
-                        mujoco.mj_step(m, d)
-                mujoco.mj_kinematics(m, d)
-                ee, _, cx, cm = self._frames(d)
+            for i in range(n):  # PandaCpuEnv.step_many's calls
+                host._load(qpos[i], qvel[i], ctrl[i], obstacle_pos[i], target_pos[i])
+                host._move(q[i])
+                ee, _, cx, cm = host._frames()
                 out[0][i], out[1][i], out[2][i] = d.qpos, d.qvel, d.ctrl
                 out[3][i], out[4][i], out[5][i] = ee, cx, cm
         return tuple(x.reshape(lead + x.shape[1:]) for x in out)
-
-    def _frames(self, d):
-        s, caps = self.scene.ee_site, self.scene.capsule_geoms
-        return d.site_xpos[s], d.site_xmat[s].reshape(3, 3), d.geom_xpos[caps], d.geom_xmat[caps].reshape(-1, 3, 3)
 
 
 def _f32(*shape):

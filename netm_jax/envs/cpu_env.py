@@ -114,15 +114,7 @@ class PandaCpuEnv:
         joints, frames = [], []
         for i in range(n):
             self._load(ps.qpos[i], ps.qvel[i], ps.ctrl[i], obstacle_pos[i], target_pos[i])
-            if self.cfg.dynamics == "kinematic":
-                self.data.qvel[:] = (q[i] - ps.qpos[i]) / self.cfg.ctrl_dt
-                self.data.qpos[:] = q[i]
-                self.data.ctrl[:] = q[i]
-            else:
-                self.data.ctrl[:] = q[i]
-                for _ in range(self.n_substeps):
-                    mujoco.mj_step(self.model, self.data)
-            mujoco.mj_kinematics(self.model, self.data)
+            self._move(q[i])
             frames.append(self._frames())
             joints.append((self.data.qpos.copy(), self.data.qvel.copy(), self.data.ctrl.copy()))
         ee, _, cx, cm = (np.stack(x) for x in zip(*frames))
@@ -147,6 +139,21 @@ class PandaCpuEnv:
     def _frames(self):
         d, s, caps = self.data, self.scene.ee_site, self.scene.capsule_geoms
         return d.site_xpos[s].copy(), d.site_xmat[s].reshape(3, 3).copy(), d.geom_xpos[caps].copy(), d.geom_xmat[caps].reshape(-1, 3, 3).copy()
+
+    def _move(self, q):
+        """The loaded state's step to joint targets ``q``: the joints set to them in kinematic dynamics
+        (the velocity their change over ``ctrl_dt``), ``n_substeps`` of ``mj_step`` towards them in
+        physics; then ``mj_kinematics``, so that :meth:`_frames` reads the new pose."""
+        d = self.data
+        if self.cfg.dynamics == "kinematic":
+            d.qvel[:] = (q - d.qpos) / self.cfg.ctrl_dt
+            d.qpos[:] = q
+            d.ctrl[:] = q
+        else:
+            d.ctrl[:] = q
+            for _ in range(self.n_substeps):
+                mujoco.mj_step(self.model, d)
+        mujoco.mj_kinematics(self.model, d)
 
     def _load(self, qpos, qvel, ctrl, obstacle_pos, target_pos):
         d = self.data
