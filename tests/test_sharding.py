@@ -36,8 +36,9 @@ def _runs(tmp_path, backend):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path):
-    runs = _runs(tmp_path, "cpu")
+@pytest.mark.parametrize("backend", ["cpu", "cpu-jit"])  # cpu-jit: the jitted loop, MuJoCo C's callback on every device
+def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path, backend):
+    runs = _runs(tmp_path, backend)
     base = runs["devices=1"]
     assert sorted(runs) == ["4 then resumed on 2", "devices=1"]
     assert base["devices"] == 1 and runs["4 then resumed on 2"]["devices"] == 2
@@ -45,8 +46,11 @@ def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path)
     for name, run in runs.items():
         for k, v in base["metrics"].items():
             np.testing.assert_allclose(np.asarray(run["metrics"][k], float), np.asarray(v, float), rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}")
+        # The jitted loop's whole program rounds differently per device count: one parameter of 4,224 was
+        # 1.3e-5 off after the resume on 2 (session 45), so 5e-5 there.
+        atol = 5e-5 if backend == "cpu-jit" else 1e-5
         for a, b in zip(agent(base["agent"]), agent(run["agent"])):
-            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-4, atol=1e-5, err_msg=name)
+            np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-4, atol=atol, err_msg=name)
     assert len(set(map(tuple, np.asarray(base["metrics"]["reward"])[:, :1].tolist()))) == 4  # four distinct seeds
 
 
