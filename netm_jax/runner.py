@@ -233,8 +233,13 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
         # host loop's steps do (KeepSchedule), here a whole call at a time. On a CPU a program compiles in
         # seconds, and the select over the agent state costs 5-17 % of a step (the mjx backend on a GPU
         # keeps one program: its compile is a minute, a large part of a protocol run).
+        # Compiled as the host loop's learner calls are (xla_flags.learner_compiler_options: XLA's fusion
+        # emitters on; the callback env has no MJX kinematics, whose trap needs them off): 1.13-1.17x at 8
+        # agents on a 2-core EPYC, within the noise at 1 (benchmarks/NOTES.md, session 45).
         learner = make_learner(config, config.env.observation_size, pipeline) if learner is None else learner
-        programs = {keep: sharding.jit_chunk(make_episodes(config, pipeline=pipeline, learner=learner, keep=keep)[1], mesh) for keep in KEEP}
+        options = xla_flags.learner_compiler_options(jax.default_backend())
+        programs = {keep: sharding.jit_chunk(make_episodes(config, pipeline=pipeline, learner=learner, keep=keep)[1], mesh, options)
+                    for keep in KEEP}  # fmt: skip
         schedule = _keep_schedule(config, ts, done, learner, mesh)
         episodes = lambda ts, k: programs[schedule.chunk(k * config.env.episode_length)](ts, k)  # noqa: E731  (compiled at first use)
     while done < config.episodes:

@@ -66,11 +66,12 @@ def vmap_seeds(fn, mesh: Optional[Mesh], in_axes=0):
     return jax.shard_map(mapped, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec(AXIS), check_vma=False)
 
 
-def jit_chunk(run, mesh: Optional[Mesh] = None):
+def jit_chunk(run, mesh: Optional[Mesh] = None, compiler_options: Optional[dict] = None):
     """``run(state, n) -> (state, out)`` for every seed at once: vmapped over the seeds (split over
     ``mesh``), jitted with ``n`` static and the state donated (so the replay buffers are updated in
-    place rather than copied each call)."""
-    return jax.jit(lambda ts, n: vmap_seeds(lambda t: run(t, n), mesh)(ts), static_argnums=1, donate_argnums=0)
+    place rather than copied each call); ``compiler_options``: XLA's, for this program alone."""
+    return jax.jit(lambda ts, n: vmap_seeds(lambda t: run(t, n), mesh)(ts), static_argnums=1, donate_argnums=0,
+                   compiler_options=compiler_options)  # fmt: skip
 
 
 def place(tree, mesh: Optional[Mesh]):

@@ -47,8 +47,9 @@ def _jaxlib_accepts_flag() -> bool:
 
 
 def learner_compiler_options(platform: str) -> dict:
-    """XLA options for the CPU backend's per-step learner programs (``runner.learner_call``) on
-    ``platform``: XLA's fusion emitters back on for them alone. ``CPU_FLAG`` turns the emitters off for
+    """XLA options for the CPU backend's per-step learner programs (``runner.learner_call``), and for
+    its jitted loop's chunks (``cpu_loop="jit"``, ``runner._run_mjx``), on ``platform``: XLA's fusion
+    emitters back on for them alone. ``CPU_FLAG`` turns the emitters off for
     the whole process, for MJX's kinematics (DESIGN.md, "A trap on CPU"); the SAC update and the
     replays' draws have no such loop, and with the emitters the call at eight agents ran 5-12 % faster
     on a 2-core Xeon; at one agent the gain is within that VM's noise (-6 to +16 %:
