@@ -34,7 +34,7 @@ class TrainConfig:
     # How the cpu backend trains (the mjx backend has one way): "host" steps MuJoCo C from Python,
     # four jitted calls a step around it (runner._run_cpu); "jit" runs each chunk as one program like
     # the mjx backend's, MuJoCo C's physics reached through a callback (envs/callback_env.py). "jit"
-    # trained 1.22x faster at one agent and 1.13x at eight on a 2-core EPYC (benchmarks/results/
+    # trained 1.24x faster at one agent and 1.26x at eight on a 2-core EPYC (benchmarks/results/
     # cpu_vs_sb3_session45_epyc.md), takes num_envs > 1, and takes the IK's kinematics from the hinge
     # chain in JAX, not MuJoCo C; it compiles two or three programs a run (docs/training.md).
     cpu_loop: str = "host"
