@@ -35,7 +35,7 @@ from netm_jax.envs.scene import load_scene
 from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.run_dir import check_room_for_run, check_run_dir, prepare_run_dir
 from netm_jax.sharding import vmap_seeds
-from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_parts, gail_rounds, jitted_loop, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
+from netm_jax.train import EPISODE_METRICS, KEEP, NONFINITE, gail_every, gail_parts, gail_rounds, jitted_loop, make_env, make_episodes, make_learner, make_pipeline, reset_kwargs_of, with_gail_parts
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -237,9 +237,8 @@ def _run_mjx(config: TrainConfig, on_chunk: Callable, ts, done: int, pipeline=No
         # emitters on; the callback env has no MJX kinematics, whose trap needs them off): 1.13-1.17x at 8
         # agents on a 2-core EPYC, within the noise at 1 (benchmarks/NOTES.md, session 45).
         learner = make_learner(config, config.env.observation_size, pipeline) if learner is None else learner
-        options = xla_flags.learner_compiler_options(jax.default_backend())
-        programs = {keep: sharding.jit_chunk(make_episodes(config, pipeline=pipeline, learner=learner, keep=keep)[1], mesh, options)
-                    for keep in KEEP}  # fmt: skip
+        env, options = make_env(config), xla_flags.learner_compiler_options(jax.default_backend())
+        programs = {keep: sharding.jit_chunk(make_episodes(config, env, pipeline, learner, keep)[1], mesh, options) for keep in KEEP}
         schedule = _keep_schedule(config, ts, done, learner, mesh)
         episodes = lambda ts, k: programs[schedule.chunk(k * config.env.episode_length)](ts, k)  # noqa: E731  (compiled at first use)
     while done < config.episodes:
@@ -292,8 +291,8 @@ class KeepSchedule:
         return "always" if self.nonempty else "select"
 
     def chunk(self, steps: int) -> str:
-        """The mode of a call of ``steps`` env steps a env (its episodes' steps, every one the same
-        call's program); counts them. "never" where the last step's count is still in the warm-up,
+        """The mode of one call of ``steps`` steps of each environment (a chunk's episodes, all in one
+        program); counts them. "never" where the last step's count is still in the warm-up,
         "always" where the first step's has reached it and the replay is known non-empty; else
         "select". Each step's flag is then the one :meth:`next` would give it."""
         if self.steps is None:
