@@ -62,8 +62,7 @@ def ours(seeds: int, timed_episodes: int, dynamics: str, devices: int = 1, loop:
         stamps.append((done, time.perf_counter()))
         return False
 
-    run = runner._run_cpu if loop == "host" else runner._run_mjx
-    run(cfg, on_chunk, runner.initial_state(cfg, None, mesh=mesh), 0, mesh=mesh)
+    runner.training_loop(cfg)(cfg, on_chunk, runner.initial_state(cfg, None, mesh=mesh), 0, mesh=mesh)
     (d0, t0), (d1, t1) = stamps[warm - 1], stamps[-1]
     steps = (d1 - d0) * cfg.env.episode_length * seeds
     return {"impl": "netm-jax (cpu backend)" if loop == "host" else "netm-jax (cpu backend, jitted loop)", "seeds": seeds, "devices": 1 if mesh is None else mesh.size, "env_steps_timed": steps,

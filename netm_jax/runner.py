@@ -309,6 +309,13 @@ class KeepSchedule:
         self.nonempty = self.nonempty or bool(np.all(np.asarray(replay_size) > 0))
 
 
+def training_loop(config: TrainConfig) -> Callable:
+    """The loop that trains ``config``: ``_run_mjx`` (the mjx backend's chunks, or the cpu backend's
+    with ``cpu_loop="jit"``) or ``_run_cpu`` (the cpu backend's host loop); both take
+    ``(config, on_chunk, ts, done, pipeline=None, mesh=None, learner=None, rounds=None)``."""
+    return _run_mjx if jitted_loop(config) else _run_cpu
+
+
 def _keep_schedule(config: TrainConfig, ts, done: int, learner, mesh) -> KeepSchedule:
     schedule = KeepSchedule(ts.env_steps, config.warmup_steps, config.num_envs)
     if done:  # resumed: the schedule starts where the straight run's was, so both call the same programs
@@ -595,7 +602,7 @@ def train(
     folder = RunFolder(config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after)
     config, mesh, pipeline = folder.config, folder.mesh, folder.pipeline
     with _ctrl_c_stops([folder]):
-        run = _run_mjx if jitted_loop(config) else _run_cpu
+        run = training_loop(config)
         # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
         learner = make_learner(config, config.env.observation_size, pipeline)
         rounds = jit_gail_rounds(learner, mesh) if pipeline is not None else None

@@ -91,9 +91,7 @@ class PandaCallbackEnv:
         m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
 
         def iteration(q):
-            f = chain_fk.forward(self._chain, q)
-            return ik.dls_update(q, f.site_pos, f.site_mat, *ik.hinge_jacobian(f.xaxis, f.xanchor, f.site_pos), target,
-                                 c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)  # fmt: skip
+            return ik.dls_update(q, *chain_fk.kinematics(self._chain, q), target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
 
         q = loops.repeat(cfg.ik_iterations, iteration, jnp.asarray(ps.qpos, jnp.float32))
         qpos, qvel, ctrl, ee, cx, cm = self.physics(ps.qpos, ps.qvel, ps.ctrl, m_new.obstacle_pos, m_new.target_pos, q)

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 from flax import struct
 
+from netm_jax.envs import ik
 from netm_jax.validation import ConfigError
 
 
@@ -156,3 +157,11 @@ def forward(c: Chain, qpos) -> Frames:
         geom_pos=g_pos,
         geom_mat=quat_to_mat(g_quat),
     )
+
+
+def kinematics(c: Chain, qpos):
+    """The IK's inputs at ``qpos``: the end-effector position and orientation and its (position,
+    rotation) Jacobians (``ik.hinge_jacobian`` from the hinges' world axes and anchors)."""
+    f = forward(c, qpos)
+    jacp, jacr = ik.hinge_jacobian(f.xaxis, f.xanchor, f.site_pos)
+    return f.site_pos, f.site_mat, jacp, jacr

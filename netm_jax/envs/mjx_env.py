@@ -135,9 +135,7 @@ class PandaMjxEnv(Env):
     def kinematics(self, d: mjx.Data, q):
         """End-effector position, orientation and (position, rotation) Jacobians at joints ``q``."""
         if self._chain is not None:
-            f = chain_fk.forward(self._chain, q)
-            jacp, jacr = ik.hinge_jacobian(f.xaxis, f.xanchor, f.site_pos)
-            return f.site_pos, f.site_mat, jacp, jacr
+            return chain_fk.kinematics(self._chain, q)
         return self.current_kinematics(mjx.kinematics(self.mx, d.replace(qpos=q)))
 
     def current_kinematics(self, d: mjx.Data):
