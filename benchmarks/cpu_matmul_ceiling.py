@@ -14,18 +14,22 @@ Each leg is named by the cores it had ("2 cores, 1 device" on a 2-core machine).
 
     python benchmarks/cpu_matmul_ceiling.py --agents 1 8 --out benchmarks/results/cpu_matmul_ceiling.json
 
+``--agents 1 2`` reads what the second core adds to two independent chains (one a device, or both on one);
+``--rows 32 64 128 256`` the dot's rate by batch (the update's is 64).
+
 Prints a Markdown table (minimum and median over ``--reps`` calls) and writes JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
 import sys
 
-ROWS, WIDTH, CHAIN = 64, 256, 20  # the update's batch and hidden width (cpu_vs_sb3.py's settings)
+ROWS, WIDTH, CHAIN = 64, 256, 20  # the update's batch and hidden width (cpu_vs_sb3.py's settings); --rows changes ROWS
 LEGS = ((0, 1), (0, 2), (1, 1))  # (cores, devices); cores 0: all the process may use
 
 
@@ -33,7 +37,7 @@ def leg_name(cores: int, devices: int) -> str:
     return f"{cores} core{'s' * (cores != 1)}, {devices} device{'s' * (devices != 1)}"
 
 
-def child(cores: int, devices: int, agents: int, reps: int) -> dict:
+def child(cores: int, devices: int, agents: int, reps: int, rows: int = ROWS) -> dict:
     """One leg, in this process (before jax starts)."""
     if cores:
         os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[:cores])
@@ -55,7 +59,7 @@ def child(cores: int, devices: int, agents: int, reps: int) -> dict:
         return a
 
     k1, k2 = jax.random.split(jax.random.PRNGKey(0))
-    a, w = jax.random.normal(k1, (agents, ROWS, WIDTH)), jax.random.normal(k2, (agents, WIDTH, WIDTH))
+    a, w = jax.random.normal(k1, (agents, rows, WIDTH)), jax.random.normal(k2, (agents, WIDTH, WIDTH))
     if devices > 1:
         if agents % devices:
             raise SystemExit(f"--agents: {agents} does not split over {devices} devices")
@@ -68,50 +72,51 @@ def child(cores: int, devices: int, agents: int, reps: int) -> dict:
         t0 = time.perf_counter()
         jax.block_until_ready(f(a, w))
         times.append(time.perf_counter() - t0)
-    flop = 2.0 * agents * ROWS * WIDTH * WIDTH * CHAIN
+    flop = 2.0 * agents * rows * WIDTH * WIDTH * CHAIN
     t_min, t_med = min(times), float(np.median(times))
     used = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {"leg": leg_name(used, devices), "cores": used, "devices": devices, "agents": agents, "ms_min": t_min * 1e3,
+    return {"leg": leg_name(used, devices), "cores": used, "devices": devices, "agents": agents, "rows": rows, "ms_min": t_min * 1e3,
             "ms_median": t_med * 1e3, "gflops_at_min": flop / t_min / 1e9, "gflops_at_median": flop / t_med / 1e9}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agents", type=int, nargs="+", default=[1, 8])
+    parser.add_argument("--rows", type=int, nargs="+", default=[ROWS], help=f"the dots' batch rows, each in turn (default {ROWS}, the update's)")
     parser.add_argument("--reps", type=int, default=30, help="timed calls per leg (default 30)")
     parser.add_argument("--out", help="JSON file to write")
-    parser.add_argument("--child", nargs=3, type=int, metavar=("CORES", "DEVICES", "AGENTS"), help=argparse.SUPPRESS)
+    parser.add_argument("--child", nargs=4, type=int, metavar=("CORES", "DEVICES", "AGENTS", "ROWS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    if args.reps < 1 or any(n < 1 for n in args.agents):
-        parser.error("--reps and --agents must be at least 1")
+    if args.reps < 1 or any(n < 1 for n in args.agents + args.rows):
+        parser.error("--reps, --agents and --rows must be at least 1")
     if args.child:
-        print(json.dumps(child(*args.child, args.reps)))
+        cores, devices, agents, rows = args.child
+        print(json.dumps(child(cores, devices, agents, args.reps, rows)))
         return 0
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from timing import cpu_machine
 
-    rows = []
-    for agents in args.agents:
-        for cores, devices in LEGS:
-            if agents % devices or (cores and not hasattr(os, "sched_setaffinity")):
-                continue  # the agents do not split; or no pinning on this system
-            cmd = [sys.executable, os.path.abspath(__file__), "--reps", str(args.reps), "--child", str(cores), str(devices), str(agents)]
-            done = subprocess.run(cmd, capture_output=True, text=True)
-            if done.returncode:
-                sys.stderr.write(done.stderr)
-                return done.returncode
-            rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    legs = []
+    for n_rows, agents, (cores, devices) in itertools.product(args.rows, args.agents, LEGS):
+        if agents % devices or (cores and not hasattr(os, "sched_setaffinity")):
+            continue  # the agents do not split; or no pinning on this system
+        cmd = [sys.executable, os.path.abspath(__file__), "--reps", str(args.reps), "--child", str(cores), str(devices), str(agents), str(n_rows)]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        if done.returncode:
+            sys.stderr.write(done.stderr)
+            return done.returncode
+        legs.append(json.loads(done.stdout.strip().splitlines()[-1]))
     machine = cpu_machine()
     print(f"# The CPU's matmul ceiling for the SAC update's shapes ({machine})\n")
-    print(f"A chain of {CHAIN} `[agents, {ROWS}, {WIDTH}] x [agents, {WIDTH}, {WIDTH}]` dots in one program; "
+    print(f"A chain of {CHAIN} `[agents, rows, {WIDTH}] x [agents, {WIDTH}, {WIDTH}]` dots in one program; "
           f"{args.reps} calls a leg, each leg a fresh process.\n")
-    print("| agents | leg | ms a call, min | median | GFLOP/s at min | at median |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['agents']} | {r['leg']} | {r['ms_min']:.2f} | {r['ms_median']:.2f} | {r['gflops_at_min']:.1f} | {r['gflops_at_median']:.1f} |")
+    print("| rows | agents | leg | ms a call, min | median | GFLOP/s at min | at median |")
+    print("|---|---|---|---|---|---|---|")
+    for r in legs:
+        print(f"| {r['rows']} | {r['agents']} | {r['leg']} | {r['ms_min']:.2f} | {r['ms_median']:.2f} | {r['gflops_at_min']:.1f} | {r['gflops_at_median']:.1f} |")
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"machine": machine, "rows": ROWS, "width": WIDTH, "chain": CHAIN, "reps": args.reps, "legs": rows}, f, indent=1)
+            json.dump({"machine": machine, "rows": args.rows, "width": WIDTH, "chain": CHAIN, "reps": args.reps, "legs": legs}, f, indent=1)
     return 0
 
 

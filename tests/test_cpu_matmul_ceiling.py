@@ -30,6 +30,15 @@ def test_an_odd_agent_count_skips_the_two_device_leg(tmp_path):
     assert [(leg["devices"], leg["cores"] == 1) for leg in json.loads(out.read_text())["legs"]] == [(1, False), (1, True)]
 
 
+def test_rows_set_each_legs_batch(tmp_path):
+    out = tmp_path / "ceiling.json"
+    assert cpu_matmul_ceiling.main(["--agents", "1", "--rows", "8", "--reps", "1", "--out", str(out)]) == 0
+    legs = json.loads(out.read_text())["legs"]
+    assert [leg["rows"] for leg in legs] == [8, 8]
+    for leg in legs:  # 2 * agents * rows * 256 * 256 * 20
+        assert leg["gflops_at_min"] == pytest.approx(2 * 1 * 8 * 256 * 256 * 20 / (leg["ms_min"] / 1e3) / 1e9)
+
+
 def test_bad_counts_are_refused_by_name():
     with pytest.raises(SystemExit):
         cpu_matmul_ceiling.main(["--reps", "0"])
