@@ -37,12 +37,12 @@ import numpy as np
 from brax.envs.base import State
 
 from netm_jax.envs import chain_fk, ik, loops, motion, task
-from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.config import EnvConfig, SizesFromConfig
 from netm_jax.envs.cpu_env import CpuPandaState, PandaCpuEnv
 from netm_jax.validation import ConfigError
 
 
-class PandaCallbackEnv:
+class PandaCallbackEnv(SizesFromConfig):
     backend = "cpu"
 
     def __init__(self, cfg: EnvConfig):
@@ -61,14 +61,6 @@ class PandaCallbackEnv:
         self.host.data.qpos[:] = np.asarray(self.consts.q_rest, np.float64)
         mujoco.mj_kinematics(self.model, self.host.data)
         self._rest_frames = tuple(jnp.asarray(x, jnp.float32) for x in self.host._frames())
-
-    @property
-    def observation_size(self) -> int:
-        return self.cfg.observation_size
-
-    @property
-    def action_size(self) -> int:
-        return self.cfg.action_size
 
     # -- the env ------------------------------------------------------------------------------
     def reset(self, rng, dynamic=None, reward_values=None) -> State:

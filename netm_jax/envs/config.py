@@ -105,3 +105,18 @@ class EnvConfig:
 
     def replace(self, **changes) -> "EnvConfig":
         return dataclasses.replace(self, **changes)
+
+
+class SizesFromConfig:
+    """An environment's ``observation_size`` and ``action_size`` (brax's ``Env`` interface), read from
+    its ``cfg``, an :class:`EnvConfig`: every backend (MJX, MuJoCo C, the callback env) shares them."""
+
+    cfg: EnvConfig
+
+    @property
+    def observation_size(self) -> int:
+        return self.cfg.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self.cfg.action_size

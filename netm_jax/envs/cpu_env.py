@@ -20,7 +20,7 @@ from brax.envs.base import State
 from flax import struct
 
 from netm_jax.envs import ik, motion, task
-from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.config import EnvConfig, SizesFromConfig
 from netm_jax.envs.mjx_env import substeps
 from netm_jax.envs.scene import load_scene
 
@@ -33,7 +33,7 @@ class CpuPandaState:
     task: task.TaskState
 
 
-class PandaCpuEnv:
+class PandaCpuEnv(SizesFromConfig):
     backend = "cpu"
 
     def __init__(self, cfg: EnvConfig):
@@ -58,14 +58,6 @@ class PandaCpuEnv:
                                                                      c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
         ))  # fmt: skip
         self._finish = jax.jit(jax.vmap(functools.partial(task.finish_step, cfg, c)))
-
-    @property
-    def observation_size(self) -> int:
-        return self.cfg.observation_size
-
-    @property
-    def action_size(self) -> int:
-        return self.cfg.action_size
 
     def _prepare_impl(self, t: task.TaskState, action):
         action, invalid = task.clean_action(self.cfg, action)

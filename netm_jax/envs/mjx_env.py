@@ -16,7 +16,7 @@ from flax import struct
 from mujoco import mjx
 
 from netm_jax.envs import chain_fk, ik, ik_kernel, loops, motion, task
-from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.config import EnvConfig, SizesFromConfig
 from netm_jax.envs.scene import load_scene
 
 
@@ -36,7 +36,7 @@ class PandaState:
     task: task.TaskState
 
 
-class PandaMjxEnv(Env):
+class PandaMjxEnv(SizesFromConfig, Env):
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg
         self.scene = load_scene(cfg.scene_path, cfg.contacts)
@@ -64,14 +64,6 @@ class PandaMjxEnv(Env):
         self._rest_frames = self._frames(self._rest_data)
 
     # -- brax Env interface ------------------------------------------------------------------
-    @property
-    def observation_size(self) -> int:
-        return self.cfg.observation_size
-
-    @property
-    def action_size(self) -> int:
-        return self.cfg.action_size
-
     @property
     def backend(self) -> str:
         return "mjx"
