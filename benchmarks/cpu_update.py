@@ -38,7 +38,7 @@ apply_cpu_flags()
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from netm_jax import envs, runner  # noqa: E402
+from netm_jax import envs, runner, train_loops  # noqa: E402
 from netm_jax.agents.base import Transition  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
@@ -49,7 +49,7 @@ from timing import cpu_machine  # noqa: E402  (benchmarks/timing.py)
 
 
 def _two_programs(learner):
-    v = lambda f: jax.jit(vmap_seeds(f, None), donate_argnums=0)  # noqa: E731  (as runner.learner_call wraps learn)
+    v = lambda f: jax.jit(vmap_seeds(f, None), donate_argnums=0)  # noqa: E731  (as train_loops.learner_call wraps learn)
     store, update = v(learner.store), v(learner.update)
 
     def learn(ts, transitions, key):
@@ -103,7 +103,7 @@ CALLS = {"always": "one program, keep=always", "select": "one program, keep=sele
 
 def _without_emitters(learner):
     """The "always" call compiled as the process's ``--xla_cpu_use_fusion_emitters=false`` says, not with the
-    emitters that ``runner.learner_call`` turns back on for it (``xla_flags.learner_compiler_options``)."""
+    emitters that ``train_loops.learner_call`` turns back on for it (``xla_flags.learner_compiler_options``)."""
     return jax.jit(vmap_seeds(functools.partial(learner.learn, keep="always"), None), donate_argnums=0,
                    compiler_options={"xla_cpu_use_fusion_emitters": False})
 
@@ -117,7 +117,7 @@ def time_learn(seeds: int, calls: int, capacity: int = 100_000, call: str = "alw
     learner = make_learner(cfg, cfg.env.observation_size, None)
     ts = runner.initial_state(cfg, None)
     # Warm-up 0 and every call's add before its update: every update is kept, so "always" is exact.
-    one_program = runner.learner_call(learner, keep="select" if call == "select" else "always")  # also for XLA's FLOP count
+    one_program = train_loops.learner_call(learner, keep="select" if call == "select" else "always")  # also for XLA's FLOP count
     learn = _two_programs(learner) if call == "split" else _without_emitters(learner) if call == "no-emitters" else one_program
     obs = jnp.zeros((seeds, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((seeds, 1, 3)), jnp.zeros((seeds, 1)), obs, jnp.zeros((seeds, 1)))

@@ -36,7 +36,7 @@ apply_cpu_flags(host_devices=True)  # one CPU device per core, as the command li
 
 import jax  # noqa: E402
 
-from netm_jax import envs, runner, sharding  # noqa: E402
+from netm_jax import envs, runner, sharding, train_loops  # noqa: E402
 from netm_jax.agents.config import AgentConfig  # noqa: E402
 from netm_jax.replay import ReplayConfig  # noqa: E402
 from netm_jax.train_config import TrainConfig  # noqa: E402
@@ -62,7 +62,7 @@ def ours(seeds: int, timed_episodes: int, dynamics: str, devices: int = 1, loop:
         stamps.append((done, time.perf_counter()))
         return False
 
-    runner.training_loop(cfg)(cfg, on_chunk, runner.initial_state(cfg, None, mesh=mesh), 0, mesh=mesh)
+    train_loops.training_loop(cfg)(cfg, on_chunk, runner.initial_state(cfg, None, mesh=mesh), 0, mesh=mesh)
     (d0, t0), (d1, t1) = stamps[warm - 1], stamps[-1]
     steps = (d1 - d0) * cfg.env.episode_length * seeds
     return {"impl": "netm-jax (cpu backend)" if loop == "host" else "netm-jax (cpu backend, jitted loop)", "seeds": seeds, "devices": 1 if mesh is None else mesh.size, "env_steps_timed": steps,

@@ -16,7 +16,7 @@ stores into and draws from its own, but one policy and one gradient update serve
 Each run's agents get the same keys, states and metrics as in a program of their own
 (``train.make_episodes``), up to float rounding where XLA batches the environment differently
 (``tests/test_lockstep.py``). Episodes only, as ``make_episodes``: NETM's GAIL rounds run as
-calls of their own between blocks of episodes (``runner.run_blocks``).
+calls of their own between blocks of episodes (``train_loops.run_blocks``).
 """
 
 from __future__ import annotations

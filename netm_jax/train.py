@@ -345,7 +345,7 @@ def reset_kwargs_of(config: TrainConfig):
 
 def jitted_loop(config: TrainConfig) -> bool:
     """Whether the run trains through the chunks of :func:`make_chunk` (the mjx backend, and the cpu
-    backend with ``cpu_loop="jit"``) rather than the cpu backend's host loop (``runner._run_cpu``)."""
+    backend with ``cpu_loop="jit"``) rather than the cpu backend's host loop (``train_loops.run_host``)."""
     return config.env.backend == "mjx" or config.cpu_loop == "jit"
 
 
@@ -422,7 +422,7 @@ def make_episodes(config: TrainConfig, env=None, pipeline="auto", learner: Optio
     own: one program each compiles faster than the two in one, and the round's program is the
     pre-fill's). ``learner``: reuse one (the runner's, whose GAIL round is already compiled).
     ``keep``: ``learn``'s for every step (:data:`KEEP`; "always"/"never" where the caller knows
-    every step of the call is past the warm-up, or in it: ``runner.KeepSchedule.chunk``)."""
+    every step of the call is past the warm-up, or in it: ``train_loops.KeepSchedule.chunk``)."""
     _, learner, episode = _parts(config, env, pipeline, learner, keep)
 
     def run(ts: TrainState, n_episodes: int):

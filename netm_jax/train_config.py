@@ -32,7 +32,7 @@ class TrainConfig:
     warmup_steps: int = 1000  # random actions and no updates before this many env steps
     chunk_episodes: int = 10  # episodes per jitted chunk; the host loop runs between chunks
     # How the cpu backend trains (the mjx backend has one way): "host" steps MuJoCo C from Python,
-    # eight jitted calls a step around it (runner._run_cpu); "jit" runs each chunk as one program like
+    # eight jitted calls a step around it (train_loops.run_host); "jit" runs each chunk as one program like
     # the mjx backend's, MuJoCo C's physics reached through a callback (envs/callback_env.py). "jit"
     # trained 1.24x faster at one agent and 1.26x at eight on a 2-core EPYC (benchmarks/results/
     # cpu_vs_sb3_session45_epyc.md), takes num_envs > 1, and takes the IK's kinematics from the hinge

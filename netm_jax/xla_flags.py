@@ -19,7 +19,7 @@ chunk then compiled in 11 s instead of 45 s (its init program 1.2 s instead of 1
 Xeon, and ran no slower at its tiny shapes. The rounding moves (that chunk's summed reward in the
 7th digit), and two programs that are bitwise equal at the default (the learner's select and always
 calls) can differ in the last bit there: a check of bitwise equality must compare runs that call the
-same programs (a resumed run does: ``runner.KeepSchedule``), or compare to float32 rounding
+same programs (a resumed run does: ``train_loops.KeepSchedule``), or compare to float32 rounding
 (tests/test_learn_keep.py).
 Training runs keep XLA's default: their code runs slower without LLVM's optimisations. One test
 program is compiled at level 1 instead (``tests/lockstep_runs.py``): at level 0 XLA's CPU backend
@@ -47,8 +47,8 @@ def _jaxlib_accepts_flag() -> bool:
 
 
 def learner_compiler_options(platform: str) -> dict:
-    """XLA options for the CPU backend's per-step learner programs (``runner.learner_call``), and for
-    its jitted loop's chunks (``cpu_loop="jit"``, ``runner._run_mjx``), on ``platform``: XLA's fusion
+    """XLA options for the CPU backend's per-step learner programs (``train_loops.learner_call``), and for
+    its jitted loop's chunks (``cpu_loop="jit"``, ``train_loops.run_jitted``), on ``platform``: XLA's fusion
     emitters back on for them alone. ``CPU_FLAG`` turns the emitters off for
     the whole process, for MJX's kinematics (DESIGN.md, "A trap on CPU"); the SAC update and the
     replays' draws have no such loop, and with the emitters the call at eight agents ran 5-12 % faster

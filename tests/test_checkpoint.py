@@ -53,7 +53,7 @@ def test_straight_equals_stop_and_resume(tmp_path, replay, loop):
     assert after["2"] == before["2"] < after["4"]
     assert json.loads((cut / "config.json").read_text())["episodes"] == 4
     # Bitwise at any optimisation level: the resumed run's schedule starts where the straight run's
-    # was (runner._keep_schedule reads the restored replay's size), so both call the same learner programs.
+    # was (train_loops.keep_schedule reads the restored replay's size), so both call the same learner programs.
     assert _rows(cut) == _rows(tmp_path / "straight")
     assert (cut / "agent.msgpack").read_bytes() == (tmp_path / "straight" / "agent.msgpack").read_bytes()
 

@@ -8,7 +8,7 @@ import numpy as np
 from flax import struct
 from test_gail import OBS, _fake_demos
 
-from netm_jax import envs, gail_pipeline, runner, sharding, train
+from netm_jax import envs, gail_pipeline, runner, sharding, train, train_loops
 from netm_jax.agents.config import AgentConfig
 from netm_jax.gail_pipeline import GailConfig
 from netm_jax.replay import ReplayConfig
@@ -58,7 +58,7 @@ def test_runner_blocks_equal_the_one_program_chunk():
     copy = lambda t: jax.tree.map(jnp.copy, t)  # noqa: E731  (the calls donate their state)
     # 5 episodes, every=2: rounds after episodes 2 and 4, the fifth without one.
     want_ts, want_m = sharding.jit_chunk(chunk)(copy(ts0), 5)
-    got_ts, got_m = runner.run_blocks(sharding.jit_chunk(episodes), runner.jit_gail_rounds(learner), copy(ts0), 5, 2)
+    got_ts, got_m = train_loops.run_blocks(sharding.jit_chunk(episodes), runner.jit_gail_rounds(learner), copy(ts0), 5, 2)
     assert int(got_ts.gail.rounds[0]) == 2 == int(want_ts.gail.rounds[0])
     for k in want_m:
         np.testing.assert_allclose(np.asarray(got_m[k]), np.asarray(want_m[k]), rtol=1e-5, atol=1e-6, err_msg=k)
@@ -73,7 +73,7 @@ def test_run_blocks_without_gail_is_one_call():
         calls.append(k)
         return ts, {"reward": jnp.zeros((2, k))}
 
-    ts, m = runner.run_blocks(episodes, None, 0, 7, 0)
+    ts, m = train_loops.run_blocks(episodes, None, 0, 7, 0)
     assert calls == [7] and m["reward"].shape == (2, 7)
 
 

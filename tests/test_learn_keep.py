@@ -1,12 +1,12 @@
 """The learner call's ``keep`` modes: "always" and "never" compute what "select" computes where its
-flag is everywhere true or false (the CPU loop picks them on the host: runner.KeepSchedule)."""
+flag is everywhere true or false (the CPU loop picks them on the host: train_loops.KeepSchedule)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from netm_jax import runner
+from netm_jax import runner, train_loops
 from netm_jax.agents.base import Transition
 from netm_jax.replay import ReplayConfig
 from netm_jax.train import make_learner
@@ -61,16 +61,16 @@ def test_never_is_select_in_the_warm_up(replay):
 
 
 def test_the_host_schedule():
-    s = runner.KeepSchedule(np.array([0, 0]), warmup_steps=3, n_envs=1)
+    s = train_loops.KeepSchedule(np.array([0, 0]), warmup_steps=3, n_envs=1)
     assert [s.next() for _ in range(4)] == ["never", "never", "select", "select"]
     s.saw(np.array([0, 5]))  # one agent's replay still empty
     assert s.next() == "select"
     s.saw(np.array([[4, 5]]))
     assert [s.next() for _ in range(2)] == ["always", "always"]
-    s = runner.KeepSchedule(np.array([2, 4]), warmup_steps=0, n_envs=1)  # unequal counts: the program decides
+    s = train_loops.KeepSchedule(np.array([2, 4]), warmup_steps=0, n_envs=1)  # unequal counts: the program decides
     s.saw(np.array([1, 1]))
     assert s.next() == "select"
-    s = runner.KeepSchedule(np.array([6]), warmup_steps=10, n_envs=2)  # counted after the step, all envs
+    s = train_loops.KeepSchedule(np.array([6]), warmup_steps=10, n_envs=2)  # counted after the step, all envs
     assert [s.next() for _ in range(3)] == ["never", "select", "select"]
 
 
@@ -79,7 +79,7 @@ def test_a_calls_mode_is_the_one_every_step_of_it_would_get(warmup, n_envs, star
     # The cpu backend's jitted loop keeps a whole call's updates one way (KeepSchedule.chunk): "never" or
     # "always" only where every step of the call would get that mode from next(), one step at a time.
     for calls in ([1, 1, 1, 1, 1, 1], [2, 3, 1], [4, 4], [9]):
-        steps, whole = runner.KeepSchedule(np.array([start]), warmup, n_envs), runner.KeepSchedule(np.array([start]), warmup, n_envs)
+        steps, whole = train_loops.KeepSchedule(np.array([start]), warmup, n_envs), train_loops.KeepSchedule(np.array([start]), warmup, n_envs)
         for i, k in enumerate(calls):
             if i == 2:  # the replay seen non-empty from the third call on
                 steps.saw(np.array([1])), whole.saw(np.array([1]))

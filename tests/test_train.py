@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from netm_jax import envs, runner
+from netm_jax import envs, runner, train_loops
 from netm_jax.agents.config import AgentConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.agents.base import Transition
@@ -86,7 +86,7 @@ def test_the_one_seed_learner_writes_the_replay_in_place(replay, keep):
     ts = runner.initial_state(cfg, None)
     obs = jnp.zeros((1, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((1, 1, 3)), jnp.zeros((1, 1)), obs, jnp.zeros((1, 1)))
-    hlo = runner.learner_call(learner, keep=keep).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
+    hlo = train_loops.learner_call(learner, keep=keep).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
     assert kernel_census.capacity_copies(hlo, 777) == 0
 
 
