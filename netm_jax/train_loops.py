@@ -113,7 +113,7 @@ class KeepSchedule:
     ``replay_size`` falls (it counts ring buffers and pools, whose adds take ``min(size + n,
     capacity)``, and NETM's expert pool, which a GAIL round only adds to). Until
     then a step past the warm-up is "select", which decides per agent in the program. A resumed run
-    reads its restored replay's size once (``run_host``), so it calls the programs the uninterrupted
+    reads its restored replay's size once (``keep_schedule``, for either loop), so it calls the programs the uninterrupted
     run called at that episode: bitwise equal to it even where select and always round apart."""
 
     def __init__(self, env_steps, warmup_steps: int, n_envs: int):
