@@ -6,7 +6,9 @@
 #   bash benchmarks/gpu_session.sh env train learn replay    # any subset, in this order
 # CALL_BUDGET: see cap() below.
 # Parts: env learn train replay netm determinism table2 lockstep grid figures ablations census census1 scaling expert solve aheadab flagsab gailcache
-# kcompile solvecli compileprof.
+# kcompile solvecli compileprof profile.
+# profile: a jax.profiler trace of the env step, time per step by kernel and part, busy vs idle (benchmarks/step_profile.py;
+# PROFILE_ARGS e.g. "--batch 48 256 --dynamics kinematic physics --fk mjx kernel"; traces and HLO come back in step_profile_traces.tar).
 # kcompile: the IK kernel alone, lowered and compiled by iterations and final frames, each in its own process (benchmarks/kernel_compile.py).
 # aheadab: the lockstep program compiled during the pre-fill or after it, and without XLA's autotuning (benchmarks/compile_ahead_ab.py).
 # flagsab: one benchmark under several XLA_FLAGS, each leg a fresh process (benchmarks/xla_flags_ab.py; FLAGS_AB_ARGS holds
@@ -26,7 +28,8 @@
 # 284 s with SPLIT="ddpg sac" and GRID_ARGS="--precompile --fk kernel" (session 42, GRID_NAME=table2_lockstep_kernel).
 # The physics grid the other way round: one program about 600 s projected, SPLIT about 780 s (session 27: there the
 # two processes' steps slow each other, 6.0-6.5 ms for 36 agents against 4.0 ms for 72 in one program).
-# ENV_ARGS (e.g. "--batches 48 1 --dynamics kinematic": fk chain vs mjx in two minutes) / TRAIN_ARGS / REPLAY_ARGS pass extra flags (e.g. REPLAY_ARGS="--algos sac" to finish a cut-short run); TRAIN_TIMEOUT
+# ENV_ARGS (e.g. "--batches 48 1 --dynamics kinematic": fk chain vs mjx in two minutes; since session 48 100 steps a call
+# and at least 0.5 s timed a row, so ENV_TIMEOUT's default is 540 s) / TRAIN_ARGS / REPLAY_ARGS pass extra flags (e.g. REPLAY_ARGS="--algos sac" to finish a cut-short run); TRAIN_TIMEOUT
 # (330 s) gives train longer: brax's SAC alone took 229 s with its compile on an H100.
 set -u
 OUT=${OUT:-/tmp/out}
@@ -73,7 +76,7 @@ study() {  # name timeout command...: the command gets --out /tmp/<name>
 }
 for part in "$@"; do
   case "$part" in
-    env)    timeout ${ENV_TIMEOUT:-300} python3 benchmarks/env_throughput.py --cpu-steps 0 --steps 20 ${ENV_ARGS:-} --out "$OUT/env_throughput.json" > "$OUT/env_throughput.md" 2> "$OUT/env_throughput.log" ;;
+    env)    timeout ${ENV_TIMEOUT:-540} python3 benchmarks/env_throughput.py --cpu-steps 0 ${ENV_ARGS:-} --out "$OUT/env_throughput.json" > "$OUT/env_throughput.md" 2> "$OUT/env_throughput.log" ;;
     learn)  timeout 420 python3 -m netm_jax.cli train --algo sac --replay uniform --reward osr --scenario static --seeds 3 \
               --episodes 1000 --backend mjx --dynamics kinematic --chunk-episodes 50 --out "$OUT/sac-uniform-osr-static" > "$OUT/learn.log" 2>&1 ;;
     train)  timeout "$(cap ${TRAIN_TIMEOUT:-330})" python3 benchmarks/train_throughput.py ${TRAIN_ARGS:-} --out "$OUT/train_throughput.json" > "$OUT/train_throughput.md" 2> "$OUT/train_throughput.log" ;;
@@ -87,6 +90,8 @@ for part in "$@"; do
     figures) study figures ${FIGURES_TIMEOUT:-570} python3 -m experiments.figures --preset paper ${FIGURES_ARGS:-} ;;
     ablations) study ablations ${ABLATIONS_TIMEOUT:-570} python3 -m experiments.ablations ${ABLATIONS_ARGS:-all} --preset paper ;;
     kcompile) timeout "$(cap ${KCOMPILE_TIMEOUT:-400})" python3 benchmarks/kernel_compile.py ${KCOMPILE_ARGS:-} --out "$OUT/kernel_compile.json" > "$OUT/kernel_compile.md" 2> "$OUT/kernel_compile.log" ;;
+    profile) timeout "$(cap ${PROFILE_TIMEOUT:-400})" python3 benchmarks/step_profile.py ${PROFILE_ARGS:-} --out "$OUT/step_profile.json" > "$OUT/step_profile.md" 2> "$OUT/step_profile.log"
+             (cd "$OUT" && tar cf step_profile_traces.tar step_profile_*.gz && rm -f step_profile_*.gz) ;;  # one file: a call returns only so many
     census) timeout "$(cap 300)" python3 benchmarks/kernel_census.py ${CENSUS_ARGS:-} --out "$OUT/kernel_census.json" > "$OUT/kernel_census.md" 2> "$OUT/kernel_census.log" ;;
     census1) timeout 200 python3 benchmarks/kernel_census.py --agents 1 ${CENSUS_ARGS:-} --out "$OUT/kernel_census_1agent.json" > "$OUT/kernel_census_1agent.md" 2> "$OUT/kernel_census_1agent.log" ;;
     scaling) timeout 400 python3 benchmarks/scaling.py --out "$OUT/scaling.json" > "$OUT/scaling.md" 2> "$OUT/scaling.log" ;;
