@@ -33,29 +33,37 @@ def to_box_frame(vector, rot):
     return rot[..., 0, :] * vector[..., 0, None] + rot[..., 1, :] * vector[..., 1, None] + rot[..., 2, :] * vector[..., 2, None]
 
 
-def local_box_sdf(local, half):
-    """Signed distance of points ``local`` (..., 3), in a box's own frame, to the box of half extents ``half``."""
-    q = jnp.abs(local) - half
-    qx, qy, qz = q[..., 0], q[..., 1], q[..., 2]  # three terms, not a reduction (see to_box_frame)
+def _components(x):
+    return x[..., 0], x[..., 1], x[..., 2]
+
+
+def box_sdf(p, half):
+    """Signed distance of a point ``p`` (a 3-tuple of arrays: its components), in a box's own frame,
+    to the box of half extents ``half`` (a 3-tuple). On components, so the same code runs as XLA
+    ops and inside a kernel (``distance_kernel``), where a vector is three registers."""
+    qx, qy, qz = (jnp.abs(pi) - hi for pi, hi in zip(p, half))
     outside = jnp.sqrt(jnp.maximum(qx, 0.0) ** 2 + jnp.maximum(qy, 0.0) ** 2 + jnp.maximum(qz, 0.0) ** 2)
     inside = jnp.minimum(jnp.maximum(jnp.maximum(qx, qy), qz), 0.0)
     return outside + inside
 
 
-def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITERATIONS):
-    """min over t in [0, 1] of the boxes' (centre (..., 3), rot (..., 3, 3), half (..., 3)) signed
-    distance at p0 + t (p1 - p0); returns (distance, t)."""
-    # The segment goes into each box's frame once; the search is then elementwise only, which XLA
-    # fuses into a few kernels instead of a rotation per evaluation.
-    l0 = to_box_frame(p0 - centre, rot)
-    lseg = to_box_frame(p1 - p0, rot)
+def local_box_sdf(local, half):
+    """Signed distance of points ``local`` (..., 3), in a box's own frame, to the box of half extents ``half``."""
+    return box_sdf(_components(local), _components(half))  # three terms, not a reduction (see to_box_frame)
+
+
+def golden_section(l0, lseg, half, iterations: int = SEARCH_ITERATIONS):
+    """min over t in [0, 1] of ``box_sdf(l0 + t lseg, half)``, on components (3-tuples of arrays of
+    one shape: the segment's start and direction in the box's frame, the half extents); returns
+    (distance, t). Elementwise only: XLA fuses it, and ``distance_kernel`` runs it in a thread."""
 
     def f(t):
-        return local_box_sdf(l0 + t[..., None] * lseg, half)
+        return box_sdf(tuple(a + t * b for a, b in zip(l0, lseg)), half)
 
-    shape = jnp.broadcast_shapes(p0.shape[:-1], centre.shape[:-1], half.shape[:-1])
-    a = jnp.zeros(shape, p0.dtype)
-    b = jnp.ones(shape, p0.dtype)
+    shape = jnp.broadcast_shapes(*(jnp.shape(x) for x in (*l0, *lseg, *half)))
+    dtype = jnp.result_type(*l0, *lseg)
+    zero, one = jnp.zeros(shape, dtype), jnp.ones(shape, dtype)
+    a, b = zero, one
     c = b - GOLDEN * (b - a)
     d = a + GOLDEN * (b - a)
 
@@ -72,12 +80,25 @@ def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITE
         return a, b, c, d, fc, fd
 
     a, b, *_ = loops.repeat(iterations, iteration, (a, b, c, d, f(c), f(d)))
+    # The ends are candidates too: the search converges to them only in the limit. The first of
+    # the three smallest wins (start, middle, end), as an argmin would pick.
     t_mid = 0.5 * (a + b)
-    # The ends are candidates too: the search converges to them only in the limit.
-    ts = jnp.stack([jnp.zeros(shape, p0.dtype), t_mid, jnp.ones(shape, p0.dtype)], axis=-1)
-    vals = jnp.stack([f(ts[..., 0]), f(ts[..., 1]), f(ts[..., 2])], axis=-1)
-    k = jnp.argmin(vals, axis=-1)
-    return jnp.take_along_axis(vals, k[..., None], -1)[..., 0], jnp.take_along_axis(ts, k[..., None], -1)[..., 0]
+    dist, t = f(zero), zero
+    for t_k in (t_mid, one):
+        f_k = f(t_k)
+        better = f_k < dist
+        dist, t = jnp.where(better, f_k, dist), jnp.where(better, t_k, t)
+    return dist, t
+
+
+def segment_box_distance(p0, p1, centre, rot, half, iterations: int = SEARCH_ITERATIONS):
+    """min over t in [0, 1] of the boxes' (centre (..., 3), rot (..., 3, 3), half (..., 3)) signed
+    distance at p0 + t (p1 - p0); returns (distance, t)."""
+    # The segment goes into each box's frame once; the search is then elementwise only, which XLA
+    # fuses into a few kernels instead of a rotation per evaluation.
+    l0 = to_box_frame(p0 - centre, rot)
+    lseg = to_box_frame(p1 - p0, rot)
+    return golden_section(_components(l0), _components(lseg), _components(half), iterations)
 
 
 def capsule_endpoints(geom_xpos, geom_xmat, half_length):
@@ -87,19 +108,21 @@ def capsule_endpoints(geom_xpos, geom_xmat, half_length):
     return geom_xpos - offset, geom_xpos + offset
 
 
-def arm_obstacle_distances(p0, p1, radius, box_centre, box_rot, box_half, mask):
+def arm_obstacle_distances(p0, p1, radius, box_centre, box_rot, box_half, mask, search=None):
     """Signed distances of every (capsule, box) pair, shape (..., n_capsules, n_boxes).
 
     ``mask[i, j]`` False drops a pair (returned as +inf): the table counts only for the links
-    that can reach it.
+    that can reach it. ``search``: None for :func:`golden_section` as XLA ops, or a function of
+    (l0, lseg, half), arrays (..., 3) of one shape, to the distances (...): ``distance_kernel``'s.
     """
-    d, _ = segment_box_distance(
-        p0[..., :, None, :],
-        p1[..., :, None, :],
-        box_centre[..., None, :, :],
-        box_rot[..., None, :, :, :],
-        box_half[..., None, :, :],
-    )
+    centre, rot, half = box_centre[..., None, :, :], box_rot[..., None, :, :, :], box_half[..., None, :, :]
+    if search is None:
+        d, _ = segment_box_distance(p0[..., :, None, :], p1[..., :, None, :], centre, rot, half)
+    else:
+        l0 = to_box_frame(p0[..., :, None, :] - centre, rot)
+        lseg = to_box_frame((p1 - p0)[..., :, None, :], rot)
+        shape = jnp.broadcast_shapes(l0.shape, lseg.shape, half.shape)
+        d = search(*(jnp.broadcast_to(x, shape) for x in (l0, lseg, half)))
     d = d - radius[..., :, None]
     return jnp.where(mask, d, jnp.inf)
 
