@@ -33,7 +33,7 @@ import numpy as np
 from mujoco import mjx
 
 from netm_jax import envs
-from netm_jax.envs.config import DISTANCES, FK
+from netm_jax.envs.config import FK
 
 
 def _time(fn, *args, repeats: int, min_time: float = 0.0, runs: list | None = None):
@@ -57,10 +57,10 @@ def _time(fn, *args, repeats: int, min_time: float = 0.0, runs: list | None = No
     return compile_s, float(np.median(runs)), out
 
 
-def env_rollout(dynamics: str, batch: int, steps: int, fk: str = "chain", distances: str = "search"):
+def env_rollout(dynamics: str, batch: int, steps: int, fk: str = "chain"):
     """The timed program: ``steps`` env steps of ``vmap(env.step)`` in one jitted scan, with its inputs
     (``step_profile.py`` traces the same program)."""
-    env = envs.make("dynamic", "gsr", "mjx", dynamics=dynamics, fk=fk, distances=distances)
+    env = envs.make("dynamic", "gsr", "mjx", dynamics=dynamics, fk=fk)
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     state = jax.jit(jax.vmap(env.reset))(keys)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (steps, batch, 3), minval=-0.1, maxval=0.1)
@@ -76,9 +76,8 @@ def env_rollout(dynamics: str, batch: int, steps: int, fk: str = "chain", distan
     return env, run, state, actions
 
 
-def bench_env(dynamics: str, batch: int, steps: int, repeats: int, fk: str = "chain", min_time: float = 0.0,
-              distances: str = "search"):
-    env, run, state, actions = env_rollout(dynamics, batch, steps, fk, distances)
+def bench_env(dynamics: str, batch: int, steps: int, repeats: int, fk: str = "chain", min_time: float = 0.0):
+    env, run, state, actions = env_rollout(dynamics, batch, steps, fk)
     compile_s, run_s, _ = _time(run, state, actions, repeats=repeats, min_time=min_time)
     return {"compile_s": compile_s, "run_s": run_s, "env_steps_per_s": batch * steps / run_s, "n_substeps": env.n_substeps}
 
@@ -128,8 +127,6 @@ def main(argv=None):
     p.add_argument("--cpu-steps", type=int, default=200, help="steps for the CPU backend (0 skips it)")
     p.add_argument("--fk", nargs="+", default=["chain", "mjx"], choices=list(FK))
     p.add_argument("--dynamics", nargs="+", default=["physics", "kinematic"], choices=["physics", "kinematic"])
-    p.add_argument("--distances", nargs="+", default=["search"], choices=list(DISTANCES),
-                   help="the distance search: XLA ops, or one kernel (envs/distance_kernel.py); each row with each")
     p.add_argument("--out", default="benchmarks/results/env_throughput.json")
     args = p.parse_args(argv)
     for name in ("steps", "repeats"):
@@ -165,21 +162,19 @@ def main(argv=None):
         rows.append({"backend": "mjx-bare-step", "dynamics": "physics", "batch": batch, **ceiling})
         for dyn in args.dynamics:
             for fk in args.fk:
-                for dist in args.distances:
-                    r = bench_env(dyn, batch, args.steps, args.repeats, fk, args.min_time, dist)
-                    r["ratio_to_ceiling"] = r["env_steps_per_s"] / ceiling["env_steps_per_s"]
-                    rows.append({"backend": "mjx", "dynamics": dyn, "fk": fk, "distances": dist, "batch": batch, **r})
-                    save()
-                    print(f"batch {batch} {dyn} fk={fk} distances={dist}: {r['env_steps_per_s']:.0f}/s "
-                          f"ratio {r['ratio_to_ceiling']:.2f}", file=sys.stderr)
+                r = bench_env(dyn, batch, args.steps, args.repeats, fk, args.min_time)
+                r["ratio_to_ceiling"] = r["env_steps_per_s"] / ceiling["env_steps_per_s"]
+                rows.append({"backend": "mjx", "dynamics": dyn, "fk": fk, "batch": batch, **r})
+                save()
+                print(f"batch {batch} {dyn} fk={fk}: {r['env_steps_per_s']:.0f}/s ratio {r['ratio_to_ceiling']:.2f}", file=sys.stderr)
 
     print(f"\nEnvironment throughput on {meta['device']} ({meta['platform']}), jax {meta['jax']}\n")
-    print("| backend | dynamics | fk | distances | batch | env steps/s | ratio to bare mjx.step | compile (s) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| backend | dynamics | fk | batch | env steps/s | ratio to bare mjx.step | compile (s) |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         ratio = f"{r['ratio_to_ceiling']:.2f}" if "ratio_to_ceiling" in r else "-"
         comp = f"{r['compile_s']:.1f}" if "compile_s" in r else "-"
-        print(f"| {r['backend']} | {r['dynamics']} | {r.get('fk', '-')} | {r.get('distances', '-')} | {r['batch']} | {r['env_steps_per_s']:,.0f} | {ratio} | {comp} |")
+        print(f"| {r['backend']} | {r['dynamics']} | {r.get('fk', '-')} | {r['batch']} | {r['env_steps_per_s']:,.0f} | {ratio} | {comp} |")
     save()
 
 

@@ -46,7 +46,7 @@ import numpy as np  # noqa: E402
 
 from env_throughput import _time, env_rollout  # noqa: E402
 from kernel_census import NOT_KERNELS, _OPCODE, computations, part_of  # noqa: E402
-from netm_jax.envs.config import DISTANCES, FK  # noqa: E402
+from netm_jax.envs.config import FK  # noqa: E402
 
 
 def _names(trace: dict, what: str) -> dict:
@@ -145,8 +145,8 @@ def load_trace(folder: str) -> tuple[dict, str]:
 
 
 def profile(dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced: int, keep: str | None,
-            min_time: float = 0.0, distances: str = "search") -> dict:
-    env, run, state, actions = env_rollout(dynamics, batch, steps, fk, distances)
+            min_time: float = 0.0) -> dict:
+    env, run, state, actions = env_rollout(dynamics, batch, steps, fk)
     walls = []  # timed as env_throughput times it (jit's C++ dispatch, a warm-up, then the calls)
     compile_s, _, _ = _time(run, state, actions, repeats=repeats, min_time=min_time, runs=walls)
     hlo = run.lower(state, actions).compile().as_text()  # the same program (from the compilation cache where on)
@@ -165,7 +165,7 @@ def profile(dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced
         raise RuntimeError(f"the trace holds no device events (processes: {sorted(_names(trace, 'process_name').values())})")
     s = summarise(events, traced * steps, parts_of_ops(hlo))
     wall_us = float(np.median(walls)) / steps * 1e6
-    return {"dynamics": dynamics, "batch": batch, "fk": fk, "distances": distances, "n_substeps": env.n_substeps, "compile_s": compile_s,
+    return {"dynamics": dynamics, "batch": batch, "fk": fk, "n_substeps": env.n_substeps, "compile_s": compile_s,
             "wall_us_per_step": wall_us, "wall_min_us_per_step": min(walls) / steps * 1e6, "idle_us_per_step": s["traced_us_per_step"] - s["busy_us_per_step"],
             "events_from": source, "trace": keep, **s}  # fmt: skip
 
@@ -173,15 +173,15 @@ def profile(dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced
 def markdown(meta: dict, rows: list[dict]) -> str:
     out = [f"Env step profile on {meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['steps']} steps a scan, "
            f"{meta['traced']} traced calls\n",
-           "| dynamics | fk | distances | batch | wall (us/step) | traced (us/step) | busy | idle | kernels/step | busy us by part |",
-           "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+           "| dynamics | fk | batch | wall (us/step) | traced (us/step) | busy | idle | kernels/step | busy us by part |",
+           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         parts = ", ".join(f"{k} {v:.1f}" for k, v in r["us_per_step_by_part"].items())
-        out.append(f"| {r['dynamics']} | {r['fk']} | {r.get('distances', 'search')} | {r['batch']} | {r['wall_us_per_step']:.1f} | {r['traced_us_per_step']:.1f} | "
+        out.append(f"| {r['dynamics']} | {r['fk']} | {r['batch']} | {r['wall_us_per_step']:.1f} | {r['traced_us_per_step']:.1f} | "
                    f"{r['busy_us_per_step']:.1f} | "
                    f"{r['idle_us_per_step']:.1f} | {r['kernels_per_step']:.1f} | {parts} |")  # fmt: skip
     for r in rows:
-        out += [f"\nTop kernels, {r['dynamics']} fk={r['fk']} distances={r.get('distances', 'search')} batch {r['batch']}:\n",
+        out += [f"\nTop kernels, {r['dynamics']} fk={r['fk']} batch {r['batch']}:\n",
                 "| kernel | part | us/step | launches/step | mean us |", "|---|---|---|---|---|"]  # fmt: skip
         out += [f"| `{k['op']}` | {k['part']} | {k['us_per_step']:.2f} | {k['launches_per_step']:.1f} | {k['mean_us']:.2f} |"
                 for k in r["top_kernels"]]  # fmt: skip
@@ -197,7 +197,6 @@ def main(argv=None):
     p.add_argument("--traced", type=int, default=3, help="calls inside the trace")
     p.add_argument("--fk", nargs="+", default=["mjx", "kernel"], choices=list(FK))
     p.add_argument("--dynamics", nargs="+", default=["kinematic"], choices=["physics", "kinematic"])
-    p.add_argument("--distances", nargs="+", default=["search"], choices=list(DISTANCES))
     p.add_argument("--out", default="benchmarks/results/step_profile.json")
     args = p.parse_args(argv)
     for name in ("steps", "repeats", "traced"):
@@ -214,14 +213,13 @@ def main(argv=None):
     for dyn in args.dynamics:
         for batch in args.batch:
             for fk in args.fk:
-                for dist in args.distances:
-                    keep = f"{os.path.splitext(args.out)[0]}_{dyn}_{fk}_{dist}_{batch}.trace.json.gz"
-                    r = profile(dyn, batch, args.steps, fk, args.repeats, args.traced, keep, args.min_time, dist)
-                    rows.append(r)
-                    with open(args.out, "w") as f:  # after every row: a run cut short keeps what it measured
-                        json.dump({"meta": meta, "rows": rows}, f, indent=2)
-                    print(f"{dyn} fk={fk} distances={dist} batch {batch}: wall {r['wall_us_per_step']:.1f} us/step, busy "
-                          f"{r['busy_us_per_step']:.1f}, {r['kernels_per_step']:.1f} kernels/step", file=sys.stderr)  # fmt: skip
+                keep = f"{os.path.splitext(args.out)[0]}_{dyn}_{fk}_{batch}.trace.json.gz"
+                r = profile(dyn, batch, args.steps, fk, args.repeats, args.traced, keep, args.min_time)
+                rows.append(r)
+                with open(args.out, "w") as f:  # after every row: a run cut short keeps what it measured
+                    json.dump({"meta": meta, "rows": rows}, f, indent=2)
+                print(f"{dyn} fk={fk} batch {batch}: wall {r['wall_us_per_step']:.1f} us/step, busy "
+                      f"{r['busy_us_per_step']:.1f}, {r['kernels_per_step']:.1f} kernels/step", file=sys.stderr)  # fmt: skip
     print(markdown(meta, rows))
 
 

@@ -142,7 +142,6 @@ def _train_config(args):
             "backend": args.backend,
             "dynamics": args.dynamics,
             "fk": args.fk,
-            "distances": args.distances,
             "obstacle_obs": args.obstacle_obs,
             "reward": {"name": args.reward},
         },
@@ -234,7 +233,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     from netm_jax.agents.config import ALGOS
-    from netm_jax.envs.config import BACKENDS, DISTANCES, DYNAMICS, FK, OBSTACLE_OBS, SCENARIOS
+    from netm_jax.envs.config import BACKENDS, DYNAMICS, FK, OBSTACLE_OBS, SCENARIOS
     from netm_jax.replay import REPLAYS
     from netm_jax.rewards import REWARDS
     from netm_jax.train_config import CPU_LOOPS
@@ -256,8 +255,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dynamics", choices=DYNAMICS)
     p.add_argument("--fk", choices=FK, help="the MJX backend's IK kinematics (default mjx; kernel: one GPU kernel, "
                    "the fast path on a GPU, docs/environment.md)")  # fmt: skip
-    p.add_argument("--distances", choices=DISTANCES, help="the arm-obstacle distance search (default search: XLA ops; "
-                   "kernel: one GPU kernel, a thread a capsule-box pair, docs/environment.md)")  # fmt: skip
     p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS)
     p.add_argument("--cpu-loop", choices=CPU_LOOPS, help="how the cpu backend trains (default host: MuJoCo C stepped from Python; "
                    "jit: each chunk one program, MuJoCo C through a callback, docs/training.md)")  # fmt: skip

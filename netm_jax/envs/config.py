@@ -17,7 +17,6 @@ BACKENDS = ("mjx", "cpu")
 DYNAMICS = ("physics", "kinematic")
 OBSTACLE_OBS = ("all", "nearest")
 FK = ("chain", "kernel", "mjx")
-DISTANCES = ("kernel", "search")
 
 Vec3 = Tuple[float, float, float]
 
@@ -64,11 +63,6 @@ class EnvConfig:
     # 2.15-2.25x: pass it on a GPU. Not the default: the CPU's interpreter, the committed studies (made with "mjx"),
     # and a compile that is fragile (one IK iteration hangs, refused).
     fk: str = "mjx"
-    # The arm-obstacle distances' golden-section search: "search" as XLA ops (envs/distance.py), or
-    # "kernel", one Pallas kernel, a GPU thread a (capsule, box) pair (envs/distance_kernel.py; on a CPU
-    # Pallas's interpreter, for tests). With fk="kernel" the distances were 41 of the kinematic step's
-    # 61 us on an H100 (benchmarks/results/step_profile_h100.md). Any backend.
-    distances: str = "search"
     contacts: bool = False
     scene_path: Optional[str] = None
 
@@ -78,7 +72,6 @@ class EnvConfig:
         validation.choice("dynamics", self.dynamics, DYNAMICS)
         validation.choice("obstacle_obs", self.obstacle_obs, OBSTACLE_OBS)
         validation.choice("fk", self.fk, FK)
-        validation.choice("distances", self.distances, DISTANCES)
         if not isinstance(self.reward, RewardConfig):
             raise validation.ConfigError(f"reward must be a RewardConfig, got {type(self.reward).__name__}")
         validation.number("episode_length", self.episode_length, 1, 100000, integer=True)

@@ -39,8 +39,8 @@ def _components(x):
 
 def box_sdf(p, half):
     """Signed distance of a point ``p`` (a 3-tuple of arrays: its components), in a box's own frame,
-    to the box of half extents ``half`` (a 3-tuple). On components, so the same code runs as XLA
-    ops and inside a kernel (``distance_kernel``), where a vector is three registers."""
+    to the box of half extents ``half`` (a 3-tuple). On components: the search below slices no
+    (..., 3) array (see golden_section)."""
     qx, qy, qz = (jnp.abs(pi) - hi for pi, hi in zip(p, half))
     outside = jnp.sqrt(jnp.maximum(qx, 0.0) ** 2 + jnp.maximum(qy, 0.0) ** 2 + jnp.maximum(qz, 0.0) ** 2)
     inside = jnp.minimum(jnp.maximum(jnp.maximum(qx, qy), qz), 0.0)
@@ -55,7 +55,11 @@ def local_box_sdf(local, half):
 def golden_section(l0, lseg, half, iterations: int = SEARCH_ITERATIONS):
     """min over t in [0, 1] of ``box_sdf(l0 + t lseg, half)``, on components (3-tuples of arrays of
     one shape: the segment's start and direction in the box's frame, the half extents); returns
-    (distance, t). Elementwise only: XLA fuses it, and ``distance_kernel`` runs it in a thread."""
+    (distance, t). Elementwise only, the end candidates chosen by ``where`` (not a stack, an argmin
+    and a gather): on an H100 XLA fuses the whole unrolled search into two kernels, 4 us a step at
+    48 environments, where the same search on (..., 3) arrays, its ends picked by argmin, was about
+    30 kernels and 41 us (benchmarks/results/step_profile_h100.md; which of the two changes did it is
+    not measured). A Pallas kernel of the search was no faster (benchmarks/NOTES.md, session 48)."""
 
     def f(t):
         return box_sdf(tuple(a + t * b for a, b in zip(l0, lseg)), half)
@@ -108,21 +112,19 @@ def capsule_endpoints(geom_xpos, geom_xmat, half_length):
     return geom_xpos - offset, geom_xpos + offset
 
 
-def arm_obstacle_distances(p0, p1, radius, box_centre, box_rot, box_half, mask, search=None):
+def arm_obstacle_distances(p0, p1, radius, box_centre, box_rot, box_half, mask):
     """Signed distances of every (capsule, box) pair, shape (..., n_capsules, n_boxes).
 
     ``mask[i, j]`` False drops a pair (returned as +inf): the table counts only for the links
-    that can reach it. ``search``: None for :func:`golden_section` as XLA ops, or a function of
-    (l0, lseg, half), arrays (..., 3) of one shape, to the distances (...): ``distance_kernel``'s.
+    that can reach it.
     """
-    centre, rot, half = box_centre[..., None, :, :], box_rot[..., None, :, :, :], box_half[..., None, :, :]
-    if search is None:
-        d, _ = segment_box_distance(p0[..., :, None, :], p1[..., :, None, :], centre, rot, half)
-    else:
-        l0 = to_box_frame(p0[..., :, None, :] - centre, rot)
-        lseg = to_box_frame((p1 - p0)[..., :, None, :], rot)
-        shape = jnp.broadcast_shapes(l0.shape, lseg.shape, half.shape)
-        d = search(*(jnp.broadcast_to(x, shape) for x in (l0, lseg, half)))
+    d, _ = segment_box_distance(
+        p0[..., :, None, :],
+        p1[..., :, None, :],
+        box_centre[..., None, :, :],
+        box_rot[..., None, :, :, :],
+        box_half[..., None, :, :],
+    )
     d = d - radius[..., :, None]
     return jnp.where(mask, d, jnp.inf)
 

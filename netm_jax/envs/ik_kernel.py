@@ -22,7 +22,7 @@ block of environments (:func:`build`), one thread an environment.
 ``EnvConfig.fk="kernel"`` selects it (the MJX backend; on a CPU the kernel runs in Pallas's
 interpreter, for the tests). The kernel is batched by ``jax.custom_batching.custom_vmap``: however
 many vmaps (envs, seeds, runs) surround the step, they flatten into one launch over all their
-environments, instead of Pallas's own batching rule adding a grid axis per vmap (``kernel_launch``).
+environments, instead of Pallas's own batching rule adding a grid axis per vmap.
 
 Pallas's Triton backend, which this kernel is written for, is deprecated from JAX 0.11 (not removed);
 when a JAX drops it, the kernel needs a Mosaic GPU port (``docs/environment.md``).
@@ -41,7 +41,7 @@ import numpy as np
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pl_triton
 
-from netm_jax.envs import chain_fk, ik, kernel_launch
+from netm_jax.envs import chain_fk, ik
 from netm_jax.validation import ConfigError
 
 BLOCK = 128  # environments a kernel instance takes: one per GPU thread, four warps
@@ -319,9 +319,35 @@ def _launch(p: Plan, interpret: bool, q, target):
 
 def build(p: Plan, interpret: bool | None = None):
     """``f(q, target) -> (q, frames)``: the IK (and with ``final_frames`` the frames as a
-    ``chain_fk.Frames`` without its axes and anchors; else None) as one kernel, batched and lowered
-    as ``kernel_launch.one_launch`` says. ``interpret``: None = the compiled kernel on a GPU host;
-    on a CPU host Pallas's interpreter, or the compiled kernel where the program is lowered for a
-    GPU (decided when lowered). With ``interpret=None`` on a backend that is neither (a TPU), a
-    ``ConfigError`` naming ``env.fk``."""
-    return kernel_launch.one_launch(functools.partial(_launch, p), "fk", "mjx", interpret)
+    ``chain_fk.Frames`` without its axes and anchors; else None) as one kernel. ``interpret``:
+    None = the compiled kernel on a GPU host; on a CPU host Pallas's interpreter, or the compiled
+    kernel where the program is lowered for a GPU (decided when lowered). With ``interpret=None``
+    on a backend that is neither (a TPU), a ``ConfigError`` naming ``env.fk``."""
+    backend = jax.default_backend()
+    if interpret is None and backend not in ("cpu", "gpu"):
+        # Pallas's Triton lowering serves GPUs only; elsewhere the failure would come from deep
+        # inside the first step's lowering.
+        raise ConfigError(f"env.fk='kernel' runs on a GPU (a Triton kernel) or on the CPU (Pallas's interpreter); this host's JAX backend is {backend!r}: use env.fk='mjx'")
+
+    @jax.custom_batching.custom_vmap
+    def fused(q, target):
+        if interpret is not None:
+            return _launch(p, interpret, q, target)
+        if backend != "cpu":
+            # On a GPU host only the kernel is traced: each branch traces the kernel's body again
+            # (about 4 s on the 2-core CPU), and there it would sit on every program's start-up.
+            return _launch(p, False, q, target)
+        # On a CPU host, chosen when lowered, for the platform lowered for: a program traced here
+        # and lowered for "cuda" (benchmarks/program_size.py --platform cuda) holds the Triton
+        # kernel and nothing of the interpreter; lowered for the CPU, the interpreter.
+        return jax.lax.platform_dependent(q, target, cpu=functools.partial(_launch, p, True), default=functools.partial(_launch, p, False))
+
+    @fused.def_vmap
+    def _batched(axis_size, in_batched, q, target):
+        # Every vmap level lands here: give both arguments the new leading axis and call the kernel
+        # again, which flattens all leading axes into its one launch.
+        q, target = (x if b else jnp.broadcast_to(x, (axis_size, *x.shape)) for x, b in zip((q, target), in_batched))
+        out = fused(q, target)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return fused

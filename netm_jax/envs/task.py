@@ -17,7 +17,7 @@ from flax import struct
 
 from netm_jax import metrics as metrics_lib
 from netm_jax import rewards
-from netm_jax.envs import distance, distance_kernel, motion
+from netm_jax.envs import distance, motion
 from netm_jax.envs.config import EnvConfig
 from netm_jax.envs.scene import Scene
 
@@ -94,14 +94,12 @@ def ik_target(cfg: EnvConfig, ee_pos, action):
     return jnp.clip(ee_pos + action, jnp.asarray(cfg.workspace_low), jnp.asarray(cfg.workspace_high))
 
 
-def arm_distances(c: Constants, m: motion.Motion, capsule_xpos, capsule_xmat, kernel: bool = False):
-    """All (capsule, box) signed distances; boxes are the three cubes then the table. ``kernel``:
-    the search as one GPU kernel (``EnvConfig.distances="kernel"``, envs/distance_kernel.py)."""
+def arm_distances(c: Constants, m: motion.Motion, capsule_xpos, capsule_xmat):
+    """All (capsule, box) signed distances; boxes are the three cubes then the table."""
     p0, p1 = distance.capsule_endpoints(capsule_xpos, capsule_xmat, c.capsule_half_length)
     centres = jnp.concatenate([m.obstacle_pos, c.table_centre[None]], axis=0)
     rots = jnp.concatenate([jnp.broadcast_to(jnp.eye(3), (3, 3, 3)), c.table_rot[None]], axis=0)
-    search = distance_kernel.build() if kernel else None
-    return distance.arm_obstacle_distances(p0, p1, c.capsule_radius, centres, rots, c.box_half, c.pair_mask, search)
+    return distance.arm_obstacle_distances(p0, p1, c.capsule_radius, centres, rots, c.box_half, c.pair_mask)
 
 
 def observe(cfg: EnvConfig, m: motion.Motion, ee_pos, ee_vel, per_obstacle):
@@ -118,7 +116,7 @@ def observe(cfg: EnvConfig, m: motion.Motion, ee_pos, ee_vel, per_obstacle):
 
 
 def initial_task(cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, capsule_xpos, capsule_xmat, reward_values=None):
-    pair = arm_distances(c, m, capsule_xpos, capsule_xmat, cfg.distances == "kernel")
+    pair = arm_distances(c, m, capsule_xpos, capsule_xmat)
     zero_i = jnp.zeros((), jnp.int32)
     task = TaskState(
         motion=m,
@@ -154,7 +152,7 @@ def finish_step(cfg: EnvConfig, c: Constants, task: TaskState, m_new: motion.Mot
     ee_pos = jnp.asarray(ee_pos, jnp.float32)
     ee_vel = (ee_pos - task.ee_pos) / cfg.ctrl_dt
     with jax.named_scope("distances"):  # named scopes label the compiled kernels (benchmarks/kernel_census.py)
-        pair = arm_distances(c, m_new, capsule_xpos, capsule_xmat, cfg.distances == "kernel")
+        pair = arm_distances(c, m_new, capsule_xpos, capsule_xmat)
     d_obstacle = jnp.min(pair)
     d_target = jnp.linalg.norm(m_new.target_pos - ee_pos)
     r, terms = rewards.reward(rewards.with_values(cfg.reward, task.reward_values), d_target, task.d_target, d_obstacle, ee_vel, m_new.target_vel)
