@@ -6,7 +6,7 @@
 #   bash benchmarks/gpu_session.sh env train learn replay    # any subset, in this order
 # CALL_BUDGET: see cap() below.
 # Parts: env learn train replay netm determinism table2 lockstep grid figures ablations census census1 scaling expert solve aheadab flagsab gailcache
-# kcompile solvecli compileprof profile.
+# kcompile solvecli compileprof profile commitab.
 # profile: a jax.profiler trace of the env step, time per step by kernel and part, busy vs idle (benchmarks/step_profile.py;
 # PROFILE_ARGS e.g. "--batch 48 256 --dynamics kinematic physics --fk mjx kernel"; traces and HLO come back in step_profile_traces.tar).
 # kcompile: the IK kernel alone, lowered and compiled by iterations and final frames, each in its own process (benchmarks/kernel_compile.py).
@@ -115,6 +115,20 @@ for part in "$@"; do
     # (benchmarks/program_size.py --profile-compile; COMPILEPROF_ARGS picks the runs, default the kinematic grid's SAC program).
     compileprof) timeout "$(cap ${COMPILEPROF_TIMEOUT:-420})" python3 benchmarks/program_size.py ${COMPILEPROF_ARGS:---runs sac:uniform sac:per sac:ntm sac:netm --fk kernel} \
         --no-alone --profile-compile --trace-dir /tmp/compile_trace --out "$OUT/compile_profile.json" > "$OUT/compile_profile.md" 2> "$OUT/compile_profile.log" ;;
+    # commitab: one benchmark at two commits in one call, legs alternating base, head, base, head (a change's A/B side
+    # by side on one card). Make the base where you are: git archive -o .ab_base.tar BASE netm_jax mjcf $(git ls-tree
+    # --name-only BASE benchmarks/ | grep '\.py$'), and carry it (run's carry: [".whl", ".ab_base.tar"]). AB_CMD is the
+    # command, {out} standing for its JSON's path, e.g. AB_CMD="python3 benchmarks/env_throughput.py --cpu-steps 0
+    # --batches 48 256 --dynamics physics --fk kernel --out {out}"; the tables go to commitab.md in leg order.
+    commitab) rm -rf /tmp/ab_base && mkdir -p /tmp/ab_base && tar xf .ab_base.tar -C /tmp/ab_base || { echo "commitab: no .ab_base.tar"; continue; }
+      n=0
+      for leg in base head base head; do
+        n=$((n + 1)); dir=$PWD; [ "$leg" = base ] && dir=/tmp/ab_base
+        echo "## leg $n: $leg ($dir)" >> "$OUT/commitab.md"
+        (cd "$dir" && PYTHONPATH=/tmp/site:$dir timeout "$(cap ${AB_LEG_TIMEOUT:-280})" bash -c "${AB_CMD//\{out\}/$OUT/commitab_${n}_$leg.json}") \
+          >> "$OUT/commitab.md" 2>> "$OUT/commitab.log"
+        echo "leg $n $leg rc=$?" | tee -a "$OUT/commitab.log"
+      done ;;
     expert) timeout 120 python3 -m experiments.expert_baseline --episodes 100 --out "$OUT/expert" > "$OUT/expert.log" 2>&1 ;;
     *) echo "unknown part $part" ;;
   esac
