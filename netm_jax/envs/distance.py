@@ -41,15 +41,10 @@ def box_sdf(p, half):
     """Signed distance of a point ``p`` (a 3-tuple of arrays: its components), in a box's own frame,
     to the box of half extents ``half`` (a 3-tuple). On components: the search below slices no
     (..., 3) array (see golden_section)."""
-    qx, qy, qz = (jnp.abs(pi) - hi for pi, hi in zip(p, half))
+    qx, qy, qz = (jnp.abs(pi) - hi for pi, hi in zip(p, half))  # three terms, not a reduction (see to_box_frame)
     outside = jnp.sqrt(jnp.maximum(qx, 0.0) ** 2 + jnp.maximum(qy, 0.0) ** 2 + jnp.maximum(qz, 0.0) ** 2)
     inside = jnp.minimum(jnp.maximum(jnp.maximum(qx, qy), qz), 0.0)
     return outside + inside
-
-
-def local_box_sdf(local, half):
-    """Signed distance of points ``local`` (..., 3), in a box's own frame, to the box of half extents ``half``."""
-    return box_sdf(_components(local), _components(half))  # three terms, not a reduction (see to_box_frame)
 
 
 def golden_section(l0, lseg, half, iterations: int = SEARCH_ITERATIONS):
