@@ -14,18 +14,20 @@ the seeds), each core runs its own block of seeds: ``benchmarks/cpu_vs_sb3.py`` 
 count already in ``XLA_FLAGS`` is kept. Importing this module does not import jax.
 
 Tests and CI smoke runs compile far more than they compute: ``fast_compile=True`` asks XLA's CPU
-backend for LLVM's lowest optimisation level (``FAST_COMPILE_FLAGS``). The tests' tiny MJX training
-chunk then compiled in 11 s instead of 45 s (its init program 1.2 s instead of 14.6 s) on a 2-core
-Xeon, and ran no slower at its tiny shapes. The rounding moves (that chunk's summed reward in the
-7th digit), and two programs that are bitwise equal at the default (the learner's select and always
-calls) can differ in the last bit there: a check of bitwise equality must compare runs that call the
-same programs (a resumed run does: ``train_loops.KeepSchedule``), or compare to float32 rounding
-(tests/test_learn_keep.py).
-Training runs keep XLA's default: their code runs slower without LLVM's optimisations. One test
-program is compiled at level 1 instead (``tests/lockstep_runs.py``): at level 0 XLA's CPU backend
-computed a NaN gradient from finite inputs in it on a 2-core AMD EPYC (session 34). There the tests'
-tiny chunk compiled in 10.3 s at level 0 and 13.5 s at level 1, and the whole suite took 776 s at 1 against
-649 s at 0 (where that program's fixture failed part-way; benchmarks/NOTES.md).
+backend for a low LLVM optimisation level without its expensive passes (``FAST_COMPILE_FLAGS``). At
+level 0 the tests' tiny MJX training chunk compiled in 11 s instead of 45 s (its init program 1.2 s
+instead of 14.6 s) on a 2-core Xeon, and ran no slower at its tiny shapes. The rounding moves (that
+chunk's summed reward in the 7th digit), and two programs that are bitwise equal at the default (the
+learner's select and always calls) can differ in the last bit there: a check of bitwise equality must
+compare runs that call the same programs (a resumed run does: ``train_loops.KeepSchedule``), or compare
+to float32 rounding (tests/test_learn_keep.py).
+Level 1 since session 48: level 0 miscompiled twice on a 2-core AMD EPYC. Session 34: a NaN actor
+gradient from finite inputs inside a lockstep program (``tests/lockstep_runs.py``, which ran at 1 from
+then). Session 48: after the distance search moved onto components (envs/distance.py), test_train's
+tiny chunk gave a NaN loss, and its vmapped seeds no longer equalled separate runs, at level 0 only;
+both tests pass at levels 1 and 2, and the env step alone is finite and the same at 0. Session 34 measured
+the tests' tiny chunk at 10.3 s to compile at level 0 and 13.5 s at 1.
+Training runs keep XLA's default: their code runs slower without LLVM's optimisations.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from importlib import metadata
 
 CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
 HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
-FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true")
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=1", "--xla_llvm_disable_expensive_passes=true")
 
 
 def _jaxlib_accepts_flag() -> bool:
@@ -55,7 +57,7 @@ def learner_compiler_options(platform: str) -> dict:
     on a 2-core Xeon; at one agent the gain is within that VM's noise (-6 to +16 %:
     benchmarks/results/cpu_update_emitters.md, benchmarks/NOTES.md session 26). Nothing where the
     flag does not apply: another platform, or a jaxlib without it, or a process compiling at LLVM's
-    level 0 (``FAST_COMPILE_FLAGS``, the tests' mode): there the emitters' learner computed NaN losses
+    level 0 (the tests' mode until session 48; ``FAST_COMPILE_FLAGS`` is level 1 now): there the emitters' learner computed NaN losses
     in the first episode of updates on a 2-core AMD EPYC (Zen 3; finite at level 1, and at level 0 without
     the emitters, with the same figures: benchmarks/NOTES.md session 35)."""
     if platform != "cpu" or not _jaxlib_accepts_flag() or _optimization_level_zero():

@@ -10,8 +10,9 @@ import pathlib
 
 from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
 
-# fast_compile: the suite is mostly XLA compiles of tiny programs; LLVM's lowest optimisation level
-# compiles them 2-4x faster (netm_jax/xla_flags.py). Subprocesses the tests start inherit the flags.
+# fast_compile: the suite is mostly XLA compiles of tiny programs; a low LLVM optimisation level without
+# its expensive passes compiles them several times faster (level 1 since session 48: level 0 miscompiled,
+# netm_jax/xla_flags.py). Subprocesses the tests start inherit the flags.
 apply_cpu_flags(fast_compile=True)
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # The commands' own compile cache (netm_jax/compile_cache.py) stays off in the processes the tests start,

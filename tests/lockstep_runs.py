@@ -1,5 +1,6 @@
 """Run by tests/test_lockstep.py in a fresh process, its programs compiled at LLVM's optimisation level 1
-instead of the suite's 0 (``netm_jax.xla_flags.FAST_COMPILE_FLAGS``): the three runs through the host
+(the suite's too since session 48, ``netm_jax.xla_flags.FAST_COMPILE_FLAGS``; forced here whatever the
+suite's flags say): the three runs through the host
 loop, cut after one episode and resumed, then runs B and C each in a program of their own. Pickles
 what the tests read to OUT_DIR/result.pkl.
 
@@ -10,7 +11,8 @@ this lockstep program on a 2-core AMD EPYC (run C's seed 0 in its third episode;
 benchmarks/NOTES.md). The same inputs in a program of their own gave a finite gradient at level 0,
 and the whole program was finite at levels 1 and 2 and on a 2-core Xeon at 0: a code-generation fault
 of level 0 there, not of the training. Level 1 compiled the tests' tiny MJX chunk in 13.5 s against 10.3 s
-at 0, and the whole suite at 1 took a fifth longer, so the rest of the suite stays at 0.
+at 0, and the whole suite at 1 took a fifth longer, so the rest of the suite stayed at 0 until a second
+fault of level 0 (session 48, netm_jax/xla_flags.py).
 """
 
 import contextlib

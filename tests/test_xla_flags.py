@@ -58,7 +58,7 @@ def test_fast_compile_adds_its_flags_once_and_keeps_the_users(flags):
         assert out.split().count(f) == 1
     assert flags(out, 2, fast_compile=True) == out  # applied twice: the same flags
     mine = flags("--xla_backend_optimization_level=2", 2, fast_compile=True)
-    assert "--xla_backend_optimization_level=2" in mine and "--xla_backend_optimization_level=0" not in mine
+    assert "--xla_backend_optimization_level=2" in mine and "--xla_backend_optimization_level=1" not in mine
     assert "optimization_level" not in (flags(None, 2) or "")  # the library and the command line keep XLA's default
 
 
@@ -72,9 +72,12 @@ def test_learner_options_turn_the_fusion_emitters_on_for_the_cpu_alone(monkeypat
 
 
 def test_learner_options_leave_the_emitters_off_at_optimisation_level_zero(monkeypatch):
-    # The tests' fast-compile mode: the emitters' learner went NaN there on a Zen 3 EPYC (session 35).
+    # The tests' fast-compile mode until session 48: the emitters' learner went NaN there on a Zen 3 EPYC
+    # (session 35). The tests' level is 1 now, where the emitters stay on.
     monkeypatch.setattr(xla_flags, "_jaxlib_accepts_flag", lambda: True)
-    monkeypatch.setenv("XLA_FLAGS", " ".join(xla_flags.FAST_COMPILE_FLAGS))
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
     assert xla_flags.learner_compiler_options("cpu") == {}
+    monkeypatch.setenv("XLA_FLAGS", " ".join(xla_flags.FAST_COMPILE_FLAGS))
+    assert xla_flags.learner_compiler_options("cpu") == {"xla_cpu_use_fusion_emitters": True}
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=2 --xla_backend_optimization_level=0")
     assert xla_flags.learner_compiler_options("cpu") == {}
