@@ -36,7 +36,7 @@ from netm_jax import envs
 from netm_jax.envs.config import FK
 
 
-def _time(fn, *args, repeats: int, min_time: float = 0.0, runs: list | None = None):
+def time_calls(fn, *args, repeats: int, min_time: float = 0.0, runs: list | None = None):
     """(compile and first call s, median s a call, last output). After the first call, calls run
     untimed for 0.1 s (the GPU's clocks come up from a compile's idle), then at least ``repeats``
     timed calls and as many more as fill ``min_time`` seconds (at most 1000): a 20-step call of a
@@ -78,7 +78,7 @@ def env_rollout(dynamics: str, batch: int, steps: int, fk: str = "chain"):
 
 def bench_env(dynamics: str, batch: int, steps: int, repeats: int, fk: str = "chain", min_time: float = 0.0):
     env, run, state, actions = env_rollout(dynamics, batch, steps, fk)
-    compile_s, run_s, _ = _time(run, state, actions, repeats=repeats, min_time=min_time)
+    compile_s, run_s, _ = time_calls(run, state, actions, repeats=repeats, min_time=min_time)
     return {"compile_s": compile_s, "run_s": run_s, "env_steps_per_s": batch * steps / run_s, "n_substeps": env.n_substeps}
 
 
@@ -99,7 +99,7 @@ def bench_ceiling(batch: int, steps: int, repeats: int, min_time: float = 0.0):
 
         return jax.lax.scan(body, data, ctrls)[1].sum()
 
-    compile_s, run_s, _ = _time(run, data, ctrls, repeats=repeats, min_time=min_time)
+    compile_s, run_s, _ = time_calls(run, data, ctrls, repeats=repeats, min_time=min_time)
     return {"compile_s": compile_s, "run_s": run_s, "env_steps_per_s": batch * steps / run_s, "substeps_per_s": batch * steps * n_sub / run_s}
 
 

@@ -44,7 +44,7 @@ apply_cpu_flags()
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from env_throughput import _time, env_rollout  # noqa: E402
+from env_throughput import env_rollout, time_calls  # noqa: E402
 from kernel_census import NOT_KERNELS, _OPCODE, computations, part_of  # noqa: E402
 from netm_jax.envs.config import FK  # noqa: E402
 
@@ -114,17 +114,22 @@ def parts_of_ops(hlo: str) -> dict:
 
 
 def summarise(events: list[dict], steps: int, parts: dict, top: int = 12) -> dict:
-    """Per env step: the traced span, busy time, kernels, time by part; and the ``top`` kernels by time."""
-    events = [e for e in events if parts.get(op_name(e), "unmatched") is not None]
+    """Per env step: the traced span, busy time, idle (span - busy), kernels, time by part; and the ``top``
+    kernels by time."""
+    named = [(op_name(e), e) for e in events]
+    named = [(op, e) for op, e in named if parts.get(op, "unmatched") is not None]
+    events = [e for _, e in named]
     by_op, count, by_part = collections.Counter(), collections.Counter(), collections.Counter()
-    for e in events:
-        by_op[op_name(e)] += e["dur"]
-        count[op_name(e)] += 1
-        by_part[parts.get(op_name(e), "unmatched")] += e["dur"]
+    for op, e in named:
+        by_op[op] += e["dur"]
+        count[op] += 1
+        by_part[parts.get(op, "unmatched")] += e["dur"]
     span = max(e["ts"] + e["dur"] for e in events) - min(e["ts"] for e in events)
+    busy = busy_us(events)
     return {
         "traced_us_per_step": span / steps,
-        "busy_us_per_step": busy_us(events) / steps,
+        "busy_us_per_step": busy / steps,
+        "idle_us_per_step": (span - busy) / steps,
         "kernel_us_per_step": sum(by_op.values()) / steps,
         "kernels_per_step": len(events) / steps,
         "us_per_step_by_part": {k: v / steps for k, v in by_part.most_common()},
@@ -148,7 +153,7 @@ def profile(dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced
             min_time: float = 0.0) -> dict:
     env, run, state, actions = env_rollout(dynamics, batch, steps, fk)
     walls = []  # timed as env_throughput times it (jit's C++ dispatch, a warm-up, then the calls)
-    compile_s, _, _ = _time(run, state, actions, repeats=repeats, min_time=min_time, runs=walls)
+    compile_s, _, _ = time_calls(run, state, actions, repeats=repeats, min_time=min_time, runs=walls)
     hlo = run.lower(state, actions).compile().as_text()  # the same program (from the compilation cache where on)
     folder = tempfile.mkdtemp(prefix="step_profile_")
     with jax.profiler.trace(folder, create_perfetto_trace=True):
@@ -166,7 +171,7 @@ def profile(dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced
     s = summarise(events, traced * steps, parts_of_ops(hlo))
     wall_us = float(np.median(walls)) / steps * 1e6
     return {"dynamics": dynamics, "batch": batch, "fk": fk, "n_substeps": env.n_substeps, "compile_s": compile_s,
-            "wall_us_per_step": wall_us, "wall_min_us_per_step": min(walls) / steps * 1e6, "idle_us_per_step": s["traced_us_per_step"] - s["busy_us_per_step"],
+            "wall_us_per_step": wall_us, "wall_min_us_per_step": min(walls) / steps * 1e6,
             "events_from": source, "trace": keep, **s}  # fmt: skip
 
 

@@ -82,19 +82,19 @@ def test_parts_come_from_the_hlo_and_loops_are_left_out():
               {"ts": 10, "dur": 1, "name": "mystery", "args": {}}]  # fmt: skip
     s = step_profile.summarise(events, steps=2, parts=parts)
     assert s["kernels_per_step"] == 2.0  # four kernels over two steps; the loop is not one
-    assert s["traced_us_per_step"] == 5.0 and s["busy_us_per_step"] == 4.0
+    assert s["traced_us_per_step"] == 5.0 and s["busy_us_per_step"] == 4.0 and s["idle_us_per_step"] == 1.0
     assert s["us_per_step_by_part"] == {"ik": 3.0, "distances": 0.5, "unmatched": 0.5}
     top = s["top_kernels"][0]
     assert top["op"] == "fusion.2" and top["launches_per_step"] == 1.0 and top["mean_us"] == 3.0
 
 
 def test_timing_takes_at_least_the_repeats_and_the_min_time():
-    """env_throughput._time (which step_profile shares): a warm-up, then at least ``repeats`` calls
+    """env_throughput.time_calls (which step_profile shares): a warm-up, then at least ``repeats`` calls
     and ``min_time`` seconds of them, the median returned and every call's seconds recorded."""
     import time
 
     import jax.numpy as jnp
-    from env_throughput import _time
+    from env_throughput import time_calls
 
     calls = []
 
@@ -104,10 +104,10 @@ def test_timing_takes_at_least_the_repeats_and_the_min_time():
         return x + 1
 
     runs = []
-    compile_s, median_s, out = _time(slow, jnp.zeros(()), repeats=3, min_time=0.05, runs=runs)
+    compile_s, median_s, out = time_calls(slow, jnp.zeros(()), repeats=3, min_time=0.05, runs=runs)
     assert len(runs) >= 3 and sum(runs) >= 0.05 and float(out) == 1.0
     assert len(calls) > len(runs) + 1  # the first call and the 0.1 s warm-up are not timed
     assert min(runs) <= median_s <= max(runs) and median_s >= 0.002
     few = []
-    _time(slow, jnp.zeros(()), repeats=4, runs=few)  # no min_time: exactly the repeats
+    time_calls(slow, jnp.zeros(()), repeats=4, runs=few)  # no min_time: exactly the repeats
     assert len(few) == 4
