@@ -21,9 +21,9 @@ chunk's summed reward in the 7th digit), and two programs that are bitwise equal
 learner's select and always calls) can differ in the last bit there: a check of bitwise equality must
 compare runs that call the same programs (a resumed run does: ``train_loops.KeepSchedule``), or compare
 to float32 rounding (tests/test_learn_keep.py).
-Level 1 since session 48: level 0 miscompiled twice on a 2-core AMD EPYC. Session 34: a NaN actor
-gradient from finite inputs inside a lockstep program (``tests/lockstep_runs.py``, which ran at 1 from
-then). Session 48: after the distance search moved onto components (envs/distance.py), test_train's
+Level 1 since session 48: level 0 miscompiled four times on 2-core AMD EPYCs (sessions 34, 35, 45 and
+48; benchmarks/NOTES.md). Session 34: a NaN actor gradient from finite inputs inside a lockstep program
+(``tests/lockstep_runs.py``, which ran at 1 from then); session 35: the emitters' learner (below). Session 48: after the distance search moved onto components (envs/distance.py), test_train's
 tiny chunk gave a NaN loss, and its vmapped seeds no longer equalled separate runs, at level 0 only;
 both tests pass at levels 1 and 2, and the env step alone is finite and the same at 0. Session 34 measured
 the tests' tiny chunk at 10.3 s to compile at level 0 and 13.5 s at 1.
