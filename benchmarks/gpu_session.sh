@@ -76,7 +76,7 @@ study() {  # name timeout command...: the command gets --out /tmp/<name>
 }
 for part in "$@"; do
   case "$part" in
-    env)    timeout ${ENV_TIMEOUT:-540} python3 benchmarks/env_throughput.py --cpu-steps 0 ${ENV_ARGS:-} --out "$OUT/env_throughput.json" > "$OUT/env_throughput.md" 2> "$OUT/env_throughput.log" ;;
+    env)    timeout "$(cap ${ENV_TIMEOUT:-540})" python3 benchmarks/env_throughput.py --cpu-steps 0 ${ENV_ARGS:-} --out "$OUT/env_throughput.json" > "$OUT/env_throughput.md" 2> "$OUT/env_throughput.log" ;;
     learn)  timeout 420 python3 -m netm_jax.cli train --algo sac --replay uniform --reward osr --scenario static --seeds 3 \
               --episodes 1000 --backend mjx --dynamics kinematic --chunk-episodes 50 --out "$OUT/sac-uniform-osr-static" > "$OUT/learn.log" 2>&1 ;;
     train)  timeout "$(cap ${TRAIN_TIMEOUT:-330})" python3 benchmarks/train_throughput.py ${TRAIN_ARGS:-} --out "$OUT/train_throughput.json" > "$OUT/train_throughput.md" 2> "$OUT/train_throughput.log" ;;
