@@ -1,8 +1,8 @@
 """Where an environment step's time goes on the device: a ``jax.profiler`` trace of env_throughput's
 program, read back kernel by kernel.
 
-    python benchmarks/step_profile.py --batch 48 --dynamics kinematic --fk mjx kernel --out $OUT/step_profile.json
-    python benchmarks/step_profile.py --batch 4 --steps 3 --fk chain --out /tmp/sp.json    # CPU: XLA's CPU thunks
+    python benchmarks/step_profile.py --batch 48 --dynamics kinematic physics --fk mjx kernel   # GPU
+    python benchmarks/step_profile.py --batch 4 --steps 3 --fk chain --results /tmp/sp          # CPU: XLA's CPU thunks
 
 For each ``--fk`` it compiles ``env_throughput.env_rollout`` (``--steps`` env steps of ``vmap(env.step)`` in
 one jitted scan), times it as env_throughput does (a warm-up, then the median of at least ``--repeats``
@@ -12,15 +12,10 @@ thunks XLA's runtime runs). Per env step it reports the wall time (untraced), th
 kernel's start to last kernel's end, over the traced calls' steps), the time some kernel was running
 in it (busy: the union of the kernels' intervals), the rest (idle: launch latency and the gaps
 between kernels, what a latency-bound step loses), the kernels launched, and that time by part of the step
-(``kernel_census.part_of`` on each kernel's instruction in the compiled HLO: ik, physics, frames, ...).
-The kernels that take the most time are listed by name. Prints Markdown and writes JSON; the trace
-itself is kept beside the JSON (``<out>_<dynamics>_<fk>_<batch>.trace.json.gz``, for ui.perfetto.dev), with the
-compiled HLO it ran (``.hlo.txt.gz``).
-
-Why this exists: issue 7 asks for profiles before optimising. Its first use (session 48,
-results/step_profile_h100.md) found the IK kernel's own time (14 us a step at batch 48 on an H100),
-that the obstacle distances are now two thirds of that kinematic step, and that env_throughput's
-20-step calls had under-measured the step (results/env_throughput_kernel_h100.md).
+(:func:`part_of` on each kernel's instruction in the compiled HLO: the ``jax.named_scope`` labels of
+``envs/mjx_env.py``, ``envs/task.py`` and ``train.py``). The kernels that take the most time are listed by
+name. Writes ``benchmarks/results/step_profile/<card>.{md,json}``; ``--keep-traces DIR`` keeps each trace
+(``<dynamics>_<fk>_<batch>.trace.json.gz``, for ui.perfetto.dev) with the compiled HLO it ran.
 """
 
 from __future__ import annotations
@@ -31,22 +26,81 @@ import glob
 import gzip
 import json
 import os
-import platform
 import re
 import shutil
 import sys
 import tempfile
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+from netm_jax.xla_flags import apply_cpu_flags
 
 apply_cpu_flags()
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import numpy as np
 
-from env_throughput import env_rollout, time_calls  # noqa: E402
-from kernel_census import NOT_KERNELS, _OPCODE, computations, part_of  # noqa: E402
-from netm_jax.envs.config import FK  # noqa: E402
+from common import Results, add_results_arg, time_calls
+from env_throughput import env_rollout
+from netm_jax.envs.config import FK
+
+
+# Most specific first: a label's kernels are those whose op_name path holds it.
+PARTS = (
+    "ik",
+    "physics",
+    "frames",
+    "motion",
+    "distances",
+    "task",
+    "agent_act",
+    "replay_add",
+    "replay_sample",
+    "agent_update",
+    "replay_after_update",
+)
+NOT_KERNELS = {
+    "parameter",
+    "constant",
+    "get-tuple-element",
+    "tuple",
+    "bitcast",
+    "while",
+    "conditional",
+    "call",
+    "after-all",
+    "add-dependency",
+    "opt-barrier",
+    "partition-id",
+    "replica-id",
+}
+_OPCODE = re.compile(r"=\s.*?\s([a-z][\w\-]*)\(")
+_HEADER = re.compile(r"^(?:ENTRY\s+)?%?([\w\.\-]+)\s")
+
+
+def computations(hlo: str) -> dict:
+    """name -> list of instruction lines, for every computation of an HLO module's text."""
+    comps, name, entry = {}, None, None
+    for line in hlo.splitlines():
+        if not line.startswith(" ") and line.rstrip().endswith("{") and _HEADER.match(line):
+            name = _HEADER.match(line).group(1)
+            comps[name] = []
+            if line.startswith("ENTRY"):
+                entry = name
+        elif name is not None and line.startswith("  ") and " = " in line:
+            comps[name].append(line.strip())
+    return comps, entry
+
+
+def _bare(segment: str) -> str:
+    """ "vmap(jit(ik))" -> "ik": a name-stack segment without the transformations around it."""
+    while re.fullmatch(r"[\w\-]+\((.*)\)", segment):
+        segment = re.fullmatch(r"[\w\-]+\((.*)\)", segment).group(1)
+    return segment
+
+
+def part_of(line: str) -> str:
+    m = re.search(r'op_name="([^"]+)"', line)
+    segments = {_bare(s) for s in m.group(1).split("/")} if m else set()
+    return next((p for p in PARTS if p in segments), "other")
 
 
 def _names(trace: dict, what: str) -> dict:
@@ -96,7 +150,7 @@ def op_name(e: dict) -> str:
 
 
 def parts_of_ops(hlo: str) -> dict:
-    """HLO instruction name -> part of the step (kernel_census.PARTS, or "other"); None for the
+    """HLO instruction name -> part of the step (:data:`PARTS`, or "other"); None for the
     instructions that only hold others (while, conditional, call: on CPU the trace times them around
     their bodies' thunks, which would count those twice)."""
     comps, _ = computations(hlo)
@@ -107,7 +161,8 @@ def parts_of_ops(hlo: str) -> dict:
             if m:
                 op = _OPCODE.search(line)
                 out[m.group(1)] = out[m.group(1).replace(".", "_")] = (
-                    None if op and op.group(1) in NOT_KERNELS else part_of(line))
+                    None if op and op.group(1) in NOT_KERNELS else part_of(line)
+                )
                 for kernel in re.findall(r'\bname\\?"?\s*[:=]\s*\\?"(\w+)', line):  # a Triton call's kernel (netm_ik)
                     out.setdefault(kernel, part_of(line))
     return out
@@ -133,9 +188,16 @@ def summarise(events: list[dict], steps: int, parts: dict, top: int = 12) -> dic
         "kernel_us_per_step": sum(by_op.values()) / steps,
         "kernels_per_step": len(events) / steps,
         "us_per_step_by_part": {k: v / steps for k, v in by_part.most_common()},
-        "top_kernels": [{"op": op, "part": parts.get(op, "unmatched"), "us_per_step": t / steps,
-                         "launches_per_step": count[op] / steps, "mean_us": t / count[op]}
-                        for op, t in by_op.most_common(top)],  # fmt: skip
+        "top_kernels": [
+            {
+                "op": op,
+                "part": parts.get(op, "unmatched"),
+                "us_per_step": t / steps,
+                "launches_per_step": count[op] / steps,
+                "mean_us": t / count[op],
+            }
+            for op, t in by_op.most_common(top)
+        ],
     }
 
 
@@ -149,8 +211,9 @@ def load_trace(folder: str) -> tuple[dict, str]:
         return json.load(f), path
 
 
-def profile(dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced: int, keep: str | None,
-            min_time: float = 0.0) -> dict:
+def profile(
+    dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced: int, keep: str | None, min_time: float = 0.0
+) -> dict:
     env, run, state, actions = env_rollout(dynamics, batch, steps, fk)
     walls = []  # timed as env_throughput times it (jit's C++ dispatch, a warm-up, then the calls)
     compile_s, _, _ = time_calls(run, state, actions, repeats=repeats, min_time=min_time, runs=walls)
@@ -167,29 +230,50 @@ def profile(dynamics: str, batch: int, steps: int, fk: str, repeats: int, traced
     shutil.rmtree(folder, ignore_errors=True)
     events, source = device_events(trace)
     if not events:
-        raise RuntimeError(f"the trace holds no device events (processes: {sorted(_names(trace, 'process_name').values())})")
+        raise RuntimeError(
+            f"the trace holds no device events (processes: {sorted(_names(trace, 'process_name').values())})"
+        )
     s = summarise(events, traced * steps, parts_of_ops(hlo))
     wall_us = float(np.median(walls)) / steps * 1e6
-    return {"dynamics": dynamics, "batch": batch, "fk": fk, "n_substeps": env.n_substeps, "compile_s": compile_s,
-            "wall_us_per_step": wall_us, "wall_min_us_per_step": min(walls) / steps * 1e6,
-            "events_from": source, "trace": keep, **s}  # fmt: skip
+    return {
+        "dynamics": dynamics,
+        "batch": batch,
+        "fk": fk,
+        "n_substeps": env.n_substeps,
+        "compile_s": compile_s,
+        "wall_us_per_step": wall_us,
+        "wall_min_us_per_step": min(walls) / steps * 1e6,
+        "events_from": source,
+        "trace": keep,
+        **s,
+    }
 
 
-def markdown(meta: dict, rows: list[dict]) -> str:
-    out = [f"Env step profile on {meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['steps']} steps a scan, "
-           f"{meta['traced']} traced calls\n",
-           "| dynamics | fk | batch | wall (us/step) | traced (us/step) | busy | idle | kernels/step | busy us by part |",
-           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+def markdown(steps: int, traced: int, rows: list[dict]) -> str:
+    out = [
+        f"{steps} env steps a scan, {traced} traced calls.",
+        "",
+        "| dynamics | fk | batch | wall (us/step) | traced (us/step) | busy | idle | kernels/step | busy us by part |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         parts = ", ".join(f"{k} {v:.1f}" for k, v in r["us_per_step_by_part"].items())
-        out.append(f"| {r['dynamics']} | {r['fk']} | {r['batch']} | {r['wall_us_per_step']:.1f} | {r['traced_us_per_step']:.1f} | "
-                   f"{r['busy_us_per_step']:.1f} | "
-                   f"{r['idle_us_per_step']:.1f} | {r['kernels_per_step']:.1f} | {parts} |")  # fmt: skip
+        out.append(
+            f"| {r['dynamics']} | {r['fk']} | {r['batch']} | {r['wall_us_per_step']:.1f} | "
+            f"{r['traced_us_per_step']:.1f} | "
+            f"{r['busy_us_per_step']:.1f} | {r['idle_us_per_step']:.1f} | {r['kernels_per_step']:.1f} | {parts} |"
+        )
     for r in rows:
-        out += [f"\nTop kernels, {r['dynamics']} fk={r['fk']} batch {r['batch']}:\n",
-                "| kernel | part | us/step | launches/step | mean us |", "|---|---|---|---|---|"]  # fmt: skip
-        out += [f"| `{k['op']}` | {k['part']} | {k['us_per_step']:.2f} | {k['launches_per_step']:.1f} | {k['mean_us']:.2f} |"
-                for k in r["top_kernels"]]  # fmt: skip
+        out += [
+            f"\nTop kernels, {r['dynamics']} fk={r['fk']} batch {r['batch']}:\n",
+            "| kernel | part | us/step | launches/step | mean us |",
+            "|---|---|---|---|---|",
+        ]
+        out += [
+            f"| `{k['op']}` | {k['part']} | {k['us_per_step']:.2f} | {k['launches_per_step']:.1f} | "
+            f"{k['mean_us']:.2f} |"
+            for k in r["top_kernels"]
+        ]
     return "\n".join(out)
 
 
@@ -202,30 +286,31 @@ def main(argv=None):
     p.add_argument("--traced", type=int, default=3, help="calls inside the trace")
     p.add_argument("--fk", nargs="+", default=["mjx", "kernel"], choices=list(FK))
     p.add_argument("--dynamics", nargs="+", default=["kinematic"], choices=["physics", "kinematic"])
-    p.add_argument("--out", default="benchmarks/results/step_profile.json")
+    p.add_argument("--keep-traces", default=None, metavar="DIR", help="keep each trace and its HLO in this folder")
+    add_results_arg(p)
     args = p.parse_args(argv)
     for name in ("steps", "repeats", "traced"):
         if getattr(args, name) < 1:
             p.error(f"--{name} must be at least 1, got {getattr(args, name)}")
     if min(args.batch) < 1:
         p.error(f"--batch must be at least 1, got {min(args.batch)}")
-
-    device = jax.devices()[0]
-    meta = {"device": getattr(device, "device_kind", str(device)), "platform": device.platform, "jax": jax.__version__,
-            "python": platform.python_version(), "steps": args.steps, "traced": args.traced}  # fmt: skip
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    out = Results("step_profile", args.results)
+    if args.keep_traces:
+        os.makedirs(args.keep_traces, exist_ok=True)
     rows = []
     for dyn in args.dynamics:
         for batch in args.batch:
             for fk in args.fk:
-                keep = f"{os.path.splitext(args.out)[0]}_{dyn}_{fk}_{batch}.trace.json.gz"
+                keep = os.path.join(args.keep_traces, f"{dyn}_{fk}_{batch}.trace.json.gz") if args.keep_traces else None
                 r = profile(dyn, batch, args.steps, fk, args.repeats, args.traced, keep, args.min_time)
                 rows.append(r)
-                with open(args.out, "w") as f:  # after every row: a run cut short keeps what it measured
-                    json.dump({"meta": meta, "rows": rows}, f, indent=2)
-                print(f"{dyn} fk={fk} batch {batch}: wall {r['wall_us_per_step']:.1f} us/step, busy "
-                      f"{r['busy_us_per_step']:.1f}, {r['kernels_per_step']:.1f} kernels/step", file=sys.stderr)  # fmt: skip
-    print(markdown(meta, rows))
+                out.save({"steps": args.steps, "traced": args.traced, "rows": rows})
+                print(
+                    f"{dyn} fk={fk} batch {batch}: wall {r['wall_us_per_step']:.1f} us/step, busy "
+                    f"{r['busy_us_per_step']:.1f}, {r['kernels_per_step']:.1f} kernels/step",
+                    file=sys.stderr,
+                )
+    out.write_md(markdown(args.steps, args.traced, rows))
 
 
 if __name__ == "__main__":

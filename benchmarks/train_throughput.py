@@ -1,9 +1,7 @@
 """Training throughput: environment steps per second of our jitted SAC loop, beside brax's SAC.
 
-    python benchmarks/train_throughput.py --out $OUT/train_throughput.json            # GPU
+    python benchmarks/train_throughput.py --agents 1 --fk mjx kernel     # GPU: the protocol and the num_envs regime
     python benchmarks/train_throughput.py --agents 1 2 --regime-envs 16 --episodes 1 --no-brax   # CPU smoke
-    python benchmarks/train_throughput.py --no-protocol --out $OUT/t.json     # the num_envs regime alone, ours and brax's
-    python benchmarks/train_throughput.py --no-protocol --no-ours ...         # brax's alone (then --no-brax, same warm machine)
 
 Ours: ``make_chunk`` of SAC with uniform replay, timed over ``--episodes`` episodes after a first
 (compiling) call, for 1, 8 and 48 vmapped agents in the paper's protocol (one env per agent, one
@@ -11,35 +9,32 @@ update per step) and for the ``num_envs`` regime (one agent, ``--regime-envs`` e
 per step). Brax: ``brax.training.agents.sac.train`` on the same environment with matched
 settings (256x256 networks, batch 64, one update per step, same num_envs, same replay size),
 its steps/s read from its own ``training/sps`` after the compiling epoch. Same process, same
-device. Prints a Markdown table and writes JSON.
+device (brax's compile is about four minutes a row on an H100). Writes
+``benchmarks/results/train_throughput/<card>.{md,json}``.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
-import json
-import os
-import platform
 import sys
 import time
 import traceback
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+from netm_jax.xla_flags import apply_cpu_flags
 
 apply_cpu_flags()
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import numpy as np
 
-from netm_jax import envs, sharding  # noqa: E402
-from netm_jax.envs.config import FK  # noqa: E402
-from netm_jax.agents.config import AgentConfig  # noqa: E402
-from netm_jax.replay import ReplayConfig  # noqa: E402
-from netm_jax.runner import seed_keys  # noqa: E402
-from netm_jax.train import make_chunk  # noqa: E402
-from netm_jax.train_config import TrainConfig  # noqa: E402
-from timing import first_and_steady  # noqa: E402  (benchmarks/timing.py)
+from netm_jax import envs, sharding
+from netm_jax.envs.config import FK
+from netm_jax.agents.config import AgentConfig
+from netm_jax.replay import ReplayConfig
+from netm_jax.train import make_chunk, seed_keys
+from netm_jax.train_config import TrainConfig
+from common import Results, add_results_arg, first_and_steady
 
 CAPACITY = 100_000
 
@@ -58,14 +53,19 @@ def ours(agents: int, num_envs: int, dynamics: str, episodes: int, fk: str = "mj
     ts = jax.jit(jax.vmap(init))(seed_keys(cfg))
     _, compile_and_first, dt = first_and_steady(sharding.jit_chunk(run), ts, episodes)
     steps = agents * num_envs * 100 * episodes
-    return {"env_steps_per_s": steps / dt, "run_s": dt, "compile_and_first_s": compile_and_first, "ms_per_sequential_step": 1000 * dt / (100 * episodes)}
+    return {
+        "env_steps_per_s": steps / dt,
+        "run_s": dt,
+        "compile_and_first_s": compile_and_first,
+        "ms_per_sequential_step": 1000 * dt / (100 * episodes),
+    }
 
 
 def _brax_on_new_jax():
     """brax 0.14.2's SAC calls ``jax.device_put_replicated``, which jax 0.11 removed: give it the
     documented replacement (stack one copy per device, put them on those devices)."""
     try:
-        jax.device_put_replicated  # noqa: B018
+        jax.device_put_replicated
     except AttributeError:
         import jax.numpy as jnp
 
@@ -105,66 +105,125 @@ def brax_sac(num_envs: int, dynamics: str, episodes: int, fk: str = "mjx"):
     )
     wall = time.perf_counter() - t0
     measured = [s for s in sps if np.isfinite(s)][1:]  # the first training epoch includes compilation
-    return {"env_steps_per_s": float(np.median(measured)) if measured else float("nan"), "wall_s_incl_compile": wall, "sps_by_epoch": sps}
+    return {
+        "env_steps_per_s": float(np.median(measured)) if measured else float("nan"),
+        "wall_s_incl_compile": wall,
+        "sps_by_epoch": sps,
+    }
 
 
-def main(argv=None):
+def _markdown(args, rows: list) -> str:
+    lines = [
+        f"SAC training, {args.dynamics} dynamics, replay {CAPACITY:,}, {args.episodes} episodes a timed call after a "
+        "compiling one.",
+        "",
+        "| implementation | fk | regime | agents | envs per agent | env steps/s | ms per sequential step |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if "error" in r:
+            lines.append(
+                f"| {r['impl']} | {r['fk']} | {r['regime']} | {r['agents']} | {r['num_envs']} | failed: "
+                f"{r['error'][:120]} | - |"
+            )
+            continue
+        ms = f"{r['ms_per_sequential_step']:.2f}" if "ms_per_sequential_step" in r else "-"
+        lines.append(
+            f"| {r['impl']} | {r['fk']} | {r['regime']} | {r['agents']} | {r['num_envs']} | "
+            f"{r['env_steps_per_s']:,.0f} | {ms} |"
+        )
+    return "\n".join(lines)
+
+
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--agents", type=int, nargs="*", default=[1, 8, 48], help="agent counts in the paper protocol (none: skip)")
+    p.add_argument(
+        "--agents", type=int, nargs="*", default=[1, 8, 48], help="agent counts in the paper protocol (none: skip)"
+    )
     p.add_argument("--regime-envs", type=int, default=256)
     p.add_argument("--episodes", type=int, default=2, help="episodes per timed call")
     p.add_argument("--dynamics", default="kinematic")
-    p.add_argument("--fk", nargs="+", default=["mjx"], choices=list(FK),
-                   help="the env's IK kinematics (EnvConfig.fk), each a row of ours and of brax's on that same env: mjx kernel is the IK-kernel A/B")
+    p.add_argument(
+        "--fk",
+        nargs="+",
+        default=["mjx"],
+        choices=list(FK),
+        help="the env's IK kinematics (EnvConfig.fk), each a row of ours and of brax's on that same env",
+    )
     p.add_argument("--no-brax", action="store_true")
-    p.add_argument("--no-ours", action="store_true",
-                   help="brax's rows alone: for a call of their own when brax's compile leaves no time for ours (rerun ours on the same warm machine)")
     p.add_argument("--no-regime", action="store_true", help="skip the num_envs regime")
-    p.add_argument("--no-protocol", action="store_true", help="skip the paper protocol's rows, ours and brax's (the num_envs regime alone)")
-    p.add_argument("--out", default="benchmarks/results/train_throughput.json")
+    p.add_argument(
+        "--no-protocol",
+        action="store_true",
+        help="skip the paper protocol's rows, ours and brax's (the num_envs regime alone)",
+    )
+    add_results_arg(p)
+    return p
+
+
+def main(argv=None):
+    p = _parser()
     args = p.parse_args(argv)
     if args.no_protocol and args.no_regime:
         p.error("--no-protocol with --no-regime leaves nothing to measure")
-    if args.no_ours and args.no_brax:
-        p.error("--no-ours with --no-brax leaves nothing to measure")
-    device = jax.devices()[0]
-    meta = {"device": getattr(device, "device_kind", device.platform), "platform": device.platform, "jax": jax.__version__,
-            "python": platform.python_version(), "dynamics": args.dynamics, "replay_capacity": CAPACITY}  # fmt: skip
+    out = Results("train_throughput", args.results)
     rows = []
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
 
     def record(row):  # written after every row: a run cut short by a time limit keeps what it measured
         rows.append(row)
         print(row, file=sys.stderr, flush=True)
-        with open(args.out, "w") as f:
-            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+        out.save({"dynamics": args.dynamics, "replay_capacity": CAPACITY, "rows": rows})
 
-    def measure(head, fn, *fn_args):  # a row that fails (a kernel that does not compile) is recorded and the rest still run
+    def measure(
+        head, fn, *fn_args
+    ):  # a row that fails (a kernel that does not compile) is recorded and the rest still run
         try:
             record({**head, **fn(*fn_args)})
-        except Exception as e:  # noqa: BLE001 - the error is the row's result
+        except Exception as e:  # the error is the row's result
             traceback.print_exc()
             record({**head, "error": f"{type(e).__name__}: {str(e)[:500]}"})
 
     for fk in args.fk:  # ours first at each fk: brax's compile is the long part of a call
-        for a in [] if args.no_protocol or args.no_ours else args.agents:
-            measure({"impl": "netm-jax", "fk": fk, "regime": "paper protocol", "agents": a, "num_envs": 1}, ours, a, 1, args.dynamics, args.episodes, fk)
-        if not args.no_regime and not args.no_ours:
-            measure({"impl": "netm-jax", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs}, ours, 1, args.regime_envs, args.dynamics, args.episodes, fk)
+        for a in [] if args.no_protocol else args.agents:
+            measure(
+                {"impl": "netm-jax", "fk": fk, "regime": "paper protocol", "agents": a, "num_envs": 1},
+                ours,
+                a,
+                1,
+                args.dynamics,
+                args.episodes,
+                fk,
+            )
+        if not args.no_regime:
+            measure(
+                {"impl": "netm-jax", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs},
+                ours,
+                1,
+                args.regime_envs,
+                args.dynamics,
+                args.episodes,
+                fk,
+            )
     for fk in args.fk:
         if not args.no_brax and not args.no_protocol:
-            measure({"impl": "brax sac", "fk": fk, "regime": "paper protocol", "agents": 1, "num_envs": 1}, brax_sac, 1, args.dynamics, args.episodes, fk)
+            measure(
+                {"impl": "brax sac", "fk": fk, "regime": "paper protocol", "agents": 1, "num_envs": 1},
+                brax_sac,
+                1,
+                args.dynamics,
+                args.episodes,
+                fk,
+            )
         if not args.no_brax and not args.no_regime:
-            measure({"impl": "brax sac", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs}, brax_sac, args.regime_envs, args.dynamics, args.episodes, fk)
-    print(f"\nSAC training throughput on {meta['device']}, {args.dynamics} dynamics, jax {meta['jax']}\n")
-    print("| implementation | fk | regime | agents | envs per agent | env steps/s | ms per sequential step |")
-    print("|---|---|---|---|---|---|---|")
-    for r in rows:
-        if "error" in r:
-            print(f"| {r['impl']} | {r['fk']} | {r['regime']} | {r['agents']} | {r['num_envs']} | failed: {r['error'][:120]} | - |")
-            continue
-        ms = f"{r['ms_per_sequential_step']:.2f}" if "ms_per_sequential_step" in r else "-"
-        print(f"| {r['impl']} | {r['fk']} | {r['regime']} | {r['agents']} | {r['num_envs']} | {r['env_steps_per_s']:,.0f} | {ms} |")
+            measure(
+                {"impl": "brax sac", "fk": fk, "regime": "num_envs", "agents": 1, "num_envs": args.regime_envs},
+                brax_sac,
+                args.regime_envs,
+                args.dynamics,
+                args.episodes,
+                fk,
+            )
+    out.write_md(_markdown(args, rows))
 
 
 if __name__ == "__main__":

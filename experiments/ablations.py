@@ -25,7 +25,7 @@ Studies (scenario 2, the dynamic one, where the paper says GSR and NETM matter m
   they end up?
 
 All runs share one folder and one results file (``ablations.json``): a run two studies need is
-trained once, and a cut study continues where it stopped (experiments/grid.py). Each study
+trained once, and a cut study continues where it stopped (experiments/harness.py). Each study
 writes ``<study>.md`` (its table) and ``<study>.png`` (its learning curves).
 """
 
@@ -35,20 +35,25 @@ import argparse
 import json
 import pathlib
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+from netm_jax.xla_flags import apply_cpu_flags
 
 apply_cpu_flags()
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from experiments import grid  # noqa: E402
-from netm_jax import plotting  # noqa: E402
-from netm_jax.logger import has_metrics, read_metrics  # noqa: E402
-from netm_jax.rewards import RewardConfig  # noqa: E402
-from netm_jax.validation import ConfigError  # noqa: E402
+from experiments import harness, study_results
+from netm_jax import plotting
+from netm_jax.logger import has_metrics, read_metrics
+from netm_jax.rewards import RewardConfig
+from netm_jax.validation import ConfigError
 
 RESULTS = "ablations.json"
-GSR_DROPS = {"velocity": {"c3": 0.0}, "global repulsion": {"c2": 0.0}, "R1 (progress)": {"tau": 0.0}, "R2 (arrival)": {"delta": 0.0}}
+GSR_DROPS = {
+    "velocity": {"c3": 0.0},
+    "global repulsion": {"c2": 0.0},
+    "R1 (progress)": {"tau": 0.0},
+    "R2 (arrival)": {"delta": 0.0},
+}
 N_VALUES = (15.0, 55.0)  # around the default 35
 C3_VALUES = (3.0, 30.0)  # around the default 10
 STUDIES = ("gsr_terms", "gsr_sensitivity", "local_repulsion", "netm_refresh", "pool_ratios")
@@ -64,7 +69,7 @@ LOCAL_VARIANTS = (
     ("OSR (as GSR: c2 = c3 = tau = delta = 0, c2_local = 15)", OSR_AS_GSR),
 )
 # The second run: OSR + R2 with a larger arrival bonus and a shorter repulsion range (phi), the
-# settings that solved the num_envs regime (benchmarks/results/time_to_solve_r2.md).
+# settings that solve the num_envs regime (benchmarks/results/time_to_solve/).
 R2_VARIANTS = (
     ("OSR + R2 (delta = 4, phi = 0.1)", OSR_R2),
     ("OSR + R2, delta = 8", {**OSR_R2, "delta": 8.0}),
@@ -87,7 +92,7 @@ def gsr_variants():
     return named + [(("gsr_sensitivity",), f"c3 = {c3:g}", {"c3": c3}) for c3 in C3_VALUES]
 
 
-def gsr_run(preset: grid.Preset):
+def gsr_run(preset: harness.Preset):
     """SAC, uniform replay, dynamic scenario, GSR: every variant of :func:`gsr_variants` a group of
     ``preset.seeds`` seeds of one run (``TrainConfig.reward_sweep``): one program, not nine."""
     variants = [ch for _, _, ch in gsr_variants()]
@@ -95,18 +100,21 @@ def gsr_run(preset: grid.Preset):
     return "sac-uniform-gsr-sweep-dynamic", ["gsr", "sweep"], cfg.replace(reward_sweep=tuple(variants))
 
 
-def local_runs(preset: grid.Preset):
+def local_runs(preset: harness.Preset):
     """SAC, uniform replay, dynamic scenario: :data:`LOCAL_VARIANTS` and :data:`R2_VARIANTS`, each
     the groups of one swept run."""
     runs = []
-    for name, key, named in (("sac-uniform-gsr-local-sweep-dynamic", "local", LOCAL_VARIANTS), ("sac-uniform-osr-r2-sweep-dynamic", "r2", R2_VARIANTS)):
+    for name, key, named in (
+        ("sac-uniform-gsr-local-sweep-dynamic", "local", LOCAL_VARIANTS),
+        ("sac-uniform-osr-r2-sweep-dynamic", "r2", R2_VARIANTS),
+    ):
         variants = [ch for _, ch in named]
         cfg = preset.config("dynamic", "gsr", "sac", "uniform", seeds=preset.seeds * len(variants))
         runs.append(((name, ["gsr", key, "sweep"], cfg.replace(reward_sweep=tuple(variants))), named))
     return runs
 
 
-def netm_run(preset: grid.Preset, tag: str, replay_changes=None, gail_changes=None):
+def netm_run(preset: harness.Preset, tag: str, replay_changes=None, gail_changes=None):
     cfg = preset.config("dynamic", "osr", "sac", "netm", replay_changes=replay_changes, gail_changes=gail_changes)
     return f"netm-sac-osr-dynamic-{tag}", ["netm", tag], cfg
 
@@ -117,7 +125,7 @@ def learned_mean_weights(run_dir: pathlib.Path) -> tuple:
     return tuple(round(float(np.nanmean(m[f"alpha_{p}"][:, -100:])), 4) for p in ("expert", "success", "failure"))
 
 
-def study_configs(study: str, preset: grid.Preset, learned_weights=None):
+def study_configs(study: str, preset: harness.Preset, learned_weights=None):
     """[(label, (run name, key, TrainConfig), group)] of a study, in table order; ``group``: the
     row's group of a swept run (its index in the run's groups), None for a whole run.
     ``pool_ratios``' last variant needs the learned run's mean weights (``learned_weights``) and
@@ -131,29 +139,41 @@ def study_configs(study: str, preset: grid.Preset, learned_weights=None):
     if study == "local_repulsion":
         return [(label, run, g) for run, named in local_runs(preset) for g, (label, _) in enumerate(named)]
     if study == "netm_refresh":
-        return [("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned"), None),
-                ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}), None)]  # fmt: skip
+        return [
+            ("NETM, GAIL every 10 episodes (default)", netm_run(preset, "learned"), None),
+            ("NETM, GAIL only before training", netm_run(preset, "no-refresh", gail_changes={"every": 0}), None),
+        ]
     if study == "pool_ratios":
-        named = [("learned weights (default)", netm_run(preset, "learned"), None),
-                 ("fixed 1/3 each", netm_run(preset, "fixed-equal", {"pool_weights": (1.0, 1.0, 1.0)}), None)]  # fmt: skip
+        named = [
+            ("learned weights (default)", netm_run(preset, "learned"), None),
+            ("fixed 1/3 each", netm_run(preset, "fixed-equal", {"pool_weights": (1.0, 1.0, 1.0)}), None),
+        ]
         if learned_weights is not None:
-            named.append((f"fixed at the learned mean {learned_weights}", netm_run(preset, "fixed-learned", {"pool_weights": learned_weights}), None))
+            named.append(
+                (
+                    f"fixed at the learned mean {learned_weights}",
+                    netm_run(preset, "fixed-learned", {"pool_weights": learned_weights}),
+                    None,
+                )
+            )
         return named
     raise ValueError(f"unknown study {study!r}; allowed: {', '.join(STUDIES)}")
 
 
-def study_runs(study: str, preset: grid.Preset, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False):
+def study_runs(
+    study: str, preset: harness.Preset, out: pathlib.Path, progress: bool = True, only=None, lockstep: bool = False
+):
     """Train the study's runs (``lockstep``: those still to do in one program, sharing one env
-    step; see experiments.grid.run_all); returns [(label, run name, group)] in table order."""
+    step; see experiments.harness.run_all); returns [(label, run name, group)] in table order."""
     learned = None
     if study == "pool_ratios":  # the fixed-at-learned variant needs the learned run first
         first = study_configs(study, preset)[0][1]
-        grid.run_all([first], out, RESULTS, progress, only, lockstep=lockstep)
+        harness.run_all([first], out, RESULTS, progress, only, lockstep=lockstep)
         if has_metrics(out / first[0]):
             learned = learned_mean_weights(out / first[0])
     named = study_configs(study, preset, learned)
     unique = list({r[0]: r for _, r, _ in named}.values())  # a swept run is trained once for all its rows
-    grid.run_all(unique, out, RESULTS, progress, only, lockstep=lockstep)
+    harness.run_all(unique, out, RESULTS, progress, only, lockstep=lockstep)
     return [(label, r[0], g) for label, r, g in named]
 
 
@@ -164,7 +184,10 @@ def _seeds(r: dict, group):
 
 def table(rows, results: dict, out: pathlib.Path) -> str:
     """``rows``: [(label, run name, group)] (see :func:`study_configs`)."""
-    lines = ["| variant | accuracy (last 100) | safe rate | success | reward | episodes with a collision |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| variant | accuracy (last 100) | safe rate | success | reward | episodes with a collision |",
+        "|---|---|---|---|---|---|",
+    ]
     for label, name, group in rows:
         r = results["runs"].get(name)
         if r is None:
@@ -172,7 +195,12 @@ def table(rows, results: dict, out: pathlib.Path) -> str:
             continue
         f = r["summary"]["final_100"] if group is None else r["summary"]["groups"][group]["final_100"]
         cells = []
-        for k, scale, fmt in (("accuracy", 100, ".2f"), ("safe_rate", 100, ".2f"), ("success", 100, ".1f"), ("reward", 1, ".0f")):
+        for k, scale, fmt in (
+            ("accuracy", 100, ".2f"),
+            ("safe_rate", 100, ".2f"),
+            ("success", 100, ".1f"),
+            ("reward", 1, ".0f"),
+        ):
             mean, std = f[k]["mean"], f[k]["std_over_seeds"]
             cells.append(f"{scale * mean:{fmt}} ± {scale * std:{fmt}}{' %' if scale == 100 else ''}")
         lo, hi = _seeds(r, group)
@@ -182,25 +210,49 @@ def table(rows, results: dict, out: pathlib.Path) -> str:
     return "\n".join(lines)
 
 
-def run_study(study: str, preset_name: str = "smoke", out="experiments/results/ablations", progress: bool = True, only=None,
-              lockstep: bool = False) -> dict:  # fmt: skip
+def run_study(
+    study: str,
+    preset_name: str = "smoke",
+    out="experiments/results/ablations",
+    progress: bool = True,
+    only=None,
+    lockstep: bool = False,
+) -> dict:
     """Train (or continue) one study and write its table and curves; returns what it wrote."""
-    preset, out = grid.PRESETS[preset_name], pathlib.Path(out)
+    preset, out = harness.PRESETS[preset_name], pathlib.Path(out)
     rows = study_runs(study, preset, out, progress, only, lockstep)
     results = json.loads((out / RESULTS).read_text())
     names = {n for _, n, _ in rows}
     made = {"runs": {n: results["runs"][n] for n in sorted(names) if n in results["runs"]}}  # this study's runs
-    md = "\n".join([f"# Ablation `{study}`, preset `{preset_name}`", "",
-                    f"Made by `python -m experiments.ablations {study} --preset {preset_name}` (or notebooks/{study}.ipynb); "
-                    "final-100-episode means ± std over seeds; collision episodes are counted over training, mean over seeds.", "",
-                    table(rows, results, out), "", grid.wall_clock_line(made)]
-                   + grid.runs_section(made) + grid.failure_section(results, names))  # fmt: skip
+    md = "\n".join(
+        [
+            f"# Ablation `{study}`, preset `{preset_name}`",
+            "",
+            f"Made by `python -m experiments.ablations {study} --preset {preset_name}` (or notebooks/{study}.ipynb); "
+            "final-100-episode means ± std over seeds; collision episodes are counted over training, mean over seeds.",
+            "",
+            table(rows, results, out),
+            "",
+            study_results.wall_clock_line(made),
+        ]
+        + study_results.runs_section(made)
+        + study_results.failure_section(results, names)
+    )
     (out / f"{study}.md").write_text(md + "\n")
     done = [(label, n, g) for label, n, g in rows if has_metrics(out / n) and n in results["runs"]]
     png = out / f"{study}.png"
-    plotting.plot_runs([str(out / n) for _, n, _ in done], str(png), smooth=max(1, min(20, preset.episodes // 5)), labels=[lab for lab, _, _ in done],
-                       seed_ranges=[_seeds(results["runs"][n], g) for _, n, g in done])  # fmt: skip
-    return {"markdown": md, "png": str(png), "runs": {lab: n if g is None else f"{n} (group {g})" for lab, n, g in rows}}
+    plotting.plot_runs(
+        [str(out / n) for _, n, _ in done],
+        str(png),
+        smooth=max(1, min(20, preset.episodes // 5)),
+        labels=[lab for lab, _, _ in done],
+        seed_ranges=[_seeds(results["runs"][n], g) for _, n, g in done],
+    )
+    return {
+        "markdown": md,
+        "png": str(png),
+        "runs": {lab: n if g is None else f"{n} (group {g})" for lab, n, g in rows},
+    }
 
 
 def show(result: dict) -> None:
@@ -219,27 +271,39 @@ def show(result: dict) -> None:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("study", choices=STUDIES + ("all",))
-    p.add_argument("--preset", choices=sorted(grid.PRESETS), default="smoke")
+    p.add_argument("--preset", choices=sorted(harness.PRESETS), default="smoke")
     p.add_argument("--out", default="experiments/results/ablations")
     p.add_argument("--only", nargs="*", help="train only the runs whose name contains one of these")
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--lockstep", action="store_true",
-                   help="a study's runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only): "
-                        "netm_refresh's two NETM runs, pool_ratios' two fixed-weight runs")  # fmt: skip
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="a study's runs still to do in one program, sharing one environment step (netm_jax.lockstep; MJX only): "
+        "netm_refresh's two NETM runs, pool_ratios' two fixed-weight runs",
+    )
     args = p.parse_args(argv)
-    if args.lockstep and grid.PRESETS[args.preset].backend != "mjx":
-        p.error(f"--lockstep runs the MJX backend; preset {args.preset!r} uses {grid.PRESETS[args.preset].backend!r} (use --preset paper)")
+    if args.lockstep and harness.PRESETS[args.preset].backend != "mjx":
+        p.error(
+            f"--lockstep runs the MJX backend; preset {args.preset!r} uses {harness.PRESETS[args.preset].backend!r} "
+            "(use --preset paper)"
+        )
     studies = STUDIES if args.study == "all" else (args.study,)
     # The names the studies' runs will have (pool_ratios' fixed-at-learned run named before its weights are known).
-    preset, placeholder = grid.PRESETS[args.preset], (1.0, 1.0, 1.0)
-    names = list(dict.fromkeys(r[0] for st in studies for _, r, _ in study_configs(st, preset, placeholder if st == "pool_ratios" else None)))
+    preset, placeholder = harness.PRESETS[args.preset], (1.0, 1.0, 1.0)
+    names = list(
+        dict.fromkeys(
+            r[0]
+            for st in studies
+            for _, r, _ in study_configs(st, preset, placeholder if st == "pool_ratios" else None)
+        )
+    )
     try:
-        grid.check_only(names, args.only)
+        harness.check_only(names, args.only)
     except ConfigError as err:
         p.error(str(err))
     for study in studies:
         show(run_study(study, args.preset, args.out, not args.quiet, args.only, args.lockstep))
-    grid.exit_if_failed(json.loads((pathlib.Path(args.out) / RESULTS).read_text()))
+    study_results.exit_if_failed(json.loads((pathlib.Path(args.out) / RESULTS).read_text()))
 
 
 if __name__ == "__main__":

@@ -10,17 +10,19 @@ from __future__ import annotations
 
 import argparse
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
+from netm_jax.xla_flags import apply_cpu_flags
 
 apply_cpu_flags()
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import numpy as np
 
-from netm_jax import envs, expert  # noqa: E402
-from netm_jax.envs.rollout import rollout  # noqa: E402
+from netm_jax import envs, expert
+from netm_jax.envs.rollout import rollout
 
-FIRST = dict(obstacle_low=(0.2, -0.5, 0.05), obstacle_high=(0.8, 0.5, 0.7), obstacle_speed=(0.05, 0.15), obstacle_clearance=0.15)
+FIRST = dict(
+    obstacle_low=(0.2, -0.5, 0.05), obstacle_high=(0.8, 0.5, 0.7), obstacle_speed=(0.05, 0.15), obstacle_clearance=0.15
+)
 VARIANTS = {
     "first choice": FIRST,
     "slower cubes": {**FIRST, "obstacle_speed": (0.02, 0.08)},
@@ -40,8 +42,12 @@ def main(argv=None):
         policy = expert.make_policy(env.cfg)
         final, traj = jax.jit(lambda k: rollout(env, policy, k, args.episodes))(jax.random.PRNGKey(0))
         hit = int(np.asarray(traj["collision"]).any(axis=1).sum())
-        print(f"| {name} | {100 * float(final['accuracy'].mean()):.1f}% | {100 * float(final['safe_rate'].mean()):.1f}% | "
-              f"{100 * float(final['success'].mean()):.0f}% | {hit} |", flush=True)  # fmt: skip
+        print(
+            f"| {name} | {100 * float(final['accuracy'].mean()):.1f}% | "
+            f"{100 * float(final['safe_rate'].mean()):.1f}% | "
+            f"{100 * float(final['success'].mean()):.0f}% | {hit} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

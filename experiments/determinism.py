@@ -14,20 +14,19 @@ import argparse
 import json
 import pathlib
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+from netm_jax.xla_flags import apply_cpu_flags
 
 apply_cpu_flags()
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-from netm_jax import envs  # noqa: E402
-from netm_jax.agents.config import AgentConfig  # noqa: E402
-from netm_jax.replay import ReplayConfig  # noqa: E402
-from netm_jax.runner import seed_keys  # noqa: E402
-from netm_jax.train import make_chunk  # noqa: E402
-from netm_jax.train_config import TrainConfig  # noqa: E402
+from netm_jax import envs
+from netm_jax.agents.config import AgentConfig
+from netm_jax.replay import ReplayConfig
+from netm_jax.train import make_chunk, seed_keys
+from netm_jax.train_config import TrainConfig
 
 
 def main(argv=None):
@@ -36,14 +35,22 @@ def main(argv=None):
     p.add_argument("--replay", default="uniform")
     p.add_argument("--out", default="determinism.json")
     args = p.parse_args(argv)
-    cfg = TrainConfig(env=envs.make_config("static", "osr", "mjx", dynamics="kinematic"), agent=AgentConfig(algo="sac"),
-                      replay=ReplayConfig(name=args.replay, capacity=100_000), seeds=3, episodes=args.episodes)  # fmt: skip
+    cfg = TrainConfig(
+        env=envs.make_config("static", "osr", "mjx", dynamics="kinematic"),
+        agent=AgentConfig(algo="sac"),
+        replay=ReplayConfig(name=args.replay, capacity=100_000),
+        seeds=3,
+        episodes=args.episodes,
+    )
     init, run = make_chunk(cfg)
     ts0 = jax.jit(jax.vmap(init))(seed_keys(cfg), jnp.arange(cfg.seeds))
     chunk = jax.jit(jax.vmap(run, in_axes=(0, None)), static_argnums=1)
     a_ts, a_m = chunk(ts0, args.episodes)
     b_ts, b_m = chunk(ts0, args.episodes)
-    diff = lambda x, y: float(np.max(np.abs(np.asarray(x, np.float64) - np.asarray(y, np.float64))))  # noqa: E731
+
+    def diff(x, y):
+        return float(np.max(np.abs(np.asarray(x, np.float64) - np.asarray(y, np.float64))))
+
     metrics = {k: diff(a_m[k], b_m[k]) for k in a_m}
     params = max(diff(x, y) for x, y in zip(jax.tree.leaves(a_ts.agent), jax.tree.leaves(b_ts.agent)))
     device = jax.devices()[0]

@@ -13,7 +13,7 @@ import json
 import pathlib
 import time
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+from netm_jax.xla_flags import apply_cpu_flags
 
 apply_cpu_flags()
 
@@ -75,7 +75,9 @@ def main(argv=None):
             f"{r['episodes_with_collision']} / {r['episodes']} | {r['episode_reward_mean']:.0f} |"
         )
     (out / "expert_baseline.md").write_text("\n".join(lines) + "\n")
-    (out / "expert_baseline.json").write_text(json.dumps({"device": getattr(device, "device_kind", device.platform), "command": cmd, "rows": rows}, indent=2))
+    (out / "expert_baseline.json").write_text(
+        json.dumps({"device": getattr(device, "device_kind", device.platform), "command": cmd, "rows": rows}, indent=2)
+    )
     print("\n".join(lines))
 
 

@@ -20,30 +20,36 @@ import argparse
 import json
 import pathlib
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402  (before jax starts)
+from netm_jax.xla_flags import apply_cpu_flags
 
 apply_cpu_flags()
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-from netm_jax import agents, demos, envs, gail_pipeline  # noqa: E402
-from netm_jax.agents import sac  # noqa: E402
-from netm_jax.agents.base import Transition  # noqa: E402
-from netm_jax.agents.config import AgentConfig  # noqa: E402
-from netm_jax.envs.rollout import rollout  # noqa: E402
-from netm_jax.replay import ring_buffer  # noqa: E402
+from netm_jax import agents, envs
+from netm_jax.gail import demos
+from netm_jax.gail import pipeline as gail_pipeline
+from netm_jax.gail.config import GailConfig
+from netm_jax.agents import sac
+from netm_jax.agents.base import Transition
+from netm_jax.agents.config import AgentConfig
+from netm_jax.envs.rollout import rollout
+from netm_jax.replay import ring_buffer
 
 
 def cloned_success(env, d, algo: str) -> dict:
-    pipe = gail_pipeline.make(gail_pipeline.GailConfig(), AgentConfig(algo=algo), env, d)  # the defaults: 2000 BC steps
+    pipe = gail_pipeline.make(GailConfig(), AgentConfig(algo=algo), env, d)  # the defaults: 2000 BC steps
     gs = jax.jit(pipe.init)(jax.random.PRNGKey(0))
     agent = agents.get(algo)
     out = {}
     for explore in (False, True):
-        policy = lambda o: agent.act(gs.generator, o, jax.random.PRNGKey(1), explore)  # noqa: B023, E731
-        final, _ = jax.jit(lambda k: rollout(env, policy, k, 20))(jax.random.PRNGKey(3))  # noqa: B023
+
+        def policy(o):
+            return agent.act(gs.generator, o, jax.random.PRNGKey(1), explore)
+
+        final, _ = jax.jit(lambda k: rollout(env, policy, k, 20))(jax.random.PRNGKey(3))
         out["sampled" if explore else "greedy"] = float(final["success"].mean())
     return out
 
@@ -54,20 +60,37 @@ def bc_study() -> list:
     for episodes in (20, 200):
         d = demos.generate(env.cfg, episodes, 0, env)
         for algo in ("ddpg", "sac"):
-            rows.append({"demo_episodes": episodes, "kept": d.episodes, "algo": algo, "std_weight": sac.BC_STD_WEIGHT if algo == "sac" else None,
-                         **cloned_success(env, d, algo)})  # fmt: skip
+            rows.append(
+                {
+                    "demo_episodes": episodes,
+                    "kept": d.episodes,
+                    "algo": algo,
+                    "std_weight": sac.BC_STD_WEIGHT if algo == "sac" else None,
+                    **cloned_success(env, d, algo),
+                }
+            )
             print(rows[-1], flush=True)
         if episodes == 200:
             default, sac.BC_STD_WEIGHT = sac.BC_STD_WEIGHT, 1.0
             try:
-                rows.append({"demo_episodes": episodes, "kept": d.episodes, "algo": "sac", "std_weight": 1.0, **cloned_success(env, d, "sac")})
+                rows.append(
+                    {
+                        "demo_episodes": episodes,
+                        "kept": d.episodes,
+                        "algo": "sac",
+                        "std_weight": 1.0,
+                        **cloned_success(env, d, "sac"),
+                    }
+                )
             finally:
                 sac.BC_STD_WEIGHT = default
             print(rows[-1], flush=True)
     return rows
 
 
-def release_study(rounds: int = 12, num_envs: int = 8, variants=((1.5e-4, 0.0, 1.0), (1e-5, 0.0, 1.0), (1e-6, 0.0, 1.0))) -> list:
+def release_study(
+    rounds: int = 12, num_envs: int = 8, variants=((1.5e-4, 0.0, 1.0), (1e-5, 0.0, 1.0), (1e-6, 0.0, 1.0))
+) -> list:
     """Success per round for each (generator_actor_lr, generator_bc_lr, generator_init_alpha) in ``variants``."""
     env = envs.make("dynamic", "osr", "mjx", dynamics="kinematic")
     d = demos.generate(env.cfg, 200, 0, env)
@@ -75,13 +98,18 @@ def release_study(rounds: int = 12, num_envs: int = 8, variants=((1.5e-4, 0.0, 1
     pool = ring_buffer.init(100_000, Transition(obs, jnp.zeros(3), jnp.zeros(()), obs, jnp.zeros(())))
     rows = []
     for lr, bc_lr, alpha in variants:
-        cfg = gail_pipeline.GailConfig(num_envs=num_envs, generator_actor_delay=300, generator_actor_lr=lr, generator_bc_lr=bc_lr,
-                                       generator_init_alpha=alpha)  # fmt: skip
+        cfg = GailConfig(
+            num_envs=num_envs,
+            generator_actor_delay=300,
+            generator_actor_lr=lr,
+            generator_bc_lr=bc_lr,
+            generator_init_alpha=alpha,
+        )
         pipe = gail_pipeline.make(cfg, AgentConfig(algo="sac"), env, d)
 
         def run(gs, pool):
             def one(c, _):
-                gs, pool = pipe.round(*c)  # noqa: B023
+                gs, pool = pipe.round(*c)
                 return (gs, pool), gs.stats["generator_success"]
 
             return jax.lax.scan(one, (gs, pool), None, length=rounds)
@@ -89,8 +117,17 @@ def release_study(rounds: int = 12, num_envs: int = 8, variants=((1.5e-4, 0.0, 1
         gs = jax.jit(pipe.init)(jax.random.PRNGKey(0))
         _, success = jax.jit(run)(gs, pool)
         success = np.asarray(success)
-        rows.append({"generator_actor_lr": lr, "generator_bc_lr": bc_lr, "generator_init_alpha": alpha, "num_envs": num_envs, "actor_held_rounds": 3,
-                     "success_by_round": success.round(3).tolist(), "success_after_release": float(success[3:].mean())})  # fmt: skip
+        rows.append(
+            {
+                "generator_actor_lr": lr,
+                "generator_bc_lr": bc_lr,
+                "generator_init_alpha": alpha,
+                "num_envs": num_envs,
+                "actor_held_rounds": 3,
+                "success_by_round": success.round(3).tolist(),
+                "success_after_release": float(success[3:].mean()),
+            }
+        )
         print(rows[-1], flush=True)
     return rows
 
@@ -107,7 +144,11 @@ def main(argv=None):
     if "release" in args.studies:
         result["release"] = release_study()
     if "anchor" in args.studies:
-        result["anchor"] = release_study(20, 16, ((1.5e-4, 0.0, 1.0), (1.5e-4, 0.0, 0.01), (1.5e-4, 1e-4, 0.01), (1e-6, 1e-4, 0.01), (1.5e-4, 1e-3, 0.01)))
+        result["anchor"] = release_study(
+            20,
+            16,
+            ((1.5e-4, 0.0, 1.0), (1.5e-4, 0.0, 0.01), (1.5e-4, 1e-4, 0.01), (1e-6, 1e-4, 0.01), (1.5e-4, 1e-3, 0.01)),
+        )
     path = pathlib.Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     earlier = json.loads(path.read_text()) if path.is_file() else {}  # the studies not rerun stay

@@ -1,6 +1,6 @@
 """Draw the scene in 3D (arm capsules at the ready pose, cubes, table top, target, workspace box).
 
-    python -m experiments.plot_scene --out docs/scene.png
+python -m experiments.plot_scene --out docs/scene.png
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ import jax
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from netm_jax import envs  # noqa: E402
-from netm_jax.envs import distance  # noqa: E402
+from netm_jax import envs
+from netm_jax.envs import distance
 
 
 def _box_edges(ax, lo, hi, **kw):
@@ -37,12 +37,21 @@ def _capsule(ax, p0, p1, r, color):
     for t0, t1 in [(0, length)]:
         tt = np.linspace(t0, t1, 2)[:, None]
         ang = np.linspace(0, 2 * np.pi, 16)[None]
-        pts = p0[:, None, None] + z[:, None, None] * tt + r * (x[:, None, None] * np.cos(ang) + y[:, None, None] * np.sin(ang))
+        pts = (
+            p0[:, None, None]
+            + z[:, None, None] * tt
+            + r * (x[:, None, None] * np.cos(ang) + y[:, None, None] * np.sin(ang))
+        )
         ax.plot_surface(pts[0], pts[1], pts[2], color=color, alpha=0.5, linewidth=0)
     for c in (p0, p1):
         uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 12), np.linspace(0, np.pi, 8))
         ax.plot_surface(
-            c[0] + r * np.cos(uu) * np.sin(vv), c[1] + r * np.sin(uu) * np.sin(vv), c[2] + r * np.cos(vv), color=color, alpha=0.5, linewidth=0
+            c[0] + r * np.cos(uu) * np.sin(vv),
+            c[1] + r * np.sin(uu) * np.sin(vv),
+            c[2] + r * np.cos(vv),
+            color=color,
+            alpha=0.5,
+            linewidth=0,
         )
 
 
@@ -74,7 +83,9 @@ def main(argv=None):
     ax.set_xlim(-0.3, 1.0), ax.set_ylim(-0.65, 0.65), ax.set_zlim(0, 1.1)
     ax.set_box_aspect((1.3, 1.3, 1.1))
     ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)"), ax.set_zlabel("z (m)")
-    ax.set_title("Panda capsules (ready pose), cubes (red), target (green),\nworkspace box (blue dashes), cube region (red dots)")
+    ax.set_title(
+        "Panda capsules (ready pose), cubes (red), target (green),\nworkspace box (blue dashes), cube region (red dots)"
+    )
     ax.view_init(elev=22, azim=-60)
     fig.tight_layout()
     fig.savefig(args.out, dpi=110)

@@ -33,7 +33,9 @@ def write_atomic(path: pathlib.Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def check_free_space(run_dir: pathlib.Path, state_bytes: int, keep: int, freed: int = 0, out: str | None = None) -> None:
+def check_free_space(
+    run_dir: pathlib.Path, state_bytes: int, keep: int, freed: int = 0, out: str | None = None
+) -> None:
     """Refuse to start when the folder cannot hold ``keep`` checkpoints plus the one being written.
     ``freed``: bytes the run would delete first (an overwritten run); ``out``: the folder's name in
     the message when ``run_dir`` is where it will be made (its nearest existing parent)."""
@@ -49,7 +51,9 @@ def check_free_space(run_dir: pathlib.Path, state_bytes: int, keep: int, freed: 
 def manager(run_dir: pathlib.Path, keep: int) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False, create=True)
     # The handler named up front lets item_metadata read a step's shapes before any restore.
-    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options, item_handlers=ocp.StandardCheckpointHandler())
+    return ocp.CheckpointManager(
+        (run_dir / "checkpoints").absolute(), options=options, item_handlers=ocp.StandardCheckpointHandler()
+    )
 
 
 def save(mngr: ocp.CheckpointManager, episode: int, state) -> None:
@@ -70,8 +74,11 @@ def restore_latest(mngr: ocp.CheckpointManager, template, at: Optional[int] = No
     check_matches(mngr, step, abstract)
     try:
         state = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
-    except Exception as err:  # noqa: BLE001 - any mismatch becomes one clear line
-        raise ConfigError(f"checkpoint {mngr.directory}/{step} does not match this run's config (shapes or structure differ): {str(err).splitlines()[0][:300]}") from None
+    except Exception as err:  # any mismatch becomes one clear line
+        raise ConfigError(
+            f"checkpoint {mngr.directory}/{step} does not match this run's config (shapes or structure differ): "
+            f"{str(err).splitlines()[0][:300]}"
+        ) from None
     return step, state
 
 
@@ -91,8 +98,10 @@ def check_matches(mngr: ocp.CheckpointManager, step: int, abstract) -> None:
     for name in sorted(want):
         h, w = held[name], want[name]
         if tuple(h.shape) != tuple(w.shape) or h.dtype != w.dtype:
-            raise ConfigError(f"{where}: {'.'.join(name)} is {h.dtype}{list(h.shape)} in the checkpoint, "
-                              f"{w.dtype}{list(w.shape)} for this config (a capacity, seed count or size differs)")
+            raise ConfigError(
+                f"{where}: {'.'.join(name)} is {h.dtype}{list(h.shape)} in the checkpoint, "
+                f"{w.dtype}{list(w.shape)} for this config (a capacity, seed count or size differs)"
+            )
 
 
 def steps(run_dir: pathlib.Path) -> list:

@@ -1,10 +1,9 @@
 """JAX's persistent compilation cache for the ``netm-jax`` commands: on by default.
 
 A run's first call is mostly XLA compiling the training program. On an H200 that is 53-59 s of
-the 67 s time to solve (benchmarks/results/time_to_solve_r2.md). On a 2-core CPU the quickstart
-took 25.6-26.5 s without the cache and 18.1-19.8 s with it warm (benchmarks/NOTES.md, session 43).
-On an H200 the physics grid's training program compiled in 11.0 s from a warm cache against
-128.4 s cold (benchmarks/results/grid_h200.md, session 43's second call).
+the 67 s time to solve. On a 2-core CPU the quickstart took 25.6-26.5 s without the cache and
+18.1-19.8 s with it warm; on an H200 the physics grid's training program compiled in 11.0 s from a
+warm cache against 128.4 s cold (docs/performance.md).
 With the cache on, a later run with the same shapes (another seed, the same command again, a
 resumed run) reads its programs from disk. A program read back is the one compiled before, so
 the results are the same.
@@ -87,8 +86,13 @@ def enable(environ: Mapping[str, str] = os.environ) -> Optional[str]:
     why = _usable(path)
     if why is not None:
         if named:
-            raise ConfigError(f"{ENV}={environ[ENV]!r}: {why} (name a writable folder, or {ENV}=off for no compile cache)")
-        print(f"netm-jax: warning: no compile cache, {path}: {why} (set {ENV} to a writable folder, or {ENV}=off)", file=sys.stderr)
+            raise ConfigError(
+                f"{ENV}={environ[ENV]!r}: {why} (name a writable folder, or {ENV}=off for no compile cache)"
+            )
+        print(
+            f"netm-jax: warning: no compile cache, {path}: {why} (set {ENV} to a writable folder, or {ENV}=off)",
+            file=sys.stderr,
+        )
         return None
     jax.config.update("jax_compilation_cache_dir", str(path))
     if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in environ:

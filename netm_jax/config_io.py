@@ -15,7 +15,7 @@ from typing import Any
 
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import EnvConfig
-from netm_jax.gail_pipeline import GailConfig
+from netm_jax.gail.config import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.rewards import RewardConfig
 from netm_jax.train_config import TrainConfig
@@ -111,7 +111,7 @@ def load_file(path: str) -> dict:
             data = yaml.safe_load(text)
         else:
             data = json.loads(text)
-    except Exception as err:  # noqa: BLE001 - any parse error becomes one clear line
+    except Exception as err:  # any parse error becomes one clear line
         message = " ".join(str(err).split())  # YAML's message spans lines (its context and a caret): one line
         raise ConfigError(f"--config {path!r} does not parse: {message}") from None
     if not isinstance(data, dict):

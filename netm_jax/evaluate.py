@@ -13,7 +13,8 @@ from flax import serialization
 
 from netm_jax import agents, config_io, envs
 from netm_jax.envs.rollout import rollout
-from netm_jax.train import make_learner, reset_kwargs_of
+from netm_jax.learner import make_learner
+from netm_jax.train import reset_kwargs_of
 from netm_jax.validation import ConfigError
 
 
@@ -22,7 +23,11 @@ def load_run(run_dir: str, backend: Optional[str] = None):
     d = pathlib.Path(run_dir)
     for name in ("config.json", "agent.msgpack"):
         if not (d / name).is_file():
-            hint = f" (a run stopped early: `netm-jax train --resume --out {run_dir}` finishes it)" if name == "agent.msgpack" else ""
+            hint = (
+                f" (a run stopped early: `netm-jax train --resume --out {run_dir}` finishes it)"
+                if name == "agent.msgpack"
+                else ""
+            )
             raise ConfigError(f"{run_dir!r} is not a finished run folder: {name} is missing{hint}")
     config = config_io.read_run_config(d)
     if backend is not None:
@@ -33,7 +38,7 @@ def load_run(run_dir: str, backend: Optional[str] = None):
     template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
     try:
         agent_states = serialization.from_bytes(template, (d / "agent.msgpack").read_bytes())
-    except Exception as err:  # noqa: BLE001
+    except Exception as err:
         raise ConfigError(f"{run_dir}/agent.msgpack does not match its config.json: {err}") from None
     return config, env, agent_states
 
@@ -59,7 +64,10 @@ def _cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_kwargs=None
                 traj["obstacle_pos"].append(np.asarray(t.motion.obstacle_pos))
         finals.append({m: float(st.metrics[m]) for m in ("accuracy", "safe_rate", "episode_reward", "success")})
         trajs.append({k: np.asarray(v) for k, v in traj.items() if v})
-    stack = lambda rows: {k: np.stack([r[k] for r in rows]) for k in rows[0]}  # noqa: E731
+
+    def stack(rows):
+        return {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+
     return stack(finals), stack(trajs)
 
 
@@ -72,7 +80,10 @@ def rollouts(run_dir: str, episodes: int, backend: Optional[str] = None, seed: i
     key = jax.random.PRNGKey(seed)
     reset_kwargs = reset_kwargs_of(config)  # a sweep's agents meet their own scenario and reward
     if config.env.backend == "mjx":
-        one = lambda s, i: rollout(env, _greedy(agent, s), key, episodes, keep_path, **reset_kwargs(i))  # noqa: E731
+
+        def one(s, i):
+            return rollout(env, _greedy(agent, s), key, episodes, keep_path, **reset_kwargs(i))
+
         final, traj = jax.jit(jax.vmap(one))(states, jnp.arange(config.seeds))
         final, traj = jax.tree.map(np.asarray, (final, traj))
     else:
@@ -80,7 +91,11 @@ def rollouts(run_dir: str, episodes: int, backend: Optional[str] = None, seed: i
         per_seed = []
         for i in range(config.seeds):
             act = functools.partial(act_of, jax.tree.map(lambda x: x[i], states))
-            per_seed.append(_cpu_rollout(env, act, jax.random.split(key, episodes), config.env.episode_length, keep_path, reset_kwargs(i)))
+            per_seed.append(
+                _cpu_rollout(
+                    env, act, jax.random.split(key, episodes), config.env.episode_length, keep_path, reset_kwargs(i)
+                )
+            )
         final, traj = jax.tree.map(lambda *xs: np.stack(xs), *per_seed)
     final = {k: final[k] for k in ("accuracy", "safe_rate", "episode_reward", "success")}
     return config, final, traj

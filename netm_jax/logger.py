@@ -1,7 +1,9 @@
 """Run-folder logging: per-episode metrics for every seed as JSONL, and TensorBoard event files.
 
-A finished run's ``metrics.jsonl`` may be archived as ``metrics.jsonl.gz`` (a committed study's
-runs are, see ``experiments.merge``: 8x smaller); everything that reads metrics reads either."""
+Every metric is a float32 of the training program; a row writes each as the shortest decimal that reads
+back to the same float32 (``0.4``, not ``0.4000000059604645``), and :func:`read_metrics` reads it back to
+exactly that float32. A finished run's ``metrics.jsonl`` may be archived as ``metrics.jsonl.gz`` (a
+committed study's runs are, see ``experiments.merge``); everything that reads metrics reads either."""
 
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ class RunLogger:
             episode = first_episode + e + 1
             for s in range(self.seeds):
                 row = {"episode": episode, "seed": s}
-                row.update({k: float(v[s, e]) for k, v in arrays.items()})
+                row.update({k: shortest(v[s, e]) for k, v in arrays.items()})
                 self._file.write(json.dumps(row) + "\n")
             if self._tb is not None:
                 for k, v in arrays.items():
@@ -50,6 +52,11 @@ class RunLogger:
         self._file.close()
         if self._tb is not None:
             self._tb.close()
+
+
+def shortest(x) -> float:
+    """``x`` as a float32, as the Python float with the shortest repr that reads back to it (non-finite kept)."""
+    return float(str(np.float32(x)))
 
 
 def has_metrics(run_dir) -> bool:
@@ -81,7 +88,8 @@ def archive_metrics(run_dir) -> None:
 
 
 def read_metrics(run_dir) -> dict:
-    """metrics.jsonl (or its archive) -> name -> array (seeds, episodes)."""
+    """metrics.jsonl (or its archive) -> name -> array (seeds, episodes) of float64 holding the rows' float32
+    values (NaN where a row is missing)."""
     rows = [json.loads(line) for line in metrics_text(run_dir).splitlines() if line]
     if not rows:
         return {}
@@ -91,5 +99,5 @@ def read_metrics(run_dir) -> dict:
     out = {k: np.full((seeds, episodes), np.nan) for k in keys}
     for r in rows:
         for k in keys:
-            out[k][r["seed"], r["episode"] - 1] = r[k]
+            out[k][r["seed"], r["episode"] - 1] = np.float32(r[k])  # the float32 the row was written from
     return out

@@ -29,8 +29,13 @@ def band(ax, values: np.ndarray, smooth: int, label: str, color=None) -> None:
     ax.fill_between(x, y.min(axis=0), y.max(axis=0), alpha=0.2, color=line.get_color())
 
 
-def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 10, labels: Optional[Sequence[str]] = None,
-              seed_ranges: Optional[Sequence[Optional[Tuple[int, int]]]] = None) -> str:  # fmt: skip
+def plot_runs(
+    run_dirs: Sequence[str],
+    out: Optional[str] = None,
+    smooth: int = 10,
+    labels: Optional[Sequence[str]] = None,
+    seed_ranges: Optional[Sequence[Optional[Tuple[int, int]]]] = None,
+) -> str:
     """``seed_ranges``: per run, (first, end) of the seeds to draw (a group of a sweep), or None for all."""
     import matplotlib
 
@@ -46,7 +51,7 @@ def plot_runs(run_dirs: Sequence[str], out: Optional[str] = None, smooth: int = 
             raise ConfigError(f"{run!r} has no metrics.jsonl (not a run folder)")
         m = read_metrics(run)
         if seed_ranges and seed_ranges[i] is not None:
-            m = {k: v[seed_ranges[i][0]:seed_ranges[i][1]] for k, v in m.items()}
+            m = {k: v[seed_ranges[i][0] : seed_ranges[i][1]] for k, v in m.items()}
         label = labels[i] if labels else pathlib.Path(run).name
         for ax, (key, title, scale) in zip(axes, PANELS):
             band(ax, scale * m[key], smooth, label, colors[i % len(colors)])

@@ -1,4 +1,4 @@
-"""The paper's two rewards, OSR and GSR (section 3.2), with signs restored as DESIGN.md reads them.
+"""The paper's two rewards, OSR and GSR (section 3.2), with the signs its text lost restored (docs/paper.md).
 
 Both are pure functions of one step's quantities, so they are shared by the MJX and CPU
 backends and can be unit-tested by hand. Each returns ``(reward, terms)``; ``terms`` holds every
@@ -64,14 +64,19 @@ class RewardConfig:
         for field in ("c1", "c2", "c3", "tau", "delta", "c2_local"):
             validation.number(f"reward.{field}", getattr(self, field), 0.0, None)
         if self.name == "osr" and self.c2_local != 0:
-            raise validation.ConfigError(f"reward.c2_local={self.c2_local} applies to reward 'gsr' only (OSR's local repulsion weight is reward.c2)")
+            raise validation.ConfigError(
+                f"reward.c2_local={self.c2_local} applies to reward 'gsr' only (OSR's local repulsion weight is "
+                "reward.c2)"
+            )
         validation.number("reward.n", self.n, 0.0, None, lo_open=True)
         validation.number("reward.eps", self.eps, 0.0, None, lo_open=True)
         validation.number("reward.phi", self.phi, 0.0, None, lo_open=True)
         validation.number("reward.distance_floor", self.distance_floor, 0.0, None, lo_open=True)
         if self.distance_floor > self.phi:
-            raise validation.ConfigError(f"reward.phi={self.phi} is below reward.distance_floor={self.distance_floor}: "
-                                         f"allowed phi >= the floor (the local repulsion's range must hold it)")  # fmt: skip
+            raise validation.ConfigError(
+                f"reward.phi={self.phi} is below reward.distance_floor={self.distance_floor}: "
+                f"allowed phi >= the floor (the local repulsion's range must hold it)"
+            )
 
 
 def with_values(cfg: RewardConfig, values=None):
@@ -112,7 +117,9 @@ def replace_constants(cfg: RewardConfig, changes: dict, where: str) -> RewardCon
     fields = {f.name for f in dataclasses.fields(RewardConfig)} - {"name"}
     unknown = sorted(set(changes) - fields)
     if unknown:
-        raise validation.ConfigError(f"{where}: unknown reward constant(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}")
+        raise validation.ConfigError(
+            f"{where}: unknown reward constant(s) {', '.join(unknown)}; allowed: {', '.join(sorted(fields))}"
+        )
     try:
         return dataclasses.replace(cfg, **changes)
     except validation.ConfigError as err:
@@ -145,7 +152,9 @@ def gsr(cfg: RewardConfig, d_target, d_target_prev, d_obstacle, ee_vel, target_v
     attraction = -cfg.c1 * d_target**2
     velocity = -cfg.c3 * jnp.sum((ee_vel - target_vel) ** 2, axis=-1)
     repulsion = -cfg.c2 * (1.0 / (1.0 + jnp.maximum(d_obstacle, 0.0))) ** cfg.n
-    if not (isinstance(cfg.c2_local, (int, float)) and cfg.c2_local == 0):  # a compiled-in 0: the paper's GSR, no extra ops
+    if not (
+        isinstance(cfg.c2_local, (int, float)) and cfg.c2_local == 0
+    ):  # a compiled-in 0: the paper's GSR, no extra ops
         repulsion = repulsion + local_repulsion(cfg, cfg.c2_local, d_obstacle)
     progress = cfg.tau * jnp.sign(d_target_prev - d_target)
     arrival = jnp.where(d_target <= cfg.eps, cfg.delta, 0.0)

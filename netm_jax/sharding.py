@@ -40,11 +40,15 @@ def resolve_devices(seeds: int, devices: Optional[int], available: Optional[int]
     if not isinstance(devices, int) or isinstance(devices, bool) or devices < 0:
         raise ConfigError(f"devices={devices!r}: expected a whole number >= 0 (0 = all available)")
     if devices > available:
-        raise ConfigError(f"devices={devices}: only {available} {jax.default_backend()} device(s) here (allowed 0..{available})")
+        raise ConfigError(
+            f"devices={devices}: only {available} {jax.default_backend()} device(s) here (allowed 0..{available})"
+        )
     if seeds % devices:
         ok = [d for d in divisors(seeds) if d <= available]
-        raise ConfigError(f"devices={devices} does not divide seeds={seeds}: each device runs an equal block of seeds; "
-                          f"choose one of {ok}")  # fmt: skip
+        raise ConfigError(
+            f"devices={devices} does not divide seeds={seeds}: each device runs an equal block of seeds; "
+            f"choose one of {ok}"
+        )
     return devices
 
 
@@ -61,7 +65,10 @@ def vmap_seeds(fn, mesh: Optional[Mesh], in_axes=0):
     mapped = jax.vmap(fn, in_axes=in_axes)
     if mesh is None:
         return mapped
-    spec = lambda a: PartitionSpec(AXIS) if a == 0 else PartitionSpec()  # noqa: E731
+
+    def spec(a):
+        return PartitionSpec(AXIS) if a == 0 else PartitionSpec()
+
     in_specs = tuple(spec(a) for a in in_axes) if isinstance(in_axes, tuple) else spec(in_axes)
     return jax.shard_map(mapped, mesh=mesh, in_specs=in_specs, out_specs=PartitionSpec(AXIS), check_vma=False)
 
@@ -70,8 +77,12 @@ def jit_chunk(run, mesh: Optional[Mesh] = None, compiler_options: Optional[dict]
     """``run(state, n) -> (state, out)`` for every seed at once: vmapped over the seeds (split over
     ``mesh``), jitted with ``n`` static and the state donated (so the replay buffers are updated in
     place rather than copied each call); ``compiler_options``: XLA's, for this program alone."""
-    return jax.jit(lambda ts, n: vmap_seeds(lambda t: run(t, n), mesh)(ts), static_argnums=1, donate_argnums=0,
-                   compiler_options=compiler_options)  # fmt: skip
+    return jax.jit(
+        lambda ts, n: vmap_seeds(lambda t: run(t, n), mesh)(ts),
+        static_argnums=1,
+        donate_argnums=0,
+        compiler_options=compiler_options,
+    )
 
 
 def place(tree, mesh: Optional[Mesh]):
@@ -79,4 +90,3 @@ def place(tree, mesh: Optional[Mesh]):
     if mesh is None:
         return tree
     return jax.device_put(tree, NamedSharding(mesh, PartitionSpec(AXIS)))
-

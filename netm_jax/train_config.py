@@ -8,7 +8,7 @@ from typing import Tuple
 from netm_jax import rewards, validation
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import SCENARIOS, EnvConfig
-from netm_jax.gail_pipeline import GailConfig
+from netm_jax.gail.config import GailConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.replay.ring_buffer import nbytes
 
@@ -32,11 +32,11 @@ class TrainConfig:
     warmup_steps: int = 1000  # random actions and no updates before this many env steps
     chunk_episodes: int = 10  # episodes per jitted chunk; the host loop runs between chunks
     # How the cpu backend trains (the mjx backend has one way): "host" steps MuJoCo C from Python,
-    # eight jitted calls a step around it (train_loops.run_host); "jit" runs each chunk as one program like
+    # eight jitted calls a step around it (cpu_loop.run_host); "jit" runs each chunk as one program like
     # the mjx backend's, MuJoCo C's physics reached through a callback (envs/callback_env.py). "jit"
-    # trained 1.24x faster at one agent and 1.26x at eight on a 2-core EPYC (benchmarks/results/
-    # cpu_vs_sb3_session45_epyc.md), takes num_envs > 1, and takes the IK's kinematics from the hinge
-    # chain in JAX, not MuJoCo C; it compiles two or three programs a run (docs/training.md).
+    # trains 1.78x faster at one agent and 1.37x at eight on a 2-core EPYC (benchmarks/results/cpu_vs_sb3/),
+    # takes num_envs > 1, and takes the IK's kinematics from the hinge chain in JAX, not MuJoCo C; it
+    # compiles two or three programs a run, which JAX's cache does not keep (docs/training.md).
     cpu_loop: str = "host"
     checkpoint_every: int = 100  # episodes between checkpoints (taken at the next chunk boundary)
     keep_checkpoints: int = 3
@@ -69,15 +69,23 @@ class TrainConfig:
         validation.choice("cpu_loop", self.cpu_loop, CPU_LOOPS)
         if self.env.backend == "cpu" and self.cpu_loop == "host" and self.num_envs != 1:
             raise validation.ConfigError(
-                f"num_envs={self.num_envs}: the cpu backend's host loop runs one environment per agent (set cpu_loop='jit', or backend 'mjx')"
+                f"num_envs={self.num_envs}: the cpu backend's host loop runs one environment per agent (set "
+                "cpu_loop='jit', or backend 'mjx')"
             )
         object.__setattr__(self, "scenario_sweep", tuple(self.scenario_sweep))  # JSON gives a list
         for i, sc in enumerate(self.scenario_sweep):
             validation.choice(f"scenario_sweep[{i}]", sc, SCENARIOS)
         if not isinstance(self.reward_sweep, (list, tuple)):
-            raise validation.ConfigError(f"reward_sweep must be a list of mappings (one per group), got {type(self.reward_sweep).__name__}")
-        object.__setattr__(self, "reward_sweep", tuple(
-            rewards.check_values(self.env.reward, v, f"reward_sweep[{i}]") for i, v in enumerate(self.reward_sweep)))  # fmt: skip
+            raise validation.ConfigError(
+                f"reward_sweep must be a list of mappings (one per group), got {type(self.reward_sweep).__name__}"
+            )
+        object.__setattr__(
+            self,
+            "reward_sweep",
+            tuple(
+                rewards.check_values(self.env.reward, v, f"reward_sweep[{i}]") for i, v in enumerate(self.reward_sweep)
+            ),
+        )
         if self.reward_sweep and self.replay.name == "netm":
             raise validation.ConfigError(
                 "reward_sweep is not supported with replay 'netm' (its GAIL generator scores with one reward); "
@@ -85,17 +93,20 @@ class TrainConfig:
             )
         if self.scenario_sweep and self.replay.name == "netm" and self.gail.demos:
             raise validation.ConfigError(
-                f"gail.demos={self.gail.demos!r} holds one scenario's demonstrations; with scenario_sweep leave it empty "
+                f"gail.demos={self.gail.demos!r} holds one scenario's demonstrations; with scenario_sweep leave it "
+                "empty "
                 "(each scenario's are rolled at start-up)"
             )
         if self.seeds % self.groups():
             raise validation.ConfigError(
-                f"seeds={self.seeds} must be a multiple of the {self.groups()} groups of scenario_sweep x replay.alpha_per_sweep x reward_sweep "
+                f"seeds={self.seeds} must be a multiple of the {self.groups()} groups of scenario_sweep x "
+                "replay.alpha_per_sweep x reward_sweep "
                 "(one group of seeds each)"
             )
         if self.replay.name == "netm" and self.gail.prefill > self.replay.expert_capacity:
             raise validation.ConfigError(
-                f"gail.prefill={self.gail.prefill} is over replay.expert_capacity={self.replay.expert_capacity}: M_e cannot hold it"
+                f"gail.prefill={self.gail.prefill} is over replay.expert_capacity={self.replay.expert_capacity}: M_e "
+                "cannot hold it"
             )
         need = self.replay_bytes()
         if need > self.memory_limit_bytes:
@@ -117,7 +128,9 @@ class TrainConfig:
 
     def groups(self) -> int:
         """Groups of seeds that differ in the scenario, PER's alpha or reward constants (the sweeps); 1 otherwise."""
-        return max(1, len(self.scenario_sweep)) * max(1, len(self.replay.alpha_per_sweep)) * max(1, len(self.reward_sweep))
+        return (
+            max(1, len(self.scenario_sweep)) * max(1, len(self.replay.alpha_per_sweep)) * max(1, len(self.reward_sweep))
+        )
 
     def per_group(self) -> int:
         return self.seeds // self.groups()
@@ -128,8 +141,12 @@ class TrainConfig:
         scenarios = self.scenario_sweep or (self.env.scenario,)
         alphas = self.replay.alpha_per_sweep or (None,)
         changes = self.reward_sweep or (None,)
-        return [{"scenario": sc, **({} if a is None else {"alpha_per": a}), **({} if rw is None else {"reward": dict(rw)})}
-                for sc in scenarios for a in alphas for rw in changes]  # fmt: skip
+        return [
+            {"scenario": sc, **({} if a is None else {"alpha_per": a}), **({} if rw is None else {"reward": dict(rw)})}
+            for sc in scenarios
+            for a in alphas
+            for rw in changes
+        ]
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)

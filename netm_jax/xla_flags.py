@@ -1,33 +1,30 @@
 """XLA flags that must be set before jax starts its backend.
 
 On CPU, XLA's fusion emitters make MJX's tree kinematics grow exponentially with chain depth
-(the Panda's kinematics: 4.6 s a call instead of 1.2 ms; DESIGN.md, "A trap on CPU").
-``--xla_cpu_use_fusion_emitters=false`` avoids it on jaxlib 0.10 (our CPU machines). jaxlib 0.11
+(the Panda's kinematics: 4.6 s a call instead of 1.2 ms; docs/performance.md, "MJX on a CPU").
+``--xla_cpu_use_fusion_emitters=false`` avoids it on jaxlib 0.10 (the CPU machines). jaxlib 0.11
 (the GPU machine) no longer knows the flag and aborts at start-up if it is set, so it is added
 only where the installed jaxlib accepts it.
 
 The command line (``netm-jax``) also asks for one CPU device per core (``host_devices=True``): XLA's
 CPU client otherwise has one device, and a run's vmapped seeds then share one program that two
-cores ran only 1.25x faster than one (the learner's call at one seed, session 23's probe). Split
-over one device per core (:mod:`netm_jax.sharding`, the ``--devices`` default: all that divide
-the seeds), each core runs its own block of seeds: ``benchmarks/cpu_vs_sb3.py`` times both. A
-count already in ``XLA_FLAGS`` is kept. Importing this module does not import jax.
+cores ran only 1.25x faster than one. Split over one device per core (:mod:`netm_jax.sharding`, the
+``--devices`` default: all that divide the seeds), each core runs its own block of seeds:
+``benchmarks/cpu_vs_sb3.py`` times both. A count already in ``XLA_FLAGS`` is kept. Importing this
+module does not import jax.
 
 Tests and CI smoke runs compile far more than they compute: ``fast_compile=True`` asks XLA's CPU
-backend for a low LLVM optimisation level without its expensive passes (``FAST_COMPILE_FLAGS``). At
-level 0 the tests' tiny MJX training chunk compiled in 11 s instead of 45 s (its init program 1.2 s
-instead of 14.6 s) on a 2-core Xeon, and ran no slower at its tiny shapes. The rounding moves (that
-chunk's summed reward in the 7th digit), and two programs that are bitwise equal at the default (the
-learner's select and always calls) can differ in the last bit there: a check of bitwise equality must
-compare runs that call the same programs (a resumed run does: ``train_loops.KeepSchedule``), or compare
-to float32 rounding (tests/test_learn_keep.py).
-Level 1 since session 48: level 0 miscompiled four times on 2-core AMD EPYCs (sessions 34, 35, 45 and
-48; benchmarks/NOTES.md). Session 34: a NaN actor gradient from finite inputs inside a lockstep program
-(``tests/lockstep_runs.py``, which ran at 1 from then); session 35: the emitters' learner (below). Session 48: after the distance search moved onto components (envs/distance.py), test_train's
-tiny chunk gave a NaN loss, and its vmapped seeds no longer equalled separate runs, at level 0 only;
-both tests pass at levels 1 and 2, and the env step alone is finite and the same at 0. Session 34 measured
-the tests' tiny chunk at 10.3 s to compile at level 0 and 13.5 s at 1.
-Training runs keep XLA's default: their code runs slower without LLVM's optimisations.
+backend for a low LLVM optimisation level without its expensive passes (``FAST_COMPILE_FLAGS``): the
+tests' tiny MJX training chunk compiles in about 13 s instead of 45 s on a 2-core CPU and runs no slower
+at its tiny shapes. The level is 1, not 0: at 0 XLA miscompiled programs of this project on 2-core AMD
+EPYCs (a NaN actor gradient from finite inputs in a lockstep program, NaN losses from the learner with
+the fusion emitters, a NaN loss and seeds no longer equal to separate runs in the tiny training chunk),
+all finite and correct at levels 1 and 2. The rounding moves with the level (the chunk's summed reward
+in the 7th digit), and two programs that are bitwise equal at the default (the learner's select and
+always calls) can differ in the last bit: a check of bitwise equality compares runs that call the same
+programs (a resumed run does: ``cpu_loop.KeepSchedule``), or compares to float32 rounding
+(tests/test_learn_keep.py). Training runs keep XLA's default: their code runs slower without LLVM's
+optimisations.
 """
 
 from __future__ import annotations
@@ -49,17 +46,14 @@ def _jaxlib_accepts_flag() -> bool:
 
 
 def learner_compiler_options(platform: str) -> dict:
-    """XLA options for the CPU backend's per-step learner programs (``train_loops.learner_call``), and for
-    its jitted loop's chunks (``cpu_loop="jit"``, ``train_loops.run_jitted``), on ``platform``: XLA's fusion
-    emitters back on for them alone. ``CPU_FLAG`` turns the emitters off for
-    the whole process, for MJX's kinematics (DESIGN.md, "A trap on CPU"); the SAC update and the
-    replays' draws have no such loop, and with the emitters the call at eight agents ran 5-12 % faster
-    on a 2-core Xeon; at one agent the gain is within that VM's noise (-6 to +16 %:
-    benchmarks/results/cpu_update_emitters.md, benchmarks/NOTES.md session 26). Nothing where the
-    flag does not apply: another platform, or a jaxlib without it, or a process compiling at LLVM's
-    level 0 (the tests' mode until session 48; ``FAST_COMPILE_FLAGS`` is level 1 now): there the emitters' learner computed NaN losses
-    in the first episode of updates on a 2-core AMD EPYC (Zen 3; finite at level 1, and at level 0 without
-    the emitters, with the same figures: benchmarks/NOTES.md session 35)."""
+    """XLA options for the CPU backend's per-step learner programs (``cpu_loop.learner_call``), and for
+    its jitted loop's chunks (``cpu_loop="jit"``, ``cpu_loop.jit_episodes``), on ``platform``: XLA's fusion
+    emitters back on for them alone. ``CPU_FLAG`` turns the emitters off for the whole process, for MJX's
+    kinematics; the SAC update and the replays' draws have no such loop, and with the emitters the call at
+    eight agents runs 5-12 % faster on a 2-core Xeon (at one agent the gain is within that VM's noise).
+    Nothing where the flag does not apply: another platform, or a jaxlib without it, or a process compiling
+    at LLVM's level 0, where the emitters' learner computed NaN losses in the first episode of updates on a
+    2-core AMD EPYC (finite at level 1, and at level 0 without the emitters)."""
     if platform != "cpu" or not _jaxlib_accepts_flag() or _optimization_level_zero():
         return {}
     return {"xla_cpu_use_fusion_emitters": True}
@@ -67,8 +61,11 @@ def learner_compiler_options(platform: str) -> dict:
 
 def _optimization_level_zero() -> bool:
     """Whether this process's ``XLA_FLAGS`` ask for LLVM's level 0 (the last such flag is the one XLA keeps)."""
-    levels = [f.split("=", 1)[1] for f in os.environ.get("XLA_FLAGS", "").split()
-              if f.startswith("--xla_backend_optimization_level=")]
+    levels = [
+        f.split("=", 1)[1]
+        for f in os.environ.get("XLA_FLAGS", "").split()
+        if f.startswith("--xla_backend_optimization_level=")
+    ]
     return bool(levels) and levels[-1] == "0"
 
 

@@ -1,6 +1,6 @@
 """Test setup: CPU XLA flags (fast compiles) before jax is imported, a persistent compile cache, shared envs.
 
-MJX on CPU needs --xla_cpu_use_fusion_emitters=false (DESIGN.md, "A trap on CPU"): without it
+MJX on CPU needs --xla_cpu_use_fusion_emitters=false (docs/performance.md, "MJX on a CPU"): without it
 the Panda's kinematics takes seconds a call. Compiling an MJX step still takes 10-20 s here, so
 compiled environments are built once per session and shared by the tests that need them.
 """
@@ -8,34 +8,34 @@ compiled environments are built once per session and shared by the tests that ne
 import os
 import pathlib
 
-from netm_jax.xla_flags import apply_cpu_flags  # noqa: E402
+from netm_jax.xla_flags import apply_cpu_flags
 
-# fast_compile: the suite is mostly XLA compiles of tiny programs; a low LLVM optimisation level without
-# its expensive passes compiles them several times faster (level 1 since session 48: level 0 miscompiled,
-# netm_jax/xla_flags.py). Subprocesses the tests start inherit the flags.
+# fast_compile: the suite is mostly XLA compiles of tiny programs; a low LLVM optimisation level without its
+# expensive passes compiles them several times faster (level 1: level 0 miscompiles, netm_jax/xla_flags.py).
+# Subprocesses the tests start inherit the flags.
 apply_cpu_flags(fast_compile=True)
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # The commands' own compile cache (netm_jax/compile_cache.py) stays off in the processes the tests start,
 # so the suite writes nothing under the user's home; this process uses _CACHE below.
 os.environ.setdefault("NETM_JAX_COMPILE_CACHE", "off")
 
-import jax  # noqa: E402
-import pytest  # noqa: E402
+import jax
+import pytest
 
 _CACHE = pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
-from netm_jax import envs  # noqa: E402
+from netm_jax import envs
 
 
 @pytest.fixture(autouse=True)
 def _restore_xla_flags():
     """Give each test back the XLA_FLAGS it started with. netm_jax.cli.main adds a CPU device count to
     os.environ when a test calls it in-process (too late for this process's jax, which has started), and
-    without this every later subprocess in that pytest worker would inherit it (session 34: a lockstep
-    run failed "Expected args ... to have 2 shards")."""
+    without this every later subprocess in that pytest worker would inherit it (a lockstep run in one then
+    fails "Expected args ... to have 2 shards")."""
     before = os.environ.get("XLA_FLAGS")
     yield
     if before is None:

@@ -48,9 +48,13 @@ def test_ddpg_losses_match_hand_formulas():
     def q(p, o, a):
         return _mlp(p, np.concatenate([o, a], -1))[:, 0]
 
-    mu = lambda p, o: np.tanh(_mlp(p, o))  # noqa: E731
+    def mu(p, o):
+        return np.tanh(_mlp(p, o))
+
     a_unit = np.asarray(b.action) / 0.1
-    y = np.asarray(b.reward) + 0.9 * (1 - np.asarray(b.terminal)) * q(st.target_critic_params, b.next_obs, mu(st.target_actor_params, b.next_obs))
+    y = np.asarray(b.reward) + 0.9 * (1 - np.asarray(b.terminal)) * q(
+        st.target_critic_params, b.next_obs, mu(st.target_actor_params, b.next_obs)
+    )
     qa = q(st.critic_params, b.obs, a_unit)
     assert np.allclose(c_loss, np.mean(np.asarray(w) * (qa - y) ** 2), rtol=1e-5)
     assert np.allclose(td, y - qa, atol=1e-5)
@@ -108,27 +112,6 @@ def test_tanh_log_det_is_stable_for_large_preactivations():
     assert np.isfinite(np.asarray(logp)).all() and (np.abs(np.asarray(a)) <= 1).all()
 
 
-def test_sac_policy_stats_split_the_entropy_by_hand():
-    """H = sum(log sigma) + |A|/2 log(2 pi e) + E[sum log(1 - tanh(u)^2)] by numpy at the actor's own mean and
-    spread and the same noise. With the weights scaled up the means leave the box: the squashing term falls
-    and every component saturates."""
-    st = sac.init(jax.random.PRNGKey(0), OBS, ACT, AgentConfig(algo="sac", hidden=(8,)), LOW, HIGH)
-    obs, key = _batch().obs, jax.random.PRNGKey(3)
-    actor = GaussianActor((8,), ACT, st.config.log_std_min, st.config.log_std_max)
-    mean, log_std = (np.asarray(x, np.float64) for x in actor.apply(st.actor_params, obs))
-    u = mean + np.exp(log_std) * np.asarray(jax.random.normal(key, mean.shape), np.float64)
-    gauss = log_std.sum(-1) + 1.5 * np.log(2 * np.pi * np.e)
-    tanh_term = np.log(1 - np.tanh(u) ** 2).sum(-1)
-    got = sac.policy_stats(st, obs, key)
-    np.testing.assert_allclose(float(got["entropy_gaussian"]), gauss.mean(), rtol=1e-5)
-    np.testing.assert_allclose(float(got["entropy_tanh"]), tanh_term.mean(), rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(float(got["entropy"]), (gauss + tanh_term).mean(), rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(float(got["saturated"]), (np.abs(np.tanh(mean)) > 0.99).mean())
-    big = st.replace(actor_params=jax.tree.map(lambda x: 100.0 * x, st.actor_params))
-    sat = sac.policy_stats(big, obs, key)
-    assert float(sat["saturated"]) > 0.9 and float(sat["entropy_tanh"]) < float(got["entropy_tanh"]) - 10
-
-
 @pytest.mark.parametrize("module", [ddpg, sac])
 def test_target_update_is_the_soft_update(module):
     cfg = AgentConfig(algo=module.__name__.split(".")[-1], hidden=(8,), tau=0.1)
@@ -164,7 +147,9 @@ def test_sac_temperature_loss_uses_the_configured_target_entropy():
     gradient's sign says which way alpha moves (down when the policy's entropy is above H)."""
     logp = jnp.asarray([-1.0, 2.5, 4.0])  # entropy estimate -mean(logp) = -1.833
     for target, expect_h in ((None, -3.0), (-6.0, -6.0), (-1.0, -1.0)):
-        st = sac.init(jax.random.PRNGKey(0), OBS, ACT, AgentConfig(algo="sac", hidden=(8,), target_entropy=target), LOW, HIGH)
+        st = sac.init(
+            jax.random.PRNGKey(0), OBS, ACT, AgentConfig(algo="sac", hidden=(8,), target_entropy=target), LOW, HIGH
+        )
         la = jnp.asarray(np.log(0.7), jnp.float32)
         want = -np.mean(np.log(0.7) * (np.asarray(logp) + expect_h))
         np.testing.assert_allclose(float(sac.temperature_loss(st, la, logp)), want, rtol=1e-6)

@@ -39,7 +39,10 @@ def test_the_callback_takes_any_leading_axes(cpu_env_factory):
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
     acts = jnp.asarray(np.random.default_rng(1).uniform(-0.1, 0.1, (4, 3)), jnp.float32)
     flat = jax.jit(lambda k, a: jax.vmap(env.step)(jax.vmap(env.reset)(k), a))(keys, acts)
-    nest = lambda f: jax.vmap(jax.vmap(f))  # noqa: E731
+
+    def nest(f):
+        return jax.vmap(jax.vmap(f))
+
     nested = jax.jit(lambda k, a: nest(env.step)(nest(env.reset)(k), a))(keys.reshape(2, 2, -1), acts.reshape(2, 2, 3))
     for x, y in zip(jax.tree.leaves(flat), jax.tree.leaves(nested)):
         np.testing.assert_array_equal(np.asarray(x).reshape(np.shape(y)), y)

@@ -6,9 +6,10 @@ import pathlib
 import numpy as np
 import pytest
 
-from netm_jax import envs, runner
+from netm_jax import envs, host_loop
 from netm_jax.agents.config import AgentConfig
-from netm_jax.gail_pipeline import GailConfig
+from netm_jax.gail.config import GailConfig
+from netm_jax.run_folder import NonFiniteError
 from netm_jax.replay import ReplayConfig
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
@@ -20,9 +21,18 @@ pytestmark = pytest.mark.filterwarnings("error::pytest.PytestUnraisableException
 
 def _cfg(episodes, replay="per", cpu_loop="host"):
     env = envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2)
-    return TrainConfig(env=env, agent=AgentConfig(hidden=(16,)), replay=ReplayConfig(name=replay, capacity=100),
-                       episodes=episodes, seeds=2, batch_size=8, warmup_steps=6, chunk_episodes=1, checkpoint_every=2,
-                       cpu_loop=cpu_loop)  # fmt: skip
+    return TrainConfig(
+        env=env,
+        agent=AgentConfig(hidden=(16,)),
+        replay=ReplayConfig(name=replay, capacity=100),
+        episodes=episodes,
+        seeds=2,
+        batch_size=8,
+        warmup_steps=6,
+        chunk_episodes=1,
+        checkpoint_every=2,
+        cpu_loop=cpu_loop,
+    )
 
 
 def _rows(d):
@@ -33,59 +43,63 @@ def _rows(d):
 # resumed run's schedule must pick as the straight run's did.
 @pytest.mark.parametrize("replay, loop", [("per", "host"), ("ntm", "host"), ("per", "jit")])
 def test_straight_equals_stop_and_resume(tmp_path, replay, loop):
-    runner.train(_cfg(4, replay, loop), str(tmp_path / "straight"), progress=False)
+    host_loop.train(_cfg(4, replay, loop), str(tmp_path / "straight"), progress=False)
     cut = tmp_path / "cut"
     if replay == "per":  # the same run stopped after 2 episodes (checkpointed), then resumed
-        runner.train(_cfg(4, replay, loop), str(cut), progress=False, stop_after=2)
+        host_loop.train(_cfg(4, replay, loop), str(cut), progress=False, stop_after=2)
     else:  # a finished 2-episode run, extended to 4 (NTM has no schedule that depends on the length)
-        runner.train(_cfg(2, replay), str(cut), progress=False)
+        host_loop.train(_cfg(2, replay), str(cut), progress=False)
         with pytest.raises(ConfigError, match="episodes=1 is below the 2 episodes .* allowed >= 2"):
-            runner.train(None, str(cut), progress=False, resume=True, episodes=1)
+            host_loop.train(None, str(cut), progress=False, resume=True, episodes=1)
     assert len(_rows(cut)) == 4  # 2 episodes x 2 seeds
     with open(cut / "metrics.jsonl", "a") as f:
         f.write('{"episode": 3, "seed": 0, "rew')  # a line cut short by a kill is dropped on resume
     before = json.loads((cut / "wall.json").read_text())["elapsed_s_at_episode"]
     assert set(before) == {"2"} and before["2"] > 0
-    summary = runner.train(None, str(cut), progress=False, resume=True, episodes=4 if replay == "ntm" else None)
+    summary = host_loop.train(None, str(cut), progress=False, resume=True, episodes=4 if replay == "ntm" else None)
     # The run's wall-clock goes on from where the resumed checkpoint left it.
     assert summary["wall_s_earlier"] == before["2"]
     after = json.loads((cut / "wall.json").read_text())["elapsed_s_at_episode"]
     assert after["2"] == before["2"] < after["4"]
     assert json.loads((cut / "config.json").read_text())["episodes"] == 4
     # Bitwise at any optimisation level: the resumed run's schedule starts where the straight run's
-    # was (train_loops.keep_schedule reads the restored replay's size), so both call the same learner programs.
+    # was (cpu_loop.keep_schedule reads the restored replay's size), so both call the same learner programs.
     assert _rows(cut) == _rows(tmp_path / "straight")
     assert (cut / "agent.msgpack").read_bytes() == (tmp_path / "straight" / "agent.msgpack").read_bytes()
 
 
 def test_resume_refuses_a_mismatched_checkpoint(tmp_path):
-    runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+    host_loop.train(_cfg(2), str(tmp_path / "r"), progress=False)
     saved = json.loads((tmp_path / "r" / "config.json").read_text())
     saved["replay"]["capacity"] = 50  # other shapes than the checkpoint holds
     (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
-    with pytest.raises(ConfigError, match=r"does not match this run's config: replay\.\S+ is float32\[2, 100, .*\] in the checkpoint, float32\[2, 50, .*\] for this config"):
-        runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
+    with pytest.raises(
+        ConfigError,
+        match=r"does not match this run's config: replay\.\S+ is float32\[2, 100, .*\] in the checkpoint, "
+        r"float32\[2, 50, .*\] for this config",
+    ):
+        host_loop.train(None, str(tmp_path / "r"), progress=False, resume=True)
     saved["replay"]["capacity"], saved["replay"]["name"] = 100, "uniform"  # PER's sum-tree is not in a uniform buffer
     (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
     with pytest.raises(ConfigError, match=r"does not match this run's config: replay\.\S+ is in only the checkpoint"):
-        runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
+        host_loop.train(None, str(tmp_path / "r"), progress=False, resume=True)
 
 
 def test_resume_before_the_first_checkpoint_starts_the_run_again(tmp_path):
-    runner.train(_cfg(2), str(tmp_path / "straight"), progress=False)
+    host_loop.train(_cfg(2), str(tmp_path / "straight"), progress=False)
     # A run killed before its first checkpoint: its config and a partial metrics file remain.
     r = tmp_path / "r"
     r.mkdir()
     (r / "config.json").write_text((tmp_path / "straight" / "config.json").read_text())
     (r / "metrics.jsonl").write_text('{"episode": 1, "seed": 0, "reward": -1.0}\n')
-    runner.train(None, str(r), progress=False, resume=True)
+    host_loop.train(None, str(r), progress=False, resume=True)
     assert _rows(r) == _rows(tmp_path / "straight")
 
 
 def test_resume_without_a_run(tmp_path):
     (tmp_path / "r").mkdir()
     with pytest.raises(ConfigError, match="holds no run"):
-        runner.train(None, str(tmp_path / "r"), progress=False, resume=True)
+        host_loop.train(None, str(tmp_path / "r"), progress=False, resume=True)
 
 
 def test_a_full_output_folder_is_refused_before_training(tmp_path, monkeypatch):
@@ -95,7 +109,7 @@ def test_a_full_output_folder_is_refused_before_training(tmp_path, monkeypatch):
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 1000, 1000))
     with pytest.raises(ConfigError, match=r"has 0.00 GiB free; 3 checkpoints of this run .* need about"):
-        runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+        host_loop.train(_cfg(2), str(tmp_path / "r"), progress=False)
     assert not (tmp_path / "r" / "metrics.jsonl").exists()
     # Nor does the folder "hold a run" afterwards: the same command, with space, needs no --overwrite.
     assert not (tmp_path / "r" / "config.json").exists() and not (tmp_path / "r" / "checkpoints").exists()
@@ -103,8 +117,10 @@ def test_a_full_output_folder_is_refused_before_training(tmp_path, monkeypatch):
 
 def test_nan_in_one_seed_is_caught_and_reported(tmp_path):
     cfg = _cfg(4).replace(debug_nan_seed=1, debug_nan_episode=3)
-    with pytest.raises(runner.NonFiniteError, match="non-finite reward in seed 1 at episode 3; last good checkpoint: episode 2"):
-        runner.train(cfg, str(tmp_path / "r"), progress=False)
+    with pytest.raises(
+        NonFiniteError, match="non-finite reward in seed 1 at episode 3; last good checkpoint: episode 2"
+    ):
+        host_loop.train(cfg, str(tmp_path / "r"), progress=False)
     diag = json.loads((tmp_path / "r" / "diagnostic.json").read_text())
     assert (diag["seed"], diag["episode"], diag["quantity"]) == (1, 3, "reward")
     rows = _rows(tmp_path / "r")
@@ -122,17 +138,25 @@ def test_a_sweep_run_equals_one_run_per_group(tmp_path):
 
     from netm_jax.logger import read_metrics
 
-    sweep = _cfg(2, "per").replace(seeds=4, scenario_sweep=("static", "dynamic"),
-                                   replay=ReplayConfig(name="per", capacity=100, alpha_per_sweep=(0.3, 0.9)))  # fmt: skip
-    summary = runner.train(sweep, str(tmp_path / "sweep"), progress=False)
+    sweep = _cfg(2, "per").replace(
+        seeds=4,
+        scenario_sweep=("static", "dynamic"),
+        replay=ReplayConfig(name="per", capacity=100, alpha_per_sweep=(0.3, 0.9)),
+    )
+    summary = host_loop.train(sweep, str(tmp_path / "sweep"), progress=False)
     labels = [(g["scenario"], g["alpha_per"], g["seeds"]) for g in summary["groups"]]
-    assert labels == [("static", 0.3, [0, 1]), ("static", 0.9, [1, 2]), ("dynamic", 0.3, [2, 3]), ("dynamic", 0.9, [3, 4])]
+    assert labels == [
+        ("static", 0.3, [0, 1]),
+        ("static", 0.9, [1, 2]),
+        ("dynamic", 0.3, [2, 3]),
+        ("dynamic", 0.9, [3, 4]),
+    ]
     m = read_metrics(tmp_path / "sweep")
     assert np.allclose(m["per_alpha"][:, -1], [0.3, 0.9, 0.3, 0.9])
     for i, scenario, alpha in ((0, "static", 0.3), (3, "dynamic", 0.9)):
         own = _cfg(2, "per").replace(seeds=1, replay=ReplayConfig(name="per", capacity=100, alpha_per=alpha))
         own = own.replace(env=own.env.replace(scenario=scenario))
-        runner.train(own, str(tmp_path / f"{scenario}{alpha}"), progress=False)
+        host_loop.train(own, str(tmp_path / f"{scenario}{alpha}"), progress=False)
         o = read_metrics(tmp_path / f"{scenario}{alpha}")
         for k in ("reward", "accuracy", "critic_loss", "per_max_priority"):
             assert np.allclose(m[k][i], o[k][0], rtol=1e-4, atol=1e-6), (scenario, alpha, k, m[k][i], o[k][0])
@@ -140,17 +164,25 @@ def test_a_sweep_run_equals_one_run_per_group(tmp_path):
         sweep.replace(seeds=6)
     with pytest.raises(ConfigError, match="replay.alpha_per_sweep is for per"):
         ReplayConfig(name="ntm", alpha_per_sweep=(0.5,))
-    with pytest.raises(ConfigError, match="gail.demos='d.npz' holds one scenario's demonstrations; with scenario_sweep leave it empty"):
-        TrainConfig(replay=ReplayConfig(name="netm", capacity=100), gail=GailConfig(demos="d.npz", prefill=16), scenario_sweep=("static", "dynamic"), seeds=2)
+    with pytest.raises(
+        ConfigError, match="gail.demos='d.npz' holds one scenario's demonstrations; with scenario_sweep leave it empty"
+    ):
+        TrainConfig(
+            replay=ReplayConfig(name="netm", capacity=100),
+            gail=GailConfig(demos="d.npz", prefill=16),
+            scenario_sweep=("static", "dynamic"),
+            seeds=2,
+        )
     with pytest.raises(ConfigError, match="scenario_sweep\\[1\\]"):
         _cfg(2).replace(scenario_sweep=("static", "dynamc"), seeds=2)
 
 
 def test_an_archived_run_reads_the_same_and_resumes(tmp_path):
-    """A committed run's metrics are gzipped (experiments.merge); reading, plotting and continuing it see the same rows."""
+    """A committed run's metrics are gzipped (experiments.merge); reading, plotting and continuing it see the same
+    rows."""
     from netm_jax import checkpoint, logger
 
-    runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+    host_loop.train(_cfg(2), str(tmp_path / "r"), progress=False)
     r = tmp_path / "r"
     before, rows = logger.read_metrics(r), _rows(r)
     logger.archive_metrics(r)
@@ -175,15 +207,15 @@ def test_overwrite_refused_for_room_keeps_the_old_run(tmp_path, monkeypatch):
     import shutil
     from collections import namedtuple
 
-    runner.train(_cfg(2), str(tmp_path / "r"), progress=False)
+    host_loop.train(_cfg(2), str(tmp_path / "r"), progress=False)
     before = sorted(str(f.relative_to(tmp_path)) for f in (tmp_path / "r").rglob("*"))
     old_bytes = sum(f.stat().st_size for f in (tmp_path / "r").rglob("*") if f.is_file())
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 1000, 1000))
     with pytest.raises(ConfigError, match=r"--out '.*r' has 0.00 GiB free"):
-        runner.train(_cfg(2).replace(episodes=4), str(tmp_path / "r"), overwrite=True, progress=False)
+        host_loop.train(_cfg(2).replace(episodes=4), str(tmp_path / "r"), overwrite=True, progress=False)
     assert sorted(str(f.relative_to(tmp_path)) for f in (tmp_path / "r").rglob("*")) == before
     # With the old run's bytes (plus the 1000 free) enough for the new one's checkpoints, the replacement goes ahead.
     monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**9, 10**9 - 1000, 1000 + 10 * old_bytes))
-    runner.train(_cfg(2).replace(episodes=4), str(tmp_path / "r"), overwrite=True, progress=False)
+    host_loop.train(_cfg(2).replace(episodes=4), str(tmp_path / "r"), overwrite=True, progress=False)
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["episodes"] == 4

@@ -6,8 +6,23 @@ import pytest
 
 from netm_jax.cli import main
 
-SMALL = ["--backend", "cpu", "--dynamics", "kinematic", "--episodes", "2", "--seeds", "2", "--warmup-steps", "50",
-         "--set", "agent.hidden=[16]", "--capacity", "1000", "--quiet"]  # fmt: skip
+SMALL = [
+    "--backend",
+    "cpu",
+    "--dynamics",
+    "kinematic",
+    "--episodes",
+    "2",
+    "--seeds",
+    "2",
+    "--warmup-steps",
+    "50",
+    "--set",
+    "agent.hidden=[16]",
+    "--capacity",
+    "1000",
+    "--quiet",
+]
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +39,15 @@ def test_train_writes_the_run_folder(run_dir):
     cfg = json.loads((run_dir / "config.json").read_text())
     assert cfg["env"]["backend"] == "cpu" and cfg["agent"]["hidden"] == [16] and cfg["seeds"] == 2
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    assert len(rows) == 4 and {"reward", "accuracy", "safe_rate", "success", "critic_loss", "actor_loss", "temperature"} <= set(rows[0])
+    assert len(rows) == 4 and {
+        "reward",
+        "accuracy",
+        "safe_rate",
+        "success",
+        "critic_loss",
+        "actor_loss",
+        "temperature",
+    } <= set(rows[0])
 
 
 def test_eval_and_plot(run_dir, capsys):
@@ -39,7 +62,10 @@ def test_plot_out_makes_its_folder_and_refuses_in_one_line(run_dir, tmp_path, ca
     assert main(["plot", str(run_dir), "--out", str(tmp_path / "new" / "c.png")]) == 0
     assert (tmp_path / "new" / "c.png").is_file()
     (tmp_path / "afile").write_text("x")
-    for out, message in [(tmp_path / "c.xyz", "Format 'xyz' is not supported"), (tmp_path / "afile" / "c.png", "cannot be written")]:
+    for out, message in [
+        (tmp_path / "c.xyz", "Format 'xyz' is not supported"),
+        (tmp_path / "afile" / "c.png", "cannot be written"),
+    ]:
         capsys.readouterr()
         assert _exit_code(["plot", str(run_dir), "--out", str(out)]) == 2
         err = capsys.readouterr().err.strip()
@@ -55,7 +81,10 @@ def test_a_resumed_run_reports_its_wall_clock_with_the_earlier_calls(run_dir, tm
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["episodes"] == 3 and summary["wall_s_earlier"] > 0
     total = summary["wall_s_earlier"] + summary["wall_s"]
-    assert f"3 episodes x 2 seeds in {summary['wall_s']:.1f} s ({total:.1f} s with the earlier calls)" in capsys.readouterr().out
+    assert (
+        f"3 episodes x 2 seeds in {summary['wall_s']:.1f} s ({total:.1f} s with the earlier calls)"
+        in capsys.readouterr().out
+    )
 
 
 def test_eval_of_a_run_stopped_early_says_how_to_finish_it(run_dir, tmp_path, capsys):
@@ -64,7 +93,10 @@ def test_eval_of_a_run_stopped_early_says_how_to_finish_it(run_dir, tmp_path, ca
     shutil.copytree(run_dir, tmp_path / "run")
     (tmp_path / "run" / "agent.msgpack").unlink()
     assert main(["eval", str(tmp_path / "run")]) == 2
-    assert f"agent.msgpack is missing (a run stopped early: `netm-jax train --resume --out {tmp_path / 'run'}`" in capsys.readouterr().err
+    assert (
+        f"agent.msgpack is missing (a run stopped early: `netm-jax train --resume --out {tmp_path / 'run'}`"
+        in capsys.readouterr().err
+    )
 
 
 def test_existing_run_is_refused_and_kept(run_dir, capsys):
@@ -79,7 +111,25 @@ def test_config_file_and_flags(tmp_path, capsys):
     cfg = tmp_path / "c.yaml"
     cfg.write_text("agent:\n  algo: ddpg\n  hidden: [16]\nepisodes: 1\nreplay:\n  capacity: 500\n")
     out = tmp_path / "r"
-    assert main(["train", "--config", str(cfg), "--out", str(out), "--backend", "cpu", "--dynamics", "kinematic", "--seeds", "1", "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--config",
+                str(cfg),
+                "--out",
+                str(out),
+                "--backend",
+                "cpu",
+                "--dynamics",
+                "kinematic",
+                "--seeds",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     saved = json.loads((out / "config.json").read_text())
     assert saved["agent"]["algo"] == "ddpg" and saved["episodes"] == 1 and saved["replay"]["capacity"] == 500
     bad = tmp_path / "bad.json"
@@ -91,7 +141,8 @@ def test_config_file_and_flags(tmp_path, capsys):
 
 def test_fk_flag_sets_the_env_kinematics():
     """--fk is env.fk (the GPU's fast path, fk="kernel"), as --set env.fk=... would set it; a --set given after wins."""
-    from netm_jax.cli import _train_config, build_parser
+    from netm_jax.cli import build_parser
+    from netm_jax.cli import train_config as _train_config
 
     parse = build_parser().parse_args
     assert _train_config(parse(["train", "--out", "X", "--backend", "mjx", "--fk", "kernel"])).env.fk == "kernel"
@@ -100,7 +151,8 @@ def test_fk_flag_sets_the_env_kinematics():
 
 
 def test_cpu_loop_flag_sets_the_cpu_backends_loop():
-    from netm_jax.cli import _train_config, build_parser
+    from netm_jax.cli import build_parser
+    from netm_jax.cli import train_config as _train_config
 
     parse = build_parser().parse_args
     assert _train_config(parse(["train", "--out", "X", "--cpu-loop", "jit"])).cpu_loop == "jit"
@@ -121,16 +173,23 @@ def _exit_code(argv) -> int:
     [
         (["train", "--out", "X", "--algo", "td3"], "invalid choice: 'td3'"),
         (["train", "--out", "X", "--episodes", "0"], "--episodes: must be a positive integer, got 0"),
-        (["train", "--out", "X", "--batch-size", "100", "--capacity", "50"], r"batch_size=100 is out of range: allowed in [1, 50]"),
+        (
+            ["train", "--out", "X", "--batch-size", "100", "--capacity", "50"],
+            r"batch_size=100 is out of range: allowed in [1, 50]",
+        ),
         (["train", "--out", "X", "--resume"], "--resume: 'X' holds no run (config.json is missing)"),
-        (["train", "--out", "X", "--resume", "--seeds", "4", "--set", "env.ik_iterations=3"],
-         "--seeds, --set cannot change it (only --episodes may, to extend the run)"),
+        (
+            ["train", "--out", "X", "--resume", "--seeds", "4", "--set", "env.ik_iterations=3"],
+            "--seeds, --set cannot change it (only --episodes may, to extend the run)",
+        ),
         (["train", "--out", "X", "--set", "env.eps=1"], "unknown config key 'env.eps'"),
         (["train", "--out", "X", "--fk", "kernels"], "argument --fk: invalid choice: 'kernels'"),
         (["train", "--out", "X", "--cpu-loop", "device"], "argument --cpu-loop: invalid choice: 'device'"),
         # Accuracy is a fraction: the paper's 62.69 (a percentage) would never stop the run.
-        (["train", "--out", "X", "--stop-accuracy", "62.69"],
-         "stop_accuracy=62.69 is out of range: allowed in (0.0, 1.0] (a fraction of episodes: 0.6269 for 62.69 %)"),
+        (
+            ["train", "--out", "X", "--stop-accuracy", "62.69"],
+            "stop_accuracy=62.69 is out of range: allowed in (0.0, 1.0] (a fraction of episodes: 0.6269 for 62.69 %)",
+        ),
         (["eval", "X"], "is not a finished run folder: config.json is missing"),
         (["expert", "--seed", "-1"], "--seed: must be an integer in [0, 2147483647], got -1"),
         (["plot", "X"], "has no metrics.jsonl"),
@@ -146,11 +205,13 @@ def test_cli_errors_are_one_line_with_exit_2(argv, message, capsys, tmp_path, mo
     assert not (tmp_path / "X").exists()
 
 
-
-@pytest.mark.parametrize("scene, message", [
-    ("<mujoco><bad", "is not a valid MJCF file: XML parse error"),
-    ("<mujoco><worldbody/></mujoco>", "must have 7 joints and actuators"),
-])
+@pytest.mark.parametrize(
+    "scene, message",
+    [
+        ("<mujoco><bad", "is not a valid MJCF file: XML parse error"),
+        ("<mujoco><worldbody/></mujoco>", "must have 7 joints and actuators"),
+    ],
+)
 def test_a_bad_scene_file_leaves_no_run_folder(scene, message, capsys, tmp_path, monkeypatch):
     """The env is built by the run, after the folder is made: its scene is checked before that."""
     monkeypatch.chdir(tmp_path)

@@ -20,7 +20,10 @@ def test_the_folder_is_named_by_the_variable_else_xdg_else_home(tmp_path, monkey
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert compile_cache.chosen_dir({}) == (tmp_path / "home" / ".cache" / "netm-jax" / "jax", False)
     assert compile_cache.chosen_dir({"XDG_CACHE_HOME": "/x"}) == (pathlib.Path("/x/netm-jax/jax"), False)
-    assert compile_cache.chosen_dir({"NETM_JAX_COMPILE_CACHE": "/y", "XDG_CACHE_HOME": "/x"}) == (pathlib.Path("/y"), True)
+    assert compile_cache.chosen_dir({"NETM_JAX_COMPILE_CACHE": "/y", "XDG_CACHE_HOME": "/x"}) == (
+        pathlib.Path("/y"),
+        True,
+    )
     for off in ("off", "OFF", "", " "):
         assert compile_cache.chosen_dir({"NETM_JAX_COMPILE_CACHE": off}) == (None, True)
 
@@ -43,7 +46,9 @@ def test_jax_own_setting_wins():
 
 
 def test_enable_sets_the_folder_or_refuses_a_bad_one(tmp_path, monkeypatch, capsys, no_jax_cache_dir):
-    assert compile_cache.enable({"NETM_JAX_COMPILE_CACHE": "off"}) is None and jax.config.jax_compilation_cache_dir is None
+    assert (
+        compile_cache.enable({"NETM_JAX_COMPILE_CACHE": "off"}) is None and jax.config.jax_compilation_cache_dir is None
+    )
     named = tmp_path / "named" / "cache"
     assert compile_cache.enable({"NETM_JAX_COMPILE_CACHE": str(named)}) == str(named) and named.is_dir()
     assert jax.config.jax_compilation_cache_dir == str(named)
@@ -55,7 +60,9 @@ def test_enable_sets_the_folder_or_refuses_a_bad_one(tmp_path, monkeypatch, caps
     jax.config.update("jax_compilation_cache_dir", None)
     blocker = tmp_path / "a-file"
     blocker.write_text("x")
-    with pytest.raises(ConfigError, match=r"NETM_JAX_COMPILE_CACHE=.*a-file.*cannot make the folder.*NETM_JAX_COMPILE_CACHE=off"):
+    with pytest.raises(
+        ConfigError, match=r"NETM_JAX_COMPILE_CACHE=.*a-file.*cannot make the folder.*NETM_JAX_COMPILE_CACHE=off"
+    ):
         compile_cache.enable({"NETM_JAX_COMPILE_CACHE": str(blocker / "cache")})
     # The default folder unusable: a warning, and the command runs without a cache.
     assert compile_cache.enable({"XDG_CACHE_HOME": str(blocker)}) is None
@@ -79,12 +86,22 @@ def _train(config, out, env) -> str:
 
 
 def test_a_command_in_a_fresh_process_fills_the_cache_and_gives_the_same_run(tmp_path):
-    cfg = TrainConfig(env=envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2),
-                      agent=AgentConfig(hidden=(16,)), episodes=2, seeds=1, batch_size=8, warmup_steps=6, chunk_episodes=1)  # fmt: skip
+    cfg = TrainConfig(
+        env=envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2),
+        agent=AgentConfig(hidden=(16,)),
+        episodes=2,
+        seeds=1,
+        batch_size=8,
+        warmup_steps=6,
+        chunk_episodes=1,
+    )
     config = tmp_path / "config.json"
     config.write_text(json.dumps(config_io.to_dict(cfg)))
     cache = tmp_path / "cache"
-    jax_own = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")  # so the module's defaults apply
+    jax_own = (
+        "JAX_COMPILATION_CACHE_DIR",
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+    )  # so the module's defaults apply
     env = {k: v for k, v in os.environ.items() if k not in jax_own}
     env.update(JAX_PLATFORMS="cpu", NETM_JAX_COMPILE_CACHE=str(cache))
     _train(config, tmp_path / "cold", env)
@@ -92,7 +109,10 @@ def test_a_command_in_a_fresh_process_fills_the_cache_and_gives_the_same_run(tmp
     assert entries  # the run's programs
     log = _train(config, tmp_path / "warm", {**env, "JAX_LOG_COMPILES": "1"})  # JAX then logs each cache hit
     assert "Persistent compilation cache hit" in log
-    rows = lambda d: (d / "metrics.jsonl").read_text()  # noqa: E731
+
+    def rows(d):
+        return (d / "metrics.jsonl").read_text()
+
     assert rows(tmp_path / "warm") == rows(tmp_path / "cold")
     assert (tmp_path / "warm" / "agent.msgpack").read_bytes() == (tmp_path / "cold" / "agent.msgpack").read_bytes()
     # Entries cut short (a run killed while JAX wrote them): read as misses, with JAX's warning; the run is the same.

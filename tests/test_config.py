@@ -55,6 +55,8 @@ def test_malformed_scene_file(tmp_path):
 
 def test_scene_without_the_task_bodies(tmp_path):
     other = tmp_path / "other.xml"
-    other.write_text(pathlib.Path(load_scene.__globals__["DEFAULT_SCENE"]).read_text().replace('name="obstacle2"', 'name="cube2"'))
+    other.write_text(
+        pathlib.Path(load_scene.__globals__["DEFAULT_SCENE"]).read_text().replace('name="obstacle2"', 'name="cube2"')
+    )
     with pytest.raises(ConfigError, match="no geom named 'obstacle2'"):
         load_scene(str(other))

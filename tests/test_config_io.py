@@ -33,14 +33,17 @@ def test_numbers_as_yaml_and_json_read_them(tmp_path):
     assert config_io.from_dict(config_io.parse_set("agent.backup_entropy=false")).agent.backup_entropy is False
 
 
-@pytest.mark.parametrize("text, message", [
-    ("episodes: 1.5\n", "episodes=1.5 must be an integer in [1, inf]"),
-    ("episodes: ten\n", "episodes='ten' must be an integer in [1, inf]"),
-    ("episodes: inf\n", "episodes='inf' must be an integer in [1, inf]"),
-    ("agent:\n  hidden: 64\n", "agent.hidden=64 must be a list, e.g. hidden: [...]"),
-    ("env:\n  target_amplitude: 0.1\n", "env.target_amplitude=0.1 must be a list"),
-    ("env: 3\n", "env must be a mapping, got int"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("episodes: 1.5\n", "episodes=1.5 must be an integer in [1, inf]"),
+        ("episodes: ten\n", "episodes='ten' must be an integer in [1, inf]"),
+        ("episodes: inf\n", "episodes='inf' must be an integer in [1, inf]"),
+        ("agent:\n  hidden: 64\n", "agent.hidden=64 must be a list, e.g. hidden: [...]"),
+        ("env:\n  target_amplitude: 0.1\n", "env.target_amplitude=0.1 must be a list"),
+        ("env: 3\n", "env must be a mapping, got int"),
+    ],
+)
 def test_bad_values_name_their_field(tmp_path, text, message):
     with pytest.raises(ConfigError) as err:
         _from_yaml(tmp_path, text)
@@ -65,11 +68,14 @@ def test_a_file_that_does_not_parse_is_one_line(tmp_path):
     assert "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("{", "config.json does not read: Expecting property name"),
-    ('{"seeds": 0}', "config.json: seeds=0 is out of range"),
-    ("[1]", "config.json: config must be a mapping, got list"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("{", "config.json does not read: Expecting property name"),
+        ('{"seeds": 0}', "config.json: seeds=0 is out of range"),
+        ("[1]", "config.json: config must be a mapping, got list"),
+    ],
+)
 def test_a_damaged_run_config_is_one_line_for_resume_and_eval(tmp_path, capsys, text, message):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "config.json").write_text(text)

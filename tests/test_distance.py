@@ -27,8 +27,18 @@ def pairs():
         d.mocap_quat[sc.obstacle_mocap] = q / np.linalg.norm(q, axis=1, keepdims=True)
         mujoco.mj_kinematics(m, d)
         caps = sc.capsule_geoms
-        p0, p1 = distance.capsule_endpoints(d.geom_xpos[caps], d.geom_xmat[caps].reshape(-1, 3, 3), sc.capsule_half_length)
-        D = f(p0, p1, sc.capsule_radius, d.geom_xpos[sc.box_geoms], d.geom_xmat[sc.box_geoms].reshape(-1, 3, 3), sc.box_half, full_mask)
+        p0, p1 = distance.capsule_endpoints(
+            d.geom_xpos[caps], d.geom_xmat[caps].reshape(-1, 3, 3), sc.capsule_half_length
+        )
+        D = f(
+            p0,
+            p1,
+            sc.capsule_radius,
+            d.geom_xpos[sc.box_geoms],
+            d.geom_xmat[sc.box_geoms].reshape(-1, 3, 3),
+            sc.box_half,
+            full_mask,
+        )
         ours.append(np.asarray(D))
         ref.append([[mujoco.mj_geomDistance(m, d, int(g), int(b), 0.5, None) for b in sc.box_geoms] for g in caps])
     return np.array(ours), np.array(ref)
@@ -96,7 +106,9 @@ def test_search_finds_the_minimum_of_a_dense_scan(unrolled, monkeypatch):
     sdf = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(-1), 0.0)
     ref = sdf.min(axis=1)
 
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    def f32(a):
+        return jnp.asarray(a, jnp.float32)
+
     # A fresh function for each form: jit's cache is keyed by the function, not by what it reads when traced.
     search = jax.jit(lambda *a: distance.segment_box_distance(*a))
     ours, _ = search(f32(p0), f32(p1), f32(centre), f32(rots), f32(half))
@@ -111,15 +123,12 @@ def _quat_to_mat(q):
     return m.reshape(3, 3)
 
 
-def test_env_loops_override_names_its_choices(monkeypatch):
-    """NETM_ENV_LOOPS overrides the backend's choice (envs/loops.py); a bad value names the variable."""
-    from netm_jax.validation import ConfigError
-
-    for value, want in (("unroll", True), ("keep", False), ("auto", jax.default_backend() != "cpu"), ("", jax.default_backend() != "cpu")):
-        monkeypatch.setenv("NETM_ENV_LOOPS", value)
-        assert loops.unrolled() is want, value
+def test_repeat_is_a_loop_on_the_cpu_and_unrolled_elsewhere(monkeypatch):
+    """envs/loops.py: the same arithmetic either way; a while loop only where the backend keeps loops."""
+    for want in (False, True):
+        monkeypatch.setattr(loops, "unrolled", lambda: want)
         text = jax.jit(lambda x: loops.repeat(3, lambda c: c * 2.0, x)).lower(1.0).as_text()
-        assert ("stablehlo.while" in text) is (not want), value
-    monkeypatch.setenv("NETM_ENV_LOOPS", "fast")
-    with pytest.raises(ConfigError, match="NETM_ENV_LOOPS='fast': expected one of auto, unroll, keep"):
-        loops.unrolled()
+        assert ("stablehlo.while" in text) is (not want), want
+        assert float(jax.jit(lambda x: loops.repeat(3, lambda c: c * 2.0, x))(1.0)) == 8.0
+    monkeypatch.undo()
+    assert loops.unrolled() is (jax.default_backend() != "cpu")

@@ -194,7 +194,7 @@ def test_a_traced_scenario_flag_gives_each_scenarios_episode():
 
 
 def test_step_many_equals_stepping_each_state_alone(cpu_env_factory):
-    # The training loop steps its agents as one batch (train_loops.run_host); Gym and evaluation step one state at a time.
+    # The training loop steps its agents as one batch (cpu_loop.run_host); Gym and evaluation step one state at a time.
     from netm_jax.envs.cpu_env import stack_states
 
     env = cpu_env_factory("dynamic", "gsr")

@@ -17,7 +17,9 @@ def test_chain_fk_kinematic_step_matches_cpu_for_100_steps(cpu_env_factory):
     """fk="chain" in kinematic dynamics: the IK and the step's frames from envs/chain_fk.py, not
     mjx.kinematics; the episode still equals MuJoCo C's (the CPU backend, kinematic too)."""
     env = envs.make("dynamic", "gsr", "mjx", dynamics="kinematic", fk="chain")
-    _matches_cpu_for_100_steps(jax.jit(env.reset), jax.jit(env.step), cpu_env_factory("dynamic", "gsr", dynamics="kinematic"))
+    _matches_cpu_for_100_steps(
+        jax.jit(env.reset), jax.jit(env.step), cpu_env_factory("dynamic", "gsr", dynamics="kinematic")
+    )
 
 
 def _matches_cpu_for_100_steps(reset, step, cpu):

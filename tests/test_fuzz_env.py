@@ -87,12 +87,18 @@ def _assert_finite(state):
         assert np.isfinite(np.asarray(v)).all(), f"non-finite metric {k}"
 
 
-FUZZ = settings(max_examples=int(os.environ.get("NETM_FUZZ_EXAMPLES", "60")), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+FUZZ = settings(
+    max_examples=int(os.environ.get("NETM_FUZZ_EXAMPLES", "60")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 @pytest.mark.parametrize("dynamics", ["physics", "kinematic"])
 @FUZZ
-@given(q=arm_pose(), cubes=cube_placement(), actions=st.lists(ACTION, min_size=1, max_size=4), seed=st.integers(0, 2**16))
+@given(
+    q=arm_pose(), cubes=cube_placement(), actions=st.lists(ACTION, min_size=1, max_size=4), seed=st.integers(0, 2**16)
+)
 def test_cpu_env_stays_finite(cpu_env_factory, dynamics, q, cubes, actions, seed):
     env = cpu_env_factory("dynamic", "gsr", dynamics=dynamics)
     s = env.reset(jax.random.PRNGKey(seed))
@@ -100,7 +106,9 @@ def test_cpu_env_stays_finite(cpu_env_factory, dynamics, q, cubes, actions, seed
     ee, *_ = env.kinematics(q)
     m = ps.task.motion
     obstacles = _place(*cubes, np.asarray(m.target_pos), np.asarray(ee))
-    task = ps.task.replace(motion=m.replace(obstacle_pos=jnp.asarray(obstacles, jnp.float32)), q_cmd=jnp.asarray(q, jnp.float32))
+    task = ps.task.replace(
+        motion=m.replace(obstacle_pos=jnp.asarray(obstacles, jnp.float32)), q_cmd=jnp.asarray(q, jnp.float32)
+    )
     s = s.replace(pipeline_state=ps.replace(qpos=q.copy(), ctrl=q.copy(), qvel=np.zeros(7), task=task))
     for a in actions:
         s = env.step(s, np.asarray(a, np.float64))
@@ -108,7 +116,12 @@ def test_cpu_env_stays_finite(cpu_env_factory, dynamics, q, cubes, actions, seed
 
 
 @FUZZ
-@given(q=arm_pose(), cubes=cube_placement(), actions=st.lists(st.one_of(ACTION, NON_FINITE_ACTION), min_size=1, max_size=3), seed=st.integers(0, 2**16))
+@given(
+    q=arm_pose(),
+    cubes=cube_placement(),
+    actions=st.lists(st.one_of(ACTION, NON_FINITE_ACTION), min_size=1, max_size=3),
+    seed=st.integers(0, 2**16),
+)
 def test_mjx_env_stays_finite(mjx_dynamic, q, cubes, actions, seed):
     """The MJX env also meets non-finite actions (a diverged policy): it steps them as zero."""
     env, reset, step = mjx_dynamic
@@ -118,7 +131,9 @@ def test_mjx_env_stays_finite(mjx_dynamic, q, cubes, actions, seed):
     m = ps.task.motion
     ee = np.asarray(_jitted_ee(env)(d, jnp.asarray(q, jnp.float32)))
     obstacles = _place(*cubes, np.asarray(m.target_pos), ee)
-    task = ps.task.replace(motion=m.replace(obstacle_pos=jnp.asarray(obstacles, jnp.float32)), q_cmd=jnp.asarray(q, jnp.float32))
+    task = ps.task.replace(
+        motion=m.replace(obstacle_pos=jnp.asarray(obstacles, jnp.float32)), q_cmd=jnp.asarray(q, jnp.float32)
+    )
     s = s.replace(pipeline_state=ps.replace(data=d, task=task))
     for a in actions:
         s = step(s, jnp.asarray(a, jnp.float32))

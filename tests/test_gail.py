@@ -1,5 +1,5 @@
-"""NETM's expert pipeline: the discriminator, behaviour cloning, the experience filter, M_e, the
-pre-fill loop, the learner's successes as positives, and the demos file."""
+"""NETM's expert pipeline: the experience filter, M_e, the pre-fill, the positives, the generator and a whole
+NETM run (test_gail_discriminator.py has the discriminator, test_demos.py the demonstrations)."""
 
 import json
 
@@ -9,10 +9,13 @@ import numpy as np
 import pytest
 from flax import struct
 
-from netm_jax import agents, demos, envs, gail, gail_pipeline, runner
+from netm_jax import envs, host_loop
+from netm_jax.gail import demos
+from netm_jax.gail import pipeline as gail_pipeline
 from netm_jax.agents.base import Transition
 from netm_jax.agents.config import AgentConfig
-from netm_jax.gail_pipeline import GailConfig
+from netm_jax.gail.config import GailConfig
+from netm_jax.gail.rounds import PrefillError, prefill_expert_pool
 from netm_jax.replay import ReplayConfig, ring_buffer
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
@@ -20,116 +23,18 @@ from netm_jax.validation import ConfigError
 OBS, ACT = 30, 3
 
 
-# -- discriminator --------------------------------------------------------------------------
-
-
-def test_discriminator_loss_and_reward_match_hand_formulas():
-    d = gail.init(jax.random.PRNGKey(0), 2, 1, gail.DiscConfig(hidden=(4, 4)))
-    pos = (jnp.array([[0.1, 0.2], [0.3, -0.1]]), jnp.array([[0.05], [-0.02]]))
-    neg = (jnp.array([[1.0, 0.0]]), jnp.array([[0.1]]))
-    lp = np.asarray(gail.logit(d, d.params, *pos))
-    ln = np.asarray(gail.logit(d, d.params, *neg))
-    sig = lambda x: 1 / (1 + np.exp(-x))  # noqa: E731
-    want = -np.mean(np.log(sig(lp))) - np.mean(np.log(1 - sig(ln)))
-    total, bce = gail.loss(d, d.params, pos, neg)
-    assert np.isclose(float(bce), want, rtol=1e-5) and np.isclose(float(total), want, rtol=1e-5)
-    assert np.allclose(gail.reward(d, *pos), -np.log(1 - sig(lp)), rtol=1e-5)
-    assert np.allclose(gail.probability(d, *pos), sig(lp), rtol=1e-5)
-
-
-def test_gradient_penalty_matches_finite_differences():
-    cfg = gail.DiscConfig(hidden=(4, 4), grad_penalty=10.0)
-    d = gail.init(jax.random.PRNGKey(1), 2, 1, cfg)
-    pos = (jnp.array([[0.1, 0.2]]), jnp.array([[0.05]]))
-    neg = (jnp.array([[0.4, -0.3]]), jnp.array([[-0.1]]))
-    key = jax.random.PRNGKey(2)
-    eps = float(jax.random.uniform(key, (1, 1))[0, 0])
-    x = np.concatenate([eps * np.asarray(pos[0]) + (1 - eps) * np.asarray(neg[0]), eps * np.asarray(pos[1]) + (1 - eps) * np.asarray(neg[1])], -1)[0]
-
-    def f(v):
-        return float(gail.logit(d, d.params, jnp.asarray(v[None, :2], jnp.float32), jnp.asarray(v[None, 2:], jnp.float32))[0])
-
-    h = 1e-3
-    grad = np.array([(f(x + h * e) - f(x - h * e)) / (2 * h) for e in np.eye(3)])
-    total, bce = gail.loss(d, d.params, pos, neg, key)
-    assert np.isclose(float(total - bce), 10.0 * (np.linalg.norm(grad) - 1.0) ** 2, rtol=1e-2)
-
-
-def test_discriminator_learns_to_separate_two_distributions():
-    key = jax.random.PRNGKey(0)
-    k1, k2, k3 = jax.random.split(key, 3)
-    d = gail.init(k1, 4, 2, gail.DiscConfig(hidden=(32, 32), lr=3e-3))
-
-    def batch(k, shift):
-        ko, ka = jax.random.split(k)
-        return jax.random.normal(ko, (128, 4)) * 0.3 + shift, jax.random.normal(ka, (128, 2)) * 0.3 + shift
-
-    @jax.jit
-    def step(d, k):
-        kp, kn = jax.random.split(k)
-        return gail.update(d, batch(kp, 0.5), batch(kn, -0.5))
-
-    for k in jax.random.split(k2, 300):
-        d, info = step(d, k)
-    kp, kn = jax.random.split(k3)
-    acc_pos, acc_neg = gail.accuracy(d, batch(kp, 0.5), batch(kn, -0.5))  # fresh samples
-    assert acc_pos > 0.97 and acc_neg > 0.97
-    assert float(info["disc_bce"]) < 0.15
-
-
-def test_bad_discriminator_config():
-    with pytest.raises(ConfigError, match="three-layer"):
-        gail.DiscConfig(hidden=(8,))
-    with pytest.raises(ConfigError, match="gail.grad_penalty"):
-        GailConfig(grad_penalty=-1.0)
-    with pytest.raises(ConfigError, match="gail.fallback"):
-        GailConfig(fallback="ignore")
-    with pytest.raises(ConfigError, match="gail.generator_bc_lr"):
-        GailConfig(generator_bc_lr=-1.0)
-    with pytest.raises(ConfigError, match="gail.generator_init_alpha"):
-        GailConfig(generator_init_alpha=0.0)
-    with pytest.raises(ConfigError, match="gail.generator_algo"):
-        GailConfig(generator_algo="td3")
-
-
-# -- behaviour cloning -----------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("algo", ["ddpg", "sac"])
-def test_behaviour_cloning_fits_a_linear_expert(algo):
-    agent = agents.get(algo)
-    cfg = AgentConfig(algo=algo, hidden=(32, 32))
-    low, high = -0.1 * jnp.ones(2), 0.1 * jnp.ones(2)
-    state = agent.init(jax.random.PRNGKey(0), 4, 2, cfg, low, high)
-    obs = jax.random.uniform(jax.random.PRNGKey(1), (512, 4), minval=-1, maxval=1)
-    expert = 0.08 * jnp.tanh(obs[:, :2] - obs[:, 2:])  # inside the box
-    before = float(agent.bc_loss(state, state.actor_params, obs, expert))
-    step = jax.jit(lambda s: agent.behaviour_clone(s, obs, expert, 1e-3))
-    for _ in range(500):
-        state, loss = step(state)
-    greedy = agent.act(state, obs, jax.random.PRNGKey(2), False)
-    assert float(loss) < before
-    assert float(jnp.sqrt(jnp.mean((greedy - expert) ** 2))) < 0.01  # m, over a spread of 0.1
-
-
-def test_ddpg_bc_loss_is_the_mean_squared_error_in_the_unit_box():
-    from netm_jax.agents import ddpg
-
-    state = ddpg.init(jax.random.PRNGKey(0), 3, 2, AgentConfig(algo="ddpg", hidden=(8,)), -0.1 * jnp.ones(2), 0.1 * jnp.ones(2))
-    obs, act = jnp.ones((4, 3)), 0.05 * jnp.ones((4, 2))
-    pred = ddpg._nets(state.config, 2)[0].apply(state.actor_params, obs)
-    assert np.isclose(float(ddpg.bc_loss(state, state.actor_params, obs, act)), float(jnp.mean((pred - 0.5) ** 2)), rtol=1e-6)
-
-
-# -- experience filter and M_e ---------------------------------------------------------------
-
-
 def _episodes(ids, length=100):
     """Episodes whose every field carries its episode id and step: (E, T, ...)."""
     ids = jnp.asarray(ids, jnp.float32)
     step = jnp.arange(length, dtype=jnp.float32)
     tag = ids[:, None] * 1000 + step[None]
-    return Transition(jnp.repeat(tag[..., None], OBS, -1), jnp.repeat(tag[..., None], ACT, -1), tag, tag[..., None].repeat(OBS, -1), jnp.zeros_like(tag))
+    return Transition(
+        jnp.repeat(tag[..., None], OBS, -1),
+        jnp.repeat(tag[..., None], ACT, -1),
+        tag,
+        tag[..., None].repeat(OBS, -1),
+        jnp.zeros_like(tag),
+    )
 
 
 def _pool(capacity):
@@ -188,17 +93,24 @@ class _OneEpisodePerRound:
 
 def _fake_state(seeds, capacity):
     z = jnp.zeros(())
-    one = _FakeTS(_FakeReplay((_pool(capacity),)), _FakeGail({"generator_success": z, "disc_acc_expert": z, "disc_acc_generator": z}))
+    one = _FakeTS(
+        _FakeReplay((_pool(capacity),)),
+        _FakeGail({"generator_success": z, "disc_acc_expert": z, "disc_acc_generator": z}),
+    )
     return jax.tree.map(lambda x: jnp.stack([x] * seeds), one)
 
 
 def _netm_config(**gail_kw):
-    return TrainConfig(replay=ReplayConfig(name="netm", capacity=1000, expert_capacity=10_000), gail=GailConfig(**gail_kw), seeds=2)
+    return TrainConfig(
+        replay=ReplayConfig(name="netm", capacity=1000, expert_capacity=10_000), gail=GailConfig(**gail_kw), seeds=2
+    )
 
 
 def test_prefill_stops_when_the_expert_pool_holds_its_target(tmp_path):
     cfg = _netm_config(prefill=10_000, prefill_max_rounds=1000)
-    ts, report = runner.prefill_expert_pool(cfg, _OneEpisodePerRound(), _fake_state(2, 10_000), tmp_path, progress=False, rounds_per_call=7)
+    ts, report = prefill_expert_pool(
+        cfg, _OneEpisodePerRound(), _fake_state(2, 10_000), tmp_path, progress=False, rounds_per_call=7
+    )
     # 100 rounds fill 10,000: one round a call, so it stops there (progress lines every 7 rounds).
     assert report["reached"] and report["rounds"] == 100
     assert np.asarray(ts.replay.pools[0].size).tolist() == [10_000, 10_000]
@@ -207,10 +119,10 @@ def test_prefill_stops_when_the_expert_pool_holds_its_target(tmp_path):
 
 def test_prefill_short_of_its_target_errors_or_falls_back():
     cfg = _netm_config(prefill=10_000, prefill_max_rounds=20)
-    with pytest.raises(runner.PrefillError, match=r"after 20 rounds .* M_e holds \[2000, 2000\] of 10000"):
-        runner.prefill_expert_pool(cfg, _OneEpisodePerRound(), _fake_state(2, 10_000), progress=False)
+    with pytest.raises(PrefillError, match=r"after 20 rounds .* M_e holds \[2000, 2000\] of 10000"):
+        prefill_expert_pool(cfg, _OneEpisodePerRound(), _fake_state(2, 10_000), progress=False)
     cfg = _netm_config(prefill=10_000, prefill_max_rounds=20, fallback="ntm")
-    ts, report = runner.prefill_expert_pool(cfg, _OneEpisodePerRound(), _fake_state(2, 10_000), progress=False)
+    ts, report = prefill_expert_pool(cfg, _OneEpisodePerRound(), _fake_state(2, 10_000), progress=False)
     assert not report["reached"] and np.asarray(ts.replay.pools[0].size).tolist() == [2000, 2000]
 
 
@@ -232,8 +144,15 @@ class _ShapeOnlyEnv:
 def _fake_demos(n_episodes, length=100, obs_size=OBS):
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(n_episodes, length, obs_size)).astype(np.float32)
-    return demos.Demos(obs, rng.uniform(-0.1, 0.1, (n_episodes, length, ACT)).astype(np.float32),
-                       np.zeros((n_episodes, length), np.float32), obs, {}, n_episodes, 0)  # fmt: skip
+    return demos.Demos(
+        obs,
+        rng.uniform(-0.1, 0.1, (n_episodes, length, ACT)).astype(np.float32),
+        np.zeros((n_episodes, length), np.float32),
+        obs,
+        {},
+        n_episodes,
+        0,
+    )
 
 
 def test_positives_are_the_demonstrations_then_include_the_learners_successes():
@@ -251,102 +170,6 @@ def test_positives_are_the_demonstrations_then_include_the_learners_successes():
     assert np.isclose(float(stats["gail_positives_learner_share"]), 200 / 600)
     learner_rows = np.asarray(gs.positives.data.obs[400:600, 0])
     assert np.array_equal(learner_rows, np.concatenate([7000 + np.arange(100), 9000 + np.arange(100)]))
-
-
-def test_demo_split_holds_out_at_least_one_episode():
-    assert gail_pipeline.split_demos(_fake_demos(1), 0.2) == (1, 0)
-    assert gail_pipeline.split_demos(_fake_demos(2), 0.2) == (1, 1)
-    assert gail_pipeline.split_demos(_fake_demos(10), 0.2) == (8, 2)
-    assert gail_pipeline.split_demos(_fake_demos(10), 0.0) == (10, 0)
-
-
-# -- the demos file --------------------------------------------------------------------------
-
-
-def _env_cfg(**kw):
-    return envs.make_config("dynamic", "osr", "mjx", **kw)
-
-
-def test_demos_round_trip_and_validation(tmp_path):
-    cfg = _env_cfg()
-    d = _fake_demos(3)
-    d = demos.Demos(d.obs, d.action, d.reward, d.next_obs, json.loads(json.dumps(demos._env_dict(cfg))), 5, 0)
-    path = demos.save(str(tmp_path / "d" / "dynamic.npz"), d)
-    back = demos.load(str(path), cfg)
-    assert back.episodes == 3 and back.episodes_tried == 5 and np.array_equal(back.action, d.action)
-    with pytest.raises(ConfigError, match=r"made with scenario='dynamic', this run has scenario='static'"):
-        demos.load(str(path), envs.make_config("static", "osr", "mjx"))
-    with pytest.raises(ConfigError, match="no such file"):
-        demos.load(str(tmp_path / "missing.npz"), cfg)
-    (tmp_path / "junk.npz").write_text("not a zip")
-    with pytest.raises(ConfigError, match="is not an .npz archive"):
-        demos.load(str(tmp_path / "junk.npz"), cfg)
-    np.save(tmp_path / "one.npy", d.obs)  # np.load would give an array, not an archive
-    with pytest.raises(ConfigError, match="is not an .npz archive"):
-        demos.load(str(tmp_path / "one.npy"), cfg)
-    np.savez(tmp_path / "partial.npz", obs=d.obs)
-    with pytest.raises(ConfigError, match="missing action, reward, next_obs, env_config"):
-        demos.load(str(tmp_path / "partial.npz"), cfg)
-    short = demos.Demos(d.obs[:, :50], d.action[:, :50], d.reward[:, :50], d.next_obs[:, :50], d.env_config, 5, 0)
-    demos.save(str(tmp_path / "short.npz"), short)
-    with pytest.raises(ConfigError, match=r"obs has shape \(3, 50, 30\), this run needs \(3, 100, 30\)"):
-        demos.load(str(tmp_path / "short.npz"), cfg)
-    empty = demos.Demos(d.obs[:0], d.action[:0], d.reward[:0], d.next_obs[:0], d.env_config, 5, 0)
-    demos.save(str(tmp_path / "empty.npz"), empty)
-    with pytest.raises(ConfigError, match="zero successful demonstrations"):
-        demos.load(str(tmp_path / "empty.npz"), cfg)
-
-
-def test_demos_command_keeps_what_is_there(tmp_path, capsys, monkeypatch):
-    """`netm-jax demos` refuses an existing file (before its rollout) unless --overwrite, and writes
-    nothing when no episode succeeded."""
-    from netm_jax import cli
-
-    (tmp_path / "d.npz").write_bytes(b"kept")
-    argv = ["demos", "--episodes", "2", "--out"]
-    calls = []
-    monkeypatch.setattr(demos, "generate", lambda cfg, n, seed: calls.append(n) or _fake_demos(0))
-    assert cli.main([*argv, str(tmp_path / "d.npz")]) == 2
-    assert "exists; pass --overwrite to replace it" in capsys.readouterr().err and calls == []
-    assert cli.main([*argv, str(tmp_path)]) == 2
-    assert "is a folder" in capsys.readouterr().err and calls == []
-    assert cli.main([*argv, str(tmp_path / "d.npz"), "--overwrite"]) == 1  # rolled, none succeeded
-    assert "nothing written" in capsys.readouterr().err and calls == [2]
-    assert (tmp_path / "d.npz").read_bytes() == b"kept"
-
-
-def test_generated_demos_are_memoised_per_config_episodes_and_seed(monkeypatch):
-    rolls = []
-
-    def roll(env_cfg, scenarios, episodes, seed, env=None):
-        rolls.append((tuple(scenarios) if len(scenarios) > 1 else scenarios[0], episodes, seed))
-        d = _fake_demos(2)
-        return {sc: demos.Demos(d.obs.copy(), d.action.copy(), d.reward.copy(), d.next_obs.copy(), {}, episodes, seed) for sc in scenarios}
-
-    monkeypatch.setattr(demos, "_roll", roll)
-    monkeypatch.setattr(demos, "_MEMO", {})
-    static, dynamic = envs.make_config("static", "osr", "mjx"), envs.make_config("dynamic", "osr", "mjx")
-    a = demos.generate(static, 20, 0)
-    assert demos.generate(static.replace(backend="cpu"), 20, 0) is a  # the same rollout whatever the learner's backend
-    demos.generate(static, 20, 1)
-    demos.generate(dynamic, 20, 0)
-    demos.generate(static, 21, 0)
-    assert rolls == [("static", 20, 0), ("static", 20, 1), ("dynamic", 20, 0), ("static", 21, 0)]
-    with pytest.raises(ValueError, match="read-only"):
-        a.obs[0, 0, 0] = 1.0
-    for seed in range(2, 12):  # at most _MEMO_SIZE kept, oldest out first
-        demos.generate(static, 20, seed)
-    assert len(demos._MEMO) == demos._MEMO_SIZE and demos.generate(static, 20, 11) is demos._MEMO[(static, 20, 11)]
-    # Several scenarios: only those not memoised are rolled, together; each is then memoised alone.
-    rolls.clear()
-    both = demos.generate_scenarios(static, ["static", "dynamic"], 20, 11)
-    assert rolls == [("dynamic", 20, 11)] and both["static"] is demos._MEMO[(static, 20, 11)]
-    rolls.clear()
-    demos.generate_scenarios(dynamic, ["dynamic", "static"], 20, 12)
-    assert rolls == [(("dynamic", "static"), 20, 12)] and demos.generate(static, 20, 12) is demos._MEMO[(static, 20, 12)]
-
-
-# -- end to end: demos file from the CLI, then NETM training with pre-fill and GAIL rounds -------
 
 
 class _PointEnv:
@@ -372,8 +195,16 @@ class _PointEnv:
 
 def _anchor_round(**kw):
     env_cfg = envs.make_config("static", "osr", "mjx", episode_length=5, success_window=2)
-    cfg = GailConfig(num_envs=2, bc_steps=3, disc_hidden=(8, 8), disc_steps=1, batch_size=8, generator_capacity=100,
-                     positive_capacity=1000, **kw)  # fmt: skip
+    cfg = GailConfig(
+        num_envs=2,
+        bc_steps=3,
+        disc_hidden=(8, 8),
+        disc_steps=1,
+        batch_size=8,
+        generator_capacity=100,
+        positive_capacity=1000,
+        **kw,
+    )
     pipe = gail_pipeline.make(cfg, AgentConfig(hidden=(8,)), _PointEnv(env_cfg), _fake_demos(3, length=5), batch_size=4)
     gs0 = pipe.init(jax.random.PRNGKey(0))
     gs1, _ = jax.jit(pipe.round)(gs0, _pool(1000))
@@ -383,12 +214,19 @@ def _anchor_round(**kw):
 def test_generator_anchor_has_its_own_adam_state_and_the_temperature_starts_low():
     gs0, gs1 = _anchor_round(generator_actor_delay=0, generator_bc_lr=1e-3, generator_init_alpha=0.01)
     assert np.isclose(float(jnp.exp(gs0.generator.log_alpha)), 0.01)
-    count = lambda opt: int(jax.tree.leaves(opt)[0])  # noqa: E731  (Adam's step count comes first)
+
+    # Adam's step count comes first
+    def count(opt):
+        return int(jax.tree.leaves(opt)[0])
+
     # 5 steps x 1 update: the actor's Adam state saw the 3 warm-start BC steps and the 5 RL steps
     # only; the anchor's own state saw exactly its 5 BC steps.
     assert count(gs0.anchor_opt) == 0 and count(gs1.anchor_opt) == 5
     assert count(gs0.generator.actor_opt) == 3 and count(gs1.generator.actor_opt) == 3 + 5
-    changed = [not np.array_equal(a, b) for a, b in zip(jax.tree.leaves(gs0.generator.actor_params), jax.tree.leaves(gs1.generator.actor_params))]
+    changed = [
+        not np.array_equal(a, b)
+        for a, b in zip(jax.tree.leaves(gs0.generator.actor_params), jax.tree.leaves(gs1.generator.actor_params))
+    ]
     assert all(changed)
 
 
@@ -397,7 +235,9 @@ def test_generator_algorithm_is_its_own_not_the_learners(generator_algo):
     # A DDPG learner: the generator is SAC unless gail.generator_algo says otherwise.
     env_cfg = envs.make_config("static", "osr", "mjx", episode_length=5, success_window=2)
     cfg = GailConfig(num_envs=2, bc_steps=1, disc_hidden=(8, 8), generator_algo=generator_algo)
-    pipe = gail_pipeline.make(cfg, AgentConfig(algo="ddpg", hidden=(8,)), _PointEnv(env_cfg), _fake_demos(3, length=5), batch_size=4)
+    pipe = gail_pipeline.make(
+        cfg, AgentConfig(algo="ddpg", hidden=(8,)), _PointEnv(env_cfg), _fake_demos(3, length=5), batch_size=4
+    )
     generator = pipe.init(jax.random.PRNGKey(0)).generator
     assert generator.config.algo == generator_algo
     assert hasattr(generator, "log_alpha") == (generator_algo == "sac")
@@ -405,10 +245,15 @@ def test_generator_algorithm_is_its_own_not_the_learners(generator_algo):
 
 def test_generator_actor_and_anchor_stay_fixed_while_held():
     gs0, gs1 = _anchor_round(generator_actor_delay=1000, generator_bc_lr=1e-3)
-    for a, b in zip(jax.tree.leaves((gs0.generator.actor_params, gs0.anchor_opt, gs0.generator.log_alpha)),
-                    jax.tree.leaves((gs1.generator.actor_params, gs1.anchor_opt, gs1.generator.log_alpha))):  # fmt: skip
+    for a, b in zip(
+        jax.tree.leaves((gs0.generator.actor_params, gs0.anchor_opt, gs0.generator.log_alpha)),
+        jax.tree.leaves((gs1.generator.actor_params, gs1.anchor_opt, gs1.generator.log_alpha)),
+    ):
         assert np.array_equal(a, b)
-    assert not all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(gs0.generator.critic_params), jax.tree.leaves(gs1.generator.critic_params)))
+    assert not all(
+        np.array_equal(a, b)
+        for a, b in zip(jax.tree.leaves(gs0.generator.critic_params), jax.tree.leaves(gs1.generator.critic_params))
+    )
 
 
 def test_netm_trains_end_to_end_with_prefill_and_gail_rounds(tmp_path):
@@ -416,21 +261,53 @@ def test_netm_trains_end_to_end_with_prefill_and_gail_rounds(tmp_path):
     from netm_jax.logger import read_metrics
 
     demo_path = tmp_path / "demos.npz"
-    rc = cli.main(["demos", "--scenario", "static", "--dynamics", "kinematic", "--episodes", "40", "--episode-length", "30",
-                   "--out", str(demo_path)])  # fmt: skip
+    rc = cli.main(
+        [
+            "demos",
+            "--scenario",
+            "static",
+            "--dynamics",
+            "kinematic",
+            "--episodes",
+            "40",
+            "--episode-length",
+            "30",
+            "--out",
+            str(demo_path),
+        ]
+    )
     assert rc == 0 and demo_path.is_file()
     # The file's demos were judged by the 10-step success window; the run's filter uses 2, which
     # the cloned tiny generator meets often enough for a short pre-fill.
     # fk="chain": the same frames within 2e-6 (test_chain_fk), half the MJX compile on CI's CPU.
-    env = envs.make_config("static", "osr", "mjx", dynamics="kinematic", episode_length=30, success_window=2, fk="chain")
+    env = envs.make_config(
+        "static", "osr", "mjx", dynamics="kinematic", episode_length=30, success_window=2, fk="chain"
+    )
     cfg = TrainConfig(
-        env=env, agent=AgentConfig(hidden=(32, 32)), replay=ReplayConfig(name="netm", capacity=500, expert_capacity=120),
-        gail=GailConfig(demos=str(demo_path), num_envs=4, prefill=60, bc_steps=500, disc_hidden=(16, 16), disc_steps=2,
-                        batch_size=16, every=2, generator_capacity=400, positive_capacity=1500, prefill_max_rounds=20),
-        episodes=4, seeds=2, batch_size=8, warmup_steps=30, chunk_episodes=3,
-    )  # fmt: skip
+        env=env,
+        agent=AgentConfig(hidden=(32, 32)),
+        replay=ReplayConfig(name="netm", capacity=500, expert_capacity=120),
+        gail=GailConfig(
+            demos=str(demo_path),
+            num_envs=4,
+            prefill=60,
+            bc_steps=500,
+            disc_hidden=(16, 16),
+            disc_steps=2,
+            batch_size=16,
+            every=2,
+            generator_capacity=400,
+            positive_capacity=1500,
+            prefill_max_rounds=20,
+        ),
+        episodes=4,
+        seeds=2,
+        batch_size=8,
+        warmup_steps=30,
+        chunk_episodes=3,
+    )
     out = tmp_path / "run"
-    runner.train(cfg, str(out), progress=False)
+    host_loop.train(cfg, str(out), progress=False)
     prefill = json.loads((out / "gail_prefill.json").read_text())
     assert prefill["reached"] and min(prefill["expert_pool_size"]) >= 60
     m = read_metrics(out)
@@ -438,6 +315,11 @@ def test_netm_trains_end_to_end_with_prefill_and_gail_rounds(tmp_path):
     assert m["gail_rounds"][:, 0].tolist() == [prefill["rounds"]] * 2
     assert (m["gail_rounds"][:, -1] == prefill["rounds"] + 1).all()
     assert (m["pool_expert_size"] >= 60).all()
-    for k in ("gail_generator_success", "gail_disc_acc_expert", "gail_disc_acc_generator", "gail_positives_learner_share"):
+    for k in (
+        "gail_generator_success",
+        "gail_disc_acc_expert",
+        "gail_disc_acc_generator",
+        "gail_positives_learner_share",
+    ):
         assert np.isfinite(m[k]).all() and k in m
     assert config_io.from_dict(json.loads((out / "config.json").read_text())).gail.demos == str(demo_path)

@@ -1,10 +1,12 @@
 """The Gymnasium wrapper passes gymnasium's own environment checker."""
 
+import importlib
+
 import gymnasium
 import numpy as np
 from gymnasium.utils.env_checker import check_env
 
-import netm_jax.envs.gym  # noqa: F401  (registers the ids)
+importlib.import_module("netm_jax.envs.gym")  # registers the ids
 
 
 def test_check_env_passes():

@@ -52,8 +52,13 @@ def test_vmap_is_broadcast_all_and_matches_pure_callback(fast, monkeypatch):
     monkeypatch.setattr(hc, "FAST", hc.FAST and fast)
     x = jnp.arange(24.0).reshape(2, 4, 3)  # two nested batch axes
     y = jnp.array([0.5, -1.0])  # unbatched: broadcast to the batch
-    f = lambda x, y: hc.host_call(_affine, SHAPES, x, y)  # noqa: E731
-    g = lambda x, y: _pure(x, y)  # noqa: E731
+
+    def f(x, y):
+        return hc.host_call(_affine, SHAPES, x, y)
+
+    def g(x, y):
+        return _pure(x, y)
+
     SEEN.clear()
     got = jax.jit(jax.vmap(jax.vmap(f, in_axes=(0, None)), in_axes=(0, None)))(x, y)
     if hc.FAST:
@@ -64,7 +69,9 @@ def test_vmap_is_broadcast_all_and_matches_pure_callback(fast, monkeypatch):
         np.testing.assert_allclose(a, b)
     # A batch axis that is not in front, inside a scan.
     xt = jnp.moveaxis(x[0], 0, 1)  # (3, 4): the batch on axis 1
-    got = jax.jit(lambda xt: jax.lax.scan(lambda c, _: (c, jax.vmap(f, in_axes=(1, None))(xt, y)), 0, None, length=2)[1])(xt)
+    got = jax.jit(
+        lambda xt: jax.lax.scan(lambda c, _: (c, jax.vmap(f, in_axes=(1, None))(xt, y)), 0, None, length=2)[1]
+    )(xt)
     for i in range(4):
         r = _reference(np.asarray(xt[:, i]), np.asarray(y))
         for a, b in zip(got, r):

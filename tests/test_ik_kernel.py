@@ -43,9 +43,20 @@ def reference(env, q, target, iterations):
 
 def components(plan, q, target):
     """ik_kernel.solve on a batch, one array per component (the kernel's layout), evaluated eagerly."""
-    q_out, ee, rot, gpos, gmat = ik_kernel.solve(plan, [jnp.asarray(q[:, i]) for i in range(q.shape[1])], [jnp.asarray(target[:, i]) for i in range(3)])
-    stack = lambda xs: np.stack([np.broadcast_to(np.asarray(x), (len(q),)) for x in xs], axis=-1)  # noqa: E731
-    return stack(q_out), stack(ee), stack(rot).reshape(-1, 3, 3), np.stack([stack(v) for v in gpos], 1), np.stack([stack(m).reshape(-1, 3, 3) for m in gmat], 1)
+    q_out, ee, rot, gpos, gmat = ik_kernel.solve(
+        plan, [jnp.asarray(q[:, i]) for i in range(q.shape[1])], [jnp.asarray(target[:, i]) for i in range(3)]
+    )
+
+    def stack(xs):
+        return np.stack([np.broadcast_to(np.asarray(x), (len(q),)) for x in xs], axis=-1)
+
+    return (
+        stack(q_out),
+        stack(ee),
+        stack(rot).reshape(-1, 3, 3),
+        np.stack([stack(v) for v in gpos], 1),
+        np.stack([stack(m).reshape(-1, 3, 3) for m in gmat], 1),
+    )
 
 
 def test_arithmetic_equals_dls_update_and_mujoco(setup):
@@ -79,12 +90,12 @@ def test_kernel_flattens_nested_vmaps_into_one_launch(setup):
     np.testing.assert_allclose(np.asarray(frames.geom_mat).reshape(want_gmat_b.shape), want_gmat_b, atol=1e-5)
     assert frames.geom_mat.shape == (2, 8, plan.n_geoms, 3, 3)
     # One launch for the 16 environments of both levels, not a grid axis per vmap.
-    # (Traced on this CPU host the jaxpr holds one pallas_call for each platform's branch: the interpreter's and Triton's.)
+    # Traced on this CPU host the jaxpr holds one pallas_call for each platform's branch (the interpreter's, Triton's).
     jaxpr = str(jax.make_jaxpr(nested)(qb, tb))
     assert jaxpr.count("pallas_call") == 2 and jaxpr.count("grid=(1,)") == 2
     text = jax.jit(nested).trace(qb, tb).lower(lowering_platforms=("cuda",)).as_text()
     assert text.count("__gpu$xla.gpu.triton") == 1 and "grid_x = 1 : i32" in text
-    # Unbatched, one environment, and without the frames (physics dynamics: mjx.kinematics after the substeps gives them).
+    # Unbatched, one environment, without the frames (physics dynamics: mjx.kinematics after the substeps gives them).
     got1, f1 = jax.jit(ik_kernel.build(dataclasses.replace(plan, final_frames=False)))(q[3], target[3])
     np.testing.assert_allclose(got1, want_q[3], atol=1e-5)
     assert f1 is None
@@ -106,7 +117,11 @@ def test_kernel_lowers_to_one_triton_call_for_a_gpu(setup):
     assert "triton" not in cpu_text and "stablehlo.while" in cpu_text
     # The iterations stay a loop inside the kernel (one scan), not four unrolled copies of its body:
     # unrolled, the env step with the kernel did not finish compiling in 3 minutes on an H200.
-    kernel_jaxpr = str(jax.make_jaxpr(jax.vmap(ik_kernel.build(plan, interpret=False)))(jnp.zeros((256, q.shape[1])), jnp.zeros((256, 3))))
+    kernel_jaxpr = str(
+        jax.make_jaxpr(jax.vmap(ik_kernel.build(plan, interpret=False)))(
+            jnp.zeros((256, q.shape[1])), jnp.zeros((256, 3))
+        )
+    )
     assert kernel_jaxpr.count("pallas_call") == 1 and kernel_jaxpr.count("scan[") == 1
 
 
@@ -165,4 +180,6 @@ def test_kernel_refuses_one_iteration_on_a_gpu(setup, monkeypatch):
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     with pytest.raises(ConfigError, match=r"env\.ik_iterations=1 with env\.fk='kernel'.*>= 2.*env\.fk='mjx'"):
         ik_kernel.plan(*args, final_frames=False)
-    assert ik_kernel.plan(env._chain, env.cfg, c.q_rest, c.q_low, c.q_high, c.rot_des, final_frames=True).iterations == 4
+    assert (
+        ik_kernel.plan(env._chain, env.cfg, c.q_rest, c.q_low, c.q_high, c.rot_des, final_frames=True).iterations == 4
+    )

@@ -26,8 +26,18 @@ def _config_file(tmp_path) -> pathlib.Path:
     env = envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2)
     # A replay of 20,000 transitions per seed makes each checkpoint about 10 MB, so that a good
     # share of the random kills land while one is being written.
-    cfg = TrainConfig(env=env, agent=AgentConfig(hidden=(16,)), replay=ReplayConfig(name="ntm", capacity=20_000), episodes=12,
-                      seeds=2, batch_size=8, warmup_steps=6, chunk_episodes=1, checkpoint_every=1, keep_checkpoints=2)  # fmt: skip
+    cfg = TrainConfig(
+        env=env,
+        agent=AgentConfig(hidden=(16,)),
+        replay=ReplayConfig(name="ntm", capacity=20_000),
+        episodes=12,
+        seeds=2,
+        batch_size=8,
+        warmup_steps=6,
+        chunk_episodes=1,
+        checkpoint_every=1,
+        keep_checkpoints=2,
+    )
     path = tmp_path / "config.json"
     path.write_text(json.dumps(config_io.to_dict(cfg)))
     return path
@@ -35,7 +45,11 @@ def _config_file(tmp_path) -> pathlib.Path:
 
 def _env():
     env = dict(os.environ)  # the suite's fast compiles (conftest.py) too: resume is bitwise at any level
-    env.update(JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(ROOT / ".jax_cache"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
+    env.update(
+        JAX_PLATFORMS="cpu",
+        JAX_COMPILATION_CACHE_DIR=str(ROOT / ".jax_cache"),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
+    )
     return env
 
 
@@ -60,7 +74,9 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
     subprocess.run(_train_cmd(config, straight, False), check=True, env=_env(), capture_output=True, timeout=600)
     # A second uninterrupted run, with the compile cache now warm, times what each kill samples.
     t0 = time.perf_counter()
-    subprocess.run(_train_cmd(config, tmp_path / "timed", False), check=True, env=_env(), capture_output=True, timeout=600)
+    subprocess.run(
+        _train_cmd(config, tmp_path / "timed", False), check=True, env=_env(), capture_output=True, timeout=600
+    )
     full = time.perf_counter() - t0
 
     rng = random.Random(0)
@@ -68,7 +84,9 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
     run = tmp_path / "killed-0"
     while kills < KILLS:
         resume = (run / "config.json").is_file()
-        proc = subprocess.Popen(_train_cmd(config, run, resume), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        proc = subprocess.Popen(
+            _train_cmd(config, run, resume), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
         time.sleep(rng.uniform(0.2, full))
         if proc.poll() is not None:  # this one finished before its kill: check it, start another run
             assert proc.returncode == 0, proc.stderr.read().decode()
@@ -80,9 +98,18 @@ def test_sigkill_at_random_moments_then_resume_equals_an_uninterrupted_run(tmp_p
         proc.wait()
         kills += 1
     # Whatever state the last kill left, --resume finishes that run too.
-    subprocess.run(_train_cmd(config, run, (run / "config.json").is_file()), check=True, env=_env(), capture_output=True, timeout=600)
+    subprocess.run(
+        _train_cmd(config, run, (run / "config.json").is_file()),
+        check=True,
+        env=_env(),
+        capture_output=True,
+        timeout=600,
+    )
     finished.append(run)
-    print(f"{kills} kills over {len(finished)} runs ({full:.1f} s each uninterrupted), {inside_writes} while a checkpoint was being written")
+    print(
+        f"{kills} kills over {len(finished)} runs ({full:.1f} s each uninterrupted), {inside_writes} while a "
+        "checkpoint was being written"
+    )
     for r in finished:
         assert _rows(r) == _rows(straight), r.name
         assert (r / "agent.msgpack").read_bytes() == (straight / "agent.msgpack").read_bytes(), r.name

@@ -2,7 +2,6 @@
 a script: no Jupyter kernel is needed), and experiments/figures.py's smoke preset does too."""
 
 import json
-import os
 import pathlib
 
 import pytest
@@ -35,14 +34,16 @@ def test_ablations_only_refuses_a_word_that_matches_no_run(tmp_path, capsys):
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs_at_smoke_size(path, shared_out, monkeypatch, capsys):
     nb = json.loads(path.read_text())
-    assert all(not c.get("outputs") for c in nb["cells"] if c["cell_type"] == "code"), "commit notebooks without outputs"
+    assert all(not c.get("outputs") for c in nb["cells"] if c["cell_type"] == "code"), (
+        "commit notebooks without outputs"
+    )
     monkeypatch.setenv("NETM_PRESET", "smoke")
     monkeypatch.setenv("NETM_OUT", str(shared_out))
     monkeypatch.chdir(path.parent)
     namespace = {"__name__": "__notebook__"}
     for cell in nb["cells"]:
         if cell["cell_type"] == "code":
-            exec(compile("".join(cell["source"]), f"{path.name}", "exec"), namespace)  # noqa: S102
+            exec(compile("".join(cell["source"]), f"{path.name}", "exec"), namespace)
     printed = capsys.readouterr().out
     assert f"# Ablation `{path.stem}`, preset `smoke`" in printed and "not run" not in printed
     assert (shared_out / f"{path.stem}.md").is_file() and (shared_out / f"{path.stem}.png").is_file()
@@ -54,11 +55,11 @@ def test_figures_smoke_writes_every_figure(tmp_path, monkeypatch):
     """experiments/figures.py end to end at the smoke size, GAIL left out (as NETM's fallback
     does; the pipeline has its own end-to-end test in test_gail.py): the two Figure 9 runs, the
     Figure 8 run continued from the OSR run's checkpoint, the counts and Figure 10's pairs."""
-    from experiments import figures
-    from netm_jax import runner
+    from experiments import figures, study_results
+    from netm_jax.gail import pipeline as gail_pipeline
     from netm_jax.logger import read_metrics
 
-    monkeypatch.setattr(runner, "make_pipeline", lambda config: None)
+    monkeypatch.setattr(gail_pipeline, "for_run", lambda config, placeholder_demos=False: None)
     figures.main(["--preset", "smoke", "--out", str(tmp_path), "--eval-episodes", "3", "--quiet"])
     for name in ("figure8.png", "figure9.png", "figure10.png", "figure10_paths.npz", "figures.md"):
         assert (tmp_path / name).is_file(), name
@@ -73,16 +74,17 @@ def test_figures_smoke_writes_every_figure(tmp_path, monkeypatch):
     assert "Figure 8: share of batch slots" in (tmp_path / "figures.md").read_text()
     assert results["figure8_share"]["0-500"]["mean"] == pytest.approx(float(fig8["high_reward_share"].mean()))
     # Merged elsewhere (no agents come): --no-run draws Figure 10 and the counts from the saved evaluation.
-    from experiments import grid
 
     merged = tmp_path / "merged"
     merged.mkdir()
-    grid.merge(tmp_path, merged, "figures.json")
+    study_results.merge(tmp_path, merged, "figures.json")
     assert not list(merged.glob("*/agent.msgpack")) and (merged / "figure10_paths.npz").is_file()
     figures.main(["--no-run", "--out", str(merged), "--quiet"])
     assert (merged / "figure10.png").is_file()
     assert json.loads((merged / "figures.json").read_text())["collision_episodes"] == counts
-    assert (merged / "figures.md").read_text().split("| reward | over training")[1] == (tmp_path / "figures.md").read_text().split("| reward | over training")[1]
+    assert (merged / "figures.md").read_text().split("| reward | over training")[1] == (
+        tmp_path / "figures.md"
+    ).read_text().split("| reward | over training")[1]
     (merged / "figure10_paths.npz").unlink()
     with pytest.raises(SystemExit, match="need the runs' agents"):
         figures.main(["--no-run", "--out", str(merged), "--quiet"])
@@ -100,8 +102,10 @@ def test_figure10_pairs_are_collision_free_distinct_and_closest():
 
     from experiments import figures
 
-    final = {"osr": {"accuracy": np.array([[0.8, 0.5, 0.9]]), "safe_rate": np.array([[1.0, 1.0, 0.9]])},
-             "gsr": {"accuracy": np.array([[0.52, 0.81, 0.3]]), "safe_rate": np.array([[1.0, 1.0, 1.0]])}}  # fmt: skip
+    final = {
+        "osr": {"accuracy": np.array([[0.8, 0.5, 0.9]]), "safe_rate": np.array([[1.0, 1.0, 0.9]])},
+        "gsr": {"accuracy": np.array([[0.52, 0.81, 0.3]]), "safe_rate": np.array([[1.0, 1.0, 1.0]])},
+    }
     pairs = figures.choose_pairs(final, 2)
     got = [(p["osr"]["episode"], p["gsr"]["episode"]) for p in pairs]
     assert got == [(0, 1), (1, 0)]  # 0.8~0.81 then 0.5~0.52; OSR's colliding episode 2 is never used
@@ -109,24 +113,32 @@ def test_figure10_pairs_are_collision_free_distinct_and_closest():
 
 def test_paper_size_configs_are_valid():
     """Every run the GPU sessions will start builds and passes validation (memory included)."""
-    from experiments import figures, grid, table2
+    from experiments import figures, harness, table2
 
-    paper = grid.PRESETS["paper"]
+    paper = harness.PRESETS["paper"]
     cfgs = [c for _, _, c in table2.runs(paper, table2.ALPHAS["paper"])] + [c for _, _, c in figures.fig9_runs(paper)]
     for study in ablations.STUDIES:
         cfgs += [r[2] for _, r, _ in ablations.study_configs(study, paper, learned_weights=(0.5, 0.3, 0.2))]
     assert len(cfgs) == 8 + 2 + 5 + 5 + 12 + 2 + 3
     assert {c.episodes for c in cfgs} == {1000, 2000} and all(c.env.backend == "mjx" for c in cfgs)
     names = [r[0] for s in ablations.STUDIES for _, r, _ in ablations.study_configs(s, paper, (0.5, 0.3, 0.2))]
-    assert len(set(names)) == 1 + 2 + 2 + 2  # both GSR studies are one swept run, local_repulsion two; the learned NETM run is shared
+    assert (
+        len(set(names)) == 1 + 2 + 2 + 2
+    )  # both GSR studies are one swept run, local_repulsion two; the learned NETM run is shared
     gsr = ablations.gsr_run(paper)[2]
     assert gsr.seeds == 27 and gsr.groups() == 9 and [g["reward"] for g in gsr.group_labels()][:2] == [{}, {"c3": 0.0}]
     (local, _), (r2, _) = ablations.local_runs(paper)
-    assert local[2].seeds == 18 and local[2].groups() == 6 and local[2].group_labels()[-1]["reward"] == ablations.OSR_AS_GSR
+    assert (
+        local[2].seeds == 18
+        and local[2].groups() == 6
+        and local[2].group_labels()[-1]["reward"] == ablations.OSR_AS_GSR
+    )
     assert r2[2].groups() == 6 and r2[2].group_labels()[2]["reward"]["phi"] == 0.05
 
 
 def test_ablations_lockstep_needs_the_mjx_preset(capsys):
     with pytest.raises(SystemExit) as err:
         ablations.main(["netm_refresh", "--lockstep", "--preset", "smoke"])
-    assert err.value.code == 2 and "--lockstep runs the MJX backend; preset 'smoke' uses 'cpu'" in capsys.readouterr().err
+    assert (
+        err.value.code == 2 and "--lockstep runs the MJX backend; preset 'smoke' uses 'cpu'" in capsys.readouterr().err
+    )

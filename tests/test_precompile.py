@@ -11,16 +11,32 @@ import jax
 import numpy as np
 import pytest
 
-from netm_jax import demos, gail_pipeline, lockstep, precompile, sharding, train
-from netm_jax.gail_pipeline import GailConfig
+from netm_jax import lockstep, precompile, sharding, train
+from netm_jax.gail import demos
+from netm_jax.gail import pipeline as gail_pipeline
+from netm_jax.gail.config import GailConfig
+from netm_jax.gail.demos import _split, group_demos, padded_episodes
+from netm_jax.gail.rounds import gail_parts, gail_rounds
+from netm_jax.learner import make_learner
 from netm_jax.replay import ReplayConfig
-from netm_jax.validation import ConfigError
 from test_train import tiny
 
 A = tiny(seeds=2)
-N = tiny(seeds=2, replay=ReplayConfig(name="netm", capacity=200, expert_capacity=64),
-         gail=GailConfig(num_envs=2, bc_steps=2, prefill=16, every=2, disc_hidden=(8, 8), disc_steps=1, batch_size=8,
-                         generator_capacity=32, positive_capacity=64))  # fmt: skip
+N = tiny(
+    seeds=2,
+    replay=ReplayConfig(name="netm", capacity=200, expert_capacity=64),
+    gail=GailConfig(
+        num_envs=2,
+        bc_steps=2,
+        prefill=16,
+        every=2,
+        disc_hidden=(8, 8),
+        disc_steps=1,
+        batch_size=8,
+        generator_capacity=32,
+        positive_capacity=64,
+    ),
+)
 
 
 def _hash(text: str) -> str:
@@ -30,16 +46,18 @@ def _hash(text: str) -> str:
 def _lowered_hashes(env, d):
     """The lowered text's hash of each program a sibling compiles ahead (netm_jax.precompile.build):
     the lockstep chunk of A and N, N's init (behaviour cloning), N's GAIL round."""
-    from netm_jax import runner
-
     pipe = gail_pipeline.make(N.gail, N.agent, env, d, batch_size=N.batch_size)
-    learners = [train.make_learner(c, env.observation_size, p) for c, p in ((A, None), (N, pipe))]
+    learners = [make_learner(c, env.observation_size, p) for c, p in ((A, None), (N, pipe))]
     init, run = lockstep.make_lockstep([A, N], env=env, learners=learners)
     chunk = lockstep.jit_run(run).lower(precompile.placeholder_shapes(init), 2).as_text()
-    jitted_init, args = runner.jit_init(N, pipe)
-    rounds = sharding.jit_chunk(train.gail_rounds(learners[1]))
-    parts = precompile.placeholder_shapes(lambda: train.gail_parts(jitted_init(args)))
-    return {"chunk": _hash(chunk), "init": _hash(jitted_init.lower(args).as_text()), "round": _hash(rounds.lower(parts, 1).as_text())}
+    jitted_init, args = train.jit_init(N, pipe)
+    rounds = sharding.jit_chunk(gail_rounds(learners[1]))
+    parts = precompile.placeholder_shapes(lambda: gail_parts(jitted_init(args)))
+    return {
+        "chunk": _hash(chunk),
+        "init": _hash(jitted_init.lower(args).as_text()),
+        "round": _hash(rounds.lower(parts, 1).as_text()),
+    }
 
 
 def test_the_programs_are_the_same_whatever_the_demonstrations():
@@ -47,14 +65,21 @@ def test_the_programs_are_the_same_whatever_the_demonstrations():
     rng = np.random.default_rng(1)
     length, obs = A.env.episode_length, env.observation_size
     # 5 of 9 rolled episodes kept, against a placeholder of 2 "kept of 9": padded alike, values and counts differ.
-    real_like = demos.Demos(rng.normal(size=(5, length, obs)).astype(np.float32), rng.uniform(-0.1, 0.1, (5, length, 3)).astype(np.float32),
-                            rng.normal(size=(5, length)).astype(np.float32), rng.normal(size=(5, length, obs)).astype(np.float32), {}, 9, 3)  # fmt: skip
+    real_like = demos.Demos(
+        rng.normal(size=(5, length, obs)).astype(np.float32),
+        rng.uniform(-0.1, 0.1, (5, length, 3)).astype(np.float32),
+        rng.normal(size=(5, length)).astype(np.float32),
+        rng.normal(size=(5, length, obs)).astype(np.float32),
+        {},
+        9,
+        3,
+    )
     placeholder = demos.placeholder(A.env, obs, tried=9)
     assert placeholder.obs.shape == (2, length, obs) and not placeholder.obs.any() and placeholder.episodes_tried == 9
     assert _lowered_hashes(env, real_like) == _lowered_hashes(env, placeholder)
     # The padding is to the most the rollout could keep: 9 episodes, 2 held out (gail.held_out 0.2).
-    assert gail_pipeline.padded_episodes(9, 0.2) == (7, 2)
-    gd = gail_pipeline.group_demos([real_like], 0.2)
+    assert padded_episodes(9, 0.2) == (7, 2)
+    gd = group_demos([real_like], 0.2)
     assert gd.train_obs.shape == (1, 7 * length, obs) and gd.out_obs.shape == (1, 2 * length, obs)
     assert gd.train_n.tolist() == [4 * length] and gd.out_n.tolist() == [length]  # 5 kept: 4 to train on, 1 held out
 
@@ -62,17 +87,10 @@ def test_the_programs_are_the_same_whatever_the_demonstrations():
 def test_padded_episodes_cover_every_count_up_to_the_capacity():
     for held_out in (0.0, 0.2, 0.5, 0.99):
         for cap in (1, 2, 3, 10, 37):
-            train_cap, out_cap = gail_pipeline.padded_episodes(cap, held_out)
+            train_cap, out_cap = padded_episodes(cap, held_out)
             for n in range(1, cap + 1):
-                n_train, n_out = gail_pipeline._split(n, held_out)
+                n_train, n_out = _split(n, held_out)
                 assert n_train <= train_cap and (n_out or n_train) <= out_cap, (held_out, cap, n)
-
-
-def test_precompile_and_compile_ahead_are_exclusive(tmp_path):
-    from netm_jax import runner
-
-    with pytest.raises(ConfigError, match="choose one"):
-        runner.train_lockstep([A], [str(tmp_path / "a")], [False], compile_ahead=True, precompile=True)
 
 
 def test_a_sibling_that_fails_says_why(tmp_path, monkeypatch):
@@ -87,15 +105,15 @@ def test_a_sibling_that_fails_says_why(tmp_path, monkeypatch):
 def test_a_failed_sibling_leaves_the_program_to_this_process():
     """initial_state (and jit_gail_rounds alike) given a sibling that died: one line says so, and the
     program compiled here gives the state as without one."""
-    from netm_jax import runner
-
     ahead = precompile.Precompile([A], "init", run=0)
     ahead._proc.kill()
     ahead._proc.wait()
     lines = []
-    got = runner.initial_state(A, None, ahead=ahead, log=lines.append)
-    assert len(lines) == 1 and lines[0].startswith("precompile (init of run 0): failed, the jitted function compiles instead"), lines
-    want = runner.initial_state(A, None)
+    got = train.initial_state(A, None, wrap=precompile.wrapper(ahead, log=lines.append))
+    assert len(lines) == 1 and lines[0].startswith(
+        "precompile (init of run 0): failed, the jitted function compiles instead"
+    ), lines
+    want = train.initial_state(A, None)
     jax.tree.map(lambda a, b: np.testing.assert_array_equal(np.asarray(a), np.asarray(b)), got, want)
 
 
@@ -117,8 +135,13 @@ print(loaded({"x": jnp.arange(3.0)}).tolist())
 
 def test_a_saved_program_loads_and_runs_on_a_host_of_several_devices(tmp_path):
     # The sibling compiles for the first device; jax's loader defaults to all of them, and on two CPU devices
-    # the loaded lockstep program refused its one-device state (session 35; a machine of several GPUs alike).
-    out = subprocess.run([sys.executable, "-c", _TWO_DEVICES, str(tmp_path)], capture_output=True, text=True,
-                         timeout=300, env={**os.environ, "JAX_PLATFORMS": "cpu"})  # fmt: skip
+    # the loaded lockstep program refused its one-device state (a machine of several GPUs alike).
+    out = subprocess.run(
+        [sys.executable, "-c", _TWO_DEVICES, str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "JAX_PLATFORMS": "cpu"},
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == "[1.0, 3.0, 5.0]"

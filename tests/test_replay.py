@@ -20,7 +20,9 @@ def test_ring_buffer_matches_a_list_model(capacity, chunks):
     for n in chunks:
         items = np.arange(counter, counter + n)
         counter += n
-        buf = ring_buffer.add(buf, {"x": jnp.asarray(items, jnp.int32), "v": jnp.asarray(np.stack([items, -items], 1), jnp.float32)})
+        buf = ring_buffer.add(
+            buf, {"x": jnp.asarray(items, jnp.int32), "v": jnp.asarray(np.stack([items, -items], 1), jnp.float32)}
+        )
         model = (model + list(items))[-capacity:]
         held = np.asarray(buf.data["x"])[: int(buf.size)]
         assert int(buf.size) == len(model)

@@ -142,7 +142,9 @@ def test_ntm_end_episode_routes_and_logs():
     s = mech.init(jnp.zeros(2))
     for t in range(2):
         s = mech.add_step(s, jnp.full((2, 2), float(t)))
-    s = mech.end_episode(s, EpisodeEnd(success=jnp.array([True, False]), episode_return=jnp.array([1.0, 2.0]), actor_loss=jnp.zeros(2)))
+    s = mech.end_episode(
+        s, EpisodeEnd(success=jnp.array([True, False]), episode_return=jnp.array([1.0, 2.0]), actor_loss=jnp.zeros(2))
+    )
     st = mech.stats(s)
     assert int(st["pool_success_size"]) == 2 and int(st["pool_failure_size"]) == 2 and int(st["replay_size"]) == 4
 
@@ -150,7 +152,9 @@ def test_ntm_end_episode_routes_and_logs():
 def test_fixed_pool_weights_are_sampled_and_never_learned():
     """The fixed-ratio ablation: slots follow the given proportions (an empty pool still drops
     out and the rest renormalise) and the weight network does not move."""
-    mech = make(ReplayConfig(name="netm", capacity=16, expert_capacity=16, pool_weights=(2, 1, 1)), num_envs=1, episode_length=4)
+    mech = make(
+        ReplayConfig(name="netm", capacity=16, expert_capacity=16, pool_weights=(2, 1, 1)), num_envs=1, episode_length=4
+    )
     s = mech.init(jnp.zeros(()))
     s = s.replace(pools=tuple(ring_buffer.add(p, jnp.ones(3)) for p in s.pools))
     params0 = s.params
@@ -158,8 +162,12 @@ def test_fixed_pool_weights_are_sampled_and_never_learned():
     counts = np.bincount(np.asarray(choice), minlength=3)
     assert stats.chisquare(counts, 40_000 * np.array([0.5, 0.25, 0.25])).pvalue > 1e-3
     s = mech.after_update(s, choice, {}, True)
-    s = mech.end_episode(s, EpisodeEnd(success=jnp.array([True]), episode_return=jnp.array([5.0]), actor_loss=jnp.zeros(1)))
-    s = mech.end_episode(s, EpisodeEnd(success=jnp.array([False]), episode_return=jnp.array([-5.0]), actor_loss=jnp.zeros(1)))
+    s = mech.end_episode(
+        s, EpisodeEnd(success=jnp.array([True]), episode_return=jnp.array([5.0]), actor_loss=jnp.zeros(1))
+    )
+    s = mech.end_episode(
+        s, EpisodeEnd(success=jnp.array([False]), episode_return=jnp.array([-5.0]), actor_loss=jnp.zeros(1))
+    )
     assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params0), jax.tree.leaves(s.params)))
     assert np.allclose(mech.stats(s)["alpha_expert"], 0.5)
     empty_expert = s.replace(pools=(ring_buffer.init(16, jnp.zeros(())), *s.pools[1:]))

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from netm_jax import envs, rewards, runner, train
+from netm_jax import envs, host_loop, rewards, train
 from netm_jax.agents.config import AgentConfig
 from netm_jax.logger import read_metrics
 from netm_jax.replay import ReplayConfig
@@ -19,8 +19,16 @@ from netm_jax.validation import ConfigError
 
 def _cfg(episodes=2, **reward):
     env = envs.make_config("dynamic", "gsr", "cpu", dynamics="kinematic", episode_length=5, success_window=2, **reward)
-    return TrainConfig(env=env, agent=AgentConfig(hidden=(16,)), replay=ReplayConfig(capacity=100),
-                       episodes=episodes, seeds=1, batch_size=8, warmup_steps=6, chunk_episodes=1)  # fmt: skip
+    return TrainConfig(
+        env=env,
+        agent=AgentConfig(hidden=(16,)),
+        replay=ReplayConfig(capacity=100),
+        episodes=episodes,
+        seeds=1,
+        batch_size=8,
+        warmup_steps=6,
+        chunk_episodes=1,
+    )
 
 
 def test_traced_constants_give_the_configs_reward():
@@ -62,16 +70,25 @@ def test_groups_and_their_constants():
     labels = cfg.group_labels()
     assert [g["reward"] for g in labels] == [{}, {"c3": 0.0}, {"n": 15.0}] and cfg.per_group() == 2
     values = train.reward_values_of(cfg)
-    assert values(0) == {"c3": 10.0, "n": 35.0} and values(3) == {"c3": 0.0, "n": 35.0} and values(5) == {"c3": 10.0, "n": 15.0}
+    assert (
+        values(0) == {"c3": 10.0, "n": 35.0}
+        and values(3) == {"c3": 0.0, "n": 35.0}
+        and values(5) == {"c3": 10.0, "n": 15.0}
+    )
     traced = jax.jit(lambda i: values(i))(jnp.int32(5))
     assert float(traced["n"]) == 15.0 and float(traced["c3"]) == 10.0
     both = cfg.replace(seeds=12, scenario_sweep=("static", "dynamic"))  # the reward sweep nests innermost
-    assert [(g["scenario"], g["reward"]) for g in both.group_labels()][2:4] == [("static", {"n": 15.0}), ("dynamic", {})]
+    assert [(g["scenario"], g["reward"]) for g in both.group_labels()][2:4] == [
+        ("static", {"n": 15.0}),
+        ("dynamic", {}),
+    ]
     assert train.reward_values_of(_cfg())(0) is None
 
 
 def test_bad_reward_sweeps_are_refused_naming_the_entry():
-    with pytest.raises(ConfigError, match=r"reward_sweep\[1\]: 'eps' cannot vary within a run; allowed: c1, c2, c3, n, tau, delta"):
+    with pytest.raises(
+        ConfigError, match=r"reward_sweep\[1\]: 'eps' cannot vary within a run; allowed: c1, c2, c3, n, tau, delta"
+    ):
         _cfg().replace(seeds=2, reward_sweep=({}, {"eps": 0.1}))
     with pytest.raises(ConfigError, match=r"reward_sweep\[0\]: reward.n=0.0 is out of range"):
         _cfg().replace(seeds=2, reward_sweep=({"n": 0.0}, {}))
@@ -89,14 +106,14 @@ def test_a_reward_sweep_run_equals_one_run_per_group(tmp_path):
     """Two groups of one seed in one run, against runs of their own (same seed), CPU backend; and
     the config round-trips through the run folder (the sweep is part of the resolved config)."""
     sweep = _cfg().replace(seeds=2, reward_sweep=({}, {"c3": 0.0, "delta": 0.0}))
-    summary = runner.train(sweep, str(tmp_path / "sweep"), progress=False)
+    summary = host_loop.train(sweep, str(tmp_path / "sweep"), progress=False)
     assert [g["reward"] for g in summary["groups"]] == [{}, {"c3": 0.0, "delta": 0.0}]
     m = read_metrics(tmp_path / "sweep")
     for i, changes in enumerate(sweep.reward_sweep):
-        runner.train(_cfg(**changes), str(tmp_path / f"own{i}"), progress=False)
+        host_loop.train(_cfg(**changes), str(tmp_path / f"own{i}"), progress=False)
         o = read_metrics(tmp_path / f"own{i}")
         for k in ("reward", "accuracy", "critic_loss", "actor_loss"):
             np.testing.assert_allclose(m[k][i], o[k][0], rtol=1e-4, atol=1e-6, err_msg=f"group {i} {k}")
     assert not np.allclose(m["reward"][0], m["reward"][1])  # the constants did change the reward
-    resumed = runner.train(None, str(tmp_path / "sweep"), progress=False, resume=True, episodes=3)
+    resumed = host_loop.train(None, str(tmp_path / "sweep"), progress=False, resume=True, episodes=3)
     assert resumed["episodes"] == 3 and [g["reward"] for g in resumed["groups"]] == [{}, {"c3": 0.0, "delta": 0.0}]

@@ -1,4 +1,4 @@
-"""Each reward term against a hand computation (DESIGN.md, Rewards)."""
+"""Each reward term against a hand computation (docs/paper.md, Rewards)."""
 
 import numpy as np
 import pytest
@@ -68,7 +68,12 @@ def test_defaults_are_table1():
 
 @pytest.mark.parametrize(
     "kw, field",
-    [({"eps": 0.0}, "reward.eps"), ({"c1": -1.0}, "reward.c1"), ({"name": "gsrr"}, "reward"), ({"phi": -1.0}, "reward.phi")],
+    [
+        ({"eps": 0.0}, "reward.eps"),
+        ({"c1": -1.0}, "reward.c1"),
+        ({"name": "gsrr"}, "reward"),
+        ({"phi": -1.0}, "reward.phi"),
+    ],
 )
 def test_bad_constants_name_the_field(kw, field):
     with pytest.raises(ConfigError, match=field):
@@ -120,7 +125,9 @@ def test_swept_phi_matches_the_constant_and_is_checked_against_the_floor():
 
     z = np.zeros(3)
     swept = jax.jit(lambda phi: rewards.reward(rewards.with_values(OSR, {"phi": phi}), 0.1, 0.1, 0.04, z, z)[0])
-    assert np.isclose(swept(0.05), rewards.reward(RewardConfig(name="osr", phi=0.05), 0.1, 0.1, 0.04, z, z)[0], rtol=1e-6)
+    assert np.isclose(
+        swept(0.05), rewards.reward(RewardConfig(name="osr", phi=0.05), 0.1, 0.1, 0.04, z, z)[0], rtol=1e-6
+    )
     assert np.isclose(swept(0.03), -2.5)  # dO = 0.04 is outside a 0.03 m range: attraction only
     with pytest.raises(ConfigError, match=r"reward_sweep\[1\]: reward.phi=0.005 is below reward.distance_floor=0.01"):
         rewards.check_values(OSR, {"phi": 0.005}, "reward_sweep[1]")

@@ -15,7 +15,9 @@ build = pytest.importorskip("build", reason="mjcf/build.py needs example-robot-d
 
 
 def test_committed_scene_is_up_to_date():
-    out = subprocess.run([sys.executable, str(DEFAULT_SCENE.parent / "build.py"), "--check"], capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, str(DEFAULT_SCENE.parent / "build.py"), "--check"], capture_output=True, text=True
+    )
     assert out.returncode == 0, out.stderr
 
 

@@ -5,10 +5,10 @@ process (tests/sharded_runs.py). Equal up to float rounding, not bitwise: XLA co
 program for each per-device batch (a batch of one seed is squeezed away), which rounds differently.
 Measured after 4 tiny episodes: CPU backend, the agents' parameters within 4e-6 relative, also for
 a run stopped on 4 devices and resumed on 2 (the logged metrics were bitwise equal in one run here,
-not in a clean-clone CI run), until the CPU backend's IK Jacobians moved into its jitted update
-(session 22): computed in float32 by a program compiled per batch of states, they round differently
-per device count, and after 4 episodes one near-zero parameter of the resumed run is 2.2e-6 off
-(2e-4 relative), hence atol 1e-5 for the parameters as for the metrics; MJX backend, metrics within 1e-5 relative (MJX's kinematics rounds
+not in a clean-clone CI run). The CPU backend's IK Jacobians are computed in float32 by a program
+compiled per batch of states, so they round differently per device count, and after 4 episodes one
+near-zero parameter of the resumed run is 2.2e-6 off (2e-4 relative), hence atol 1e-5 for the
+parameters as for the metrics; MJX backend, metrics within 1e-5 relative (MJX's kinematics rounds
 differently too). The same holds for vmap over 2 seeds against separate runs (test_train).
 """
 
@@ -31,7 +31,9 @@ SCRIPT = pathlib.Path(__file__).with_name("sharded_runs.py")
 
 def _runs(tmp_path, backend):
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    out = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path), backend], env=env, capture_output=True, text=True, timeout=900)
+    out = subprocess.run(
+        [sys.executable, str(SCRIPT), str(tmp_path), backend], env=env, capture_output=True, text=True, timeout=900
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -42,25 +44,34 @@ def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path,
     base = runs["devices=1"]
     assert sorted(runs) == ["4 then resumed on 2", "devices=1"]
     assert base["devices"] == 1 and runs["4 then resumed on 2"]["devices"] == 2
-    agent = lambda path: jax.tree.leaves(serialization.msgpack_restore(pathlib.Path(path).read_bytes()))  # noqa: E731
+
+    def agent(path):
+        return jax.tree.leaves(serialization.msgpack_restore(pathlib.Path(path).read_bytes()))
+
     for name, run in runs.items():
         for k, v in base["metrics"].items():
-            np.testing.assert_allclose(np.asarray(run["metrics"][k], float), np.asarray(v, float), rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}")
+            np.testing.assert_allclose(
+                np.asarray(run["metrics"][k], float), np.asarray(v, float), rtol=1e-4, atol=1e-5, err_msg=f"{name}: {k}"
+            )
         # The jitted loop's whole program rounds differently per device count: one parameter of 4,224 was
-        # 1.3e-5 off after the resume on 2 (session 45), so 5e-5 there.
+        # 1.3e-5 off after the resume on 2, so 5e-5 there.
         atol = 5e-5 if backend == "cpu-jit" else 1e-5
         for a, b in zip(agent(base["agent"]), agent(run["agent"])):
             np.testing.assert_allclose(np.asarray(b, float), np.asarray(a, float), rtol=1e-4, atol=atol, err_msg=name)
     assert len(set(map(tuple, np.asarray(base["metrics"]["reward"])[:, :1].tolist()))) == 4  # four distinct seeds
 
 
-@pytest.mark.skipif(not os.environ.get("NETM_SLOW_TESTS"), reason="two MJX compiles (minutes on CPU); NETM_SLOW_TESTS=1 runs it")
+@pytest.mark.skipif(
+    not os.environ.get("NETM_SLOW_TESTS"), reason="two MJX compiles (minutes on CPU); NETM_SLOW_TESTS=1 runs it"
+)
 def test_mjx_backend_equal_to_rounding_across_device_counts(tmp_path):
     runs = _runs(tmp_path, "mjx")
     base, four = runs["devices=1"], runs["devices=4"]
     assert four["devices"] == 4
     for k, v in base["metrics"].items():
-        np.testing.assert_allclose(np.asarray(four["metrics"][k], float), np.asarray(v, float), rtol=1e-4, atol=1e-5, err_msg=k)
+        np.testing.assert_allclose(
+            np.asarray(four["metrics"][k], float), np.asarray(v, float), rtol=1e-4, atol=1e-5, err_msg=k
+        )
 
 
 def test_device_count_resolution_and_errors():

@@ -14,13 +14,24 @@ def test_grid_has_every_method_scenario_and_per_alpha():
     assert names[-2:] == ["ddpg-netm-osr-both", "sac-netm-osr-both"]  # the longest last
     cfgs = {name: cfg for name, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])}
     c = cfgs["sac-netm-osr-both"]
-    assert cfgs["sac-uniform-osr-both"].scenario_sweep == ("static", "dynamic") and cfgs["sac-uniform-osr-both"].seeds == 6
-    assert (c.episodes, c.seeds, c.num_envs, c.updates_per_step, c.env.reward.name, c.replay.capacity) == (1000, 6, 1, 1, "osr", 1_000_000)
+    assert (
+        cfgs["sac-uniform-osr-both"].scenario_sweep == ("static", "dynamic") and cfgs["sac-uniform-osr-both"].seeds == 6
+    )
+    assert (c.episodes, c.seeds, c.num_envs, c.updates_per_step, c.env.reward.name, c.replay.capacity) == (
+        1000,
+        6,
+        1,
+        1,
+        "osr",
+        1_000_000,
+    )
     assert c.scenario_sweep == ("static", "dynamic") and c.gail.demos == ""
     per = cfgs["ddpg-per-sweep-osr-both"]
     assert per.replay.alpha_per_sweep == (0.4, 0.6, 0.8) and per.seeds == 18 and per.groups() == 6
     # --reward-set: the same constants in every run, read back from the saved configs.
-    phi = [cfg for _, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"], {"phi": 0.05, "delta": 8.0})]
+    phi = [
+        cfg for _, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"], {"phi": 0.05, "delta": 8.0})
+    ]
     assert {(c.env.reward.phi, c.env.reward.delta) for c in phi} == {(0.05, 8.0)}
     from netm_jax import config_io
 
@@ -32,16 +43,23 @@ def test_grid_has_every_method_scenario_and_per_alpha():
 
 
 def test_dynamics_reaches_every_run_and_a_folder_holds_one():
-    """--dynamics physics (issue 7's second grid): every run's env, the NETM run's expert and generator
+    """--dynamics physics (the physics grid): every run's env, the NETM run's expert and generator
     env with it (they are made from the run's env config); read back from the saved configs."""
     import dataclasses
 
     from netm_jax import config_io
 
     kin = [cfg for _, _, cfg in table2.runs(table2.PRESETS["paper"], table2.ALPHAS["paper"])]
-    phys = [cfg for _, _, cfg in table2.runs(dataclasses.replace(table2.PRESETS["paper"], dynamics="physics"), table2.ALPHAS["paper"])]
+    phys = [
+        cfg
+        for _, _, cfg in table2.runs(
+            dataclasses.replace(table2.PRESETS["paper"], dynamics="physics"), table2.ALPHAS["paper"]
+        )
+    ]
     assert {c.env.dynamics for c in kin} == {"kinematic"} and {c.env.dynamics for c in phys} == {"physics"}
-    assert [dataclasses.replace(c, env=c.env.replace(dynamics="kinematic")) for c in phys] == kin  # nothing else differs
+    assert [
+        dataclasses.replace(c, env=c.env.replace(dynamics="kinematic")) for c in phys
+    ] == kin  # nothing else differs
     saved = {"runs": {n: {"config": config_io.to_dict(c)} for n, c in zip("ab", phys)}}
     assert table2.dynamics_of(saved) == "physics" and table2.dynamics_of({"runs": {}}) is None
     saved["runs"]["b"]["config"] = config_io.to_dict(kin[1])
@@ -52,7 +70,9 @@ def test_dynamics_reaches_every_run_and_a_folder_holds_one():
 def test_fk_reaches_every_run_it_makes(monkeypatch):
     """--fk kernel: the runs made now get the env's kinematics implementation (and nothing else changes)."""
     seen = {}
-    monkeypatch.setattr(table2.grid, "run_all", lambda named, *a, **k: seen.update(cfgs=[c for _, _, c in named]) or {"runs": {}})
+    monkeypatch.setattr(
+        table2.harness, "run_all", lambda named, *a, **k: seen.update(cfgs=[c for _, _, c in named]) or {"runs": {}}
+    )
     table2.run_grid("paper", None, fk="kernel")
     assert {c.env.fk for c in seen["cfgs"]} == {"kernel"}
     table2.run_grid("paper", None)
@@ -65,7 +85,10 @@ def test_fk_is_read_back_from_the_saved_configs():
 
     from netm_jax import config_io
 
-    cfgs = [cfg for _, _, cfg in table2.runs(dataclasses.replace(table2.PRESETS["paper"], fk="kernel"), table2.ALPHAS["paper"])]
+    cfgs = [
+        cfg
+        for _, _, cfg in table2.runs(dataclasses.replace(table2.PRESETS["paper"], fk="kernel"), table2.ALPHAS["paper"])
+    ]
     saved = {"runs": {n: {"config": config_io.to_dict(c)} for n, c in zip("ab", cfgs)}}
     assert table2.fk_of(saved) == "kernel" and table2.fk_of({"runs": {}}) is None
     saved["runs"]["b"]["config"] = config_io.to_dict(cfgs[1].replace(env=cfgs[1].env.replace(fk="mjx")))

@@ -1,30 +1,41 @@
 """The training loop: vmap over seeds equals separate runs; the CPU loop equals the MJX loop."""
 
 import json
-import pathlib
-import sys
+import re
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from netm_jax import envs, runner, train_loops
+from netm_jax import envs, host_loop, train
 from netm_jax.agents.config import AgentConfig
 from netm_jax.replay import ReplayConfig
 from netm_jax.agents.base import Transition
-from netm_jax.train import make_learner, make_train
+from netm_jax.cpu_loop import learner_call
+from netm_jax.learner import make_learner
+from netm_jax.train import make_train
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks"))
-import kernel_census  # noqa: E402  (benchmarks/kernel_census.py: counts replay-sized copies in a program)
+
+def capacity_copies(hlo: str, capacity: int) -> int:
+    """Copies of capacity-sized arrays in a compiled program (plain copies and copy fusions): a replay
+    buffer copied instead of written in place (ring_buffer.add's note)."""
+    shape = rf"\w+\[[^\]]*\b{capacity}\b[^\]]*\]\S*"
+    return sum(
+        1
+        for line in hlo.splitlines()
+        if re.search(rf"= {shape} copy\(", line) or re.search(rf"%\S*copy\S* = {shape} fusion\(", line)
+    )
 
 
 def tiny(backend="mjx", **kw):
     # fk="chain": the same frames within 2e-6 (test_chain_fk), half the MJX compile on CI's CPU; the CPU backend
     # ignores it (MuJoCo C's own kinematics). fk="mjx" in training stays covered by test_gail_schedule's MJX runs.
-    env = envs.make_config("static", "osr", backend, dynamics="kinematic", episode_length=6, success_window=2, fk="chain")
+    env = envs.make_config(
+        "static", "osr", backend, dynamics="kinematic", episode_length=6, success_window=2, fk="chain"
+    )
     base = dict(
         env=env,
         agent=AgentConfig(algo="sac", hidden=(16,)),
@@ -61,18 +72,22 @@ def test_vmap_over_seeds_equals_separate_runs(mjx_runs):
     assert not np.allclose(metrics["reward"][0], metrics["reward"][1])  # seeds differ
 
 
-@pytest.mark.parametrize("seeds, loop", [(2, "host"), (1, "host"), (2, "jit")], ids=["vmapped", "one_seed", "jitted_loop"])
+@pytest.mark.parametrize(
+    "seeds, loop", [(2, "host"), (1, "host"), (2, "jit")], ids=["vmapped", "one_seed", "jitted_loop"]
+)
 def test_cpu_backend_loop_trains_like_the_mjx_loop(mjx_runs, tmp_path, seeds, loop):
     # seeds=1: seed 0's key is the same as in the two-seed MJX run. loop="jit": the mjx backend's chunks
     # around the callback env (its IK on the hinge chain, its frames MuJoCo C's).
     cfg, (_, metrics), _ = mjx_runs
-    runner.train(tiny("cpu", seeds=seeds, cpu_loop=loop), str(tmp_path / "cpu"), progress=False)
+    host_loop.train(tiny("cpu", seeds=seeds, cpu_loop=loop), str(tmp_path / "cpu"), progress=False)
     rows = [json.loads(line) for line in (tmp_path / "cpu" / "metrics.jsonl").read_text().splitlines()]
     assert len(rows) == seeds * cfg.episodes
     for r in rows:
         expect = metrics["reward"][r["seed"], r["episode"] - 1]
         assert np.isclose(r["reward"], expect, rtol=2e-3), (r, expect)
-        assert np.isclose(r["critic_loss"], metrics["critic_loss"][r["seed"], r["episode"] - 1], rtol=2e-3, atol=1e-5), r
+        assert np.isclose(
+            r["critic_loss"], metrics["critic_loss"][r["seed"], r["episode"] - 1], rtol=2e-3, atol=1e-5
+        ), r
 
 
 @pytest.mark.parametrize("keep", ["select", "always"])  # the program in the warm-up's last episode, and past it
@@ -83,16 +98,16 @@ def test_the_one_seed_learner_writes_the_replay_in_place(replay, keep):
     # a capacity no other array shares.
     cfg = tiny("cpu", seeds=1, replay=ReplayConfig(name=replay, capacity=777))
     learner = make_learner(cfg, cfg.env.observation_size, None)
-    ts = runner.initial_state(cfg, None)
+    ts = train.initial_state(cfg, None)
     obs = jnp.zeros((1, 1, cfg.env.observation_size))
     tr = Transition(obs, jnp.zeros((1, 1, 3)), jnp.zeros((1, 1)), obs, jnp.zeros((1, 1)))
-    hlo = train_loops.learner_call(learner, keep=keep).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
-    assert kernel_census.capacity_copies(hlo, 777) == 0
+    hlo = learner_call(learner, keep=keep).lower(ts, tr, jax.random.split(jax.random.PRNGKey(0), 1)).compile().as_text()
+    assert capacity_copies(hlo, 777) == 0
 
 
 def test_updates_per_step_and_num_envs(tmp_path):
     cfg = tiny(num_envs=3, updates_per_step=2, episodes=2, seeds=1, chunk_episodes=2)
-    summary = runner.train(cfg, str(tmp_path / "run"), progress=False)
+    summary = host_loop.train(cfg, str(tmp_path / "run"), progress=False)
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     # Episode 1: 18 env steps (3 envs x 6); updates start at step 8 -> steps 9..18 of 3 each: 4 env steps x 2.
     assert rows[0]["replay_size"] == 18 and rows[1]["replay_size"] == 36
@@ -112,14 +127,17 @@ def test_bad_training_configs():
         tiny(replay=ReplayConfig(capacity=10**9), seeds=48)
 
 
-@pytest.mark.parametrize("stops, message", [
-    ({"stop_accuracy": 62.69}, r"stop_accuracy=62.69 is out of range: allowed in \(0.0, 1.0\]"),
-    ({"stop_after": 0}, r"stop_after=0 is out of range: allowed in \[1, inf\]"),
-])
+@pytest.mark.parametrize(
+    "stops, message",
+    [
+        ({"stop_accuracy": 62.69}, r"stop_accuracy=62.69 is out of range: allowed in \(0.0, 1.0\]"),
+        ({"stop_after": 0}, r"stop_after=0 is out of range: allowed in \[1, inf\]"),
+    ],
+)
 def test_bad_early_stops_are_refused_before_the_run_folder(stops, message, tmp_path):
     """The early stops are checked before anything is written: an existing run under --overwrite stays."""
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "kept.txt").write_text("x")
     with pytest.raises(ConfigError, match=message):
-        runner.train(tiny(), str(tmp_path / "run"), overwrite=True, **stops)
+        host_loop.train(tiny(), str(tmp_path / "run"), overwrite=True, **stops)
     assert (tmp_path / "run" / "kept.txt").read_text() == "x"

@@ -44,9 +44,13 @@ def test_flags_already_there_are_left_alone(flags):
 
 def test_jax_then_has_one_cpu_device_per_core():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    code = ("from netm_jax.xla_flags import apply_cpu_flags, cpu_cores; apply_cpu_flags(host_devices=True); "
-            "import jax; print(len(jax.devices('cpu')), cpu_cores())")  # fmt: skip
-    out = subprocess.run([sys.executable, "-c", code], env={**env, "JAX_PLATFORMS": "cpu"}, capture_output=True, text=True, timeout=120)
+    code = (
+        "from netm_jax.xla_flags import apply_cpu_flags, cpu_cores; apply_cpu_flags(host_devices=True); "
+        "import jax; print(len(jax.devices('cpu')), cpu_cores())"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env={**env, "JAX_PLATFORMS": "cpu"}, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     devices, cores = map(int, out.stdout.split())
     assert devices == cores
@@ -72,8 +76,7 @@ def test_learner_options_turn_the_fusion_emitters_on_for_the_cpu_alone(monkeypat
 
 
 def test_learner_options_leave_the_emitters_off_at_optimisation_level_zero(monkeypatch):
-    # The tests' fast-compile mode until session 48: the emitters' learner went NaN there on a Zen 3 EPYC
-    # (session 35). The tests' level is 1 now, where the emitters stay on.
+    # At level 0 the emitters' learner goes NaN on a Zen 3 EPYC; at the tests' level 1 the emitters stay on.
     monkeypatch.setattr(xla_flags, "_jaxlib_accepts_flag", lambda: True)
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true")
     assert xla_flags.learner_compiler_options("cpu") == {}

@@ -1,9 +1,9 @@
 """DDPG and SAC with one functional surface: ``init``, ``act``, ``update``.
 
-    agent = agents.get("sac")
-    state = agent.init(key, obs_size, action_size, AgentConfig(algo="sac"), low, high)
-    action = agent.act(state, obs, key, explore=True)
-    state, info = agent.update(state, batch, weights)   # info: critic/actor loss, td_error, temperature
+agent = agents.get("sac")
+state = agent.init(key, obs_size, action_size, AgentConfig(algo="sac"), low, high)
+action = agent.act(state, obs, key, explore=True)
+state, info = agent.update(state, batch, weights)   # info: critic/actor loss, td_error, temperature
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ class AgentConfig:
     exploration_noise: float = 0.2
     # SAC: learned temperature with target entropy -|A| (in the normalised action space [-1, 1]^3), or
     # target_entropy where set (nats). A reaching task that wants a sharper policy than -|A| allows drives alpha up
-    # for as long as it trains; a lower target slows the climb (benchmarks/NOTES.md, sessions 39-40).
+    # for as long as it trains; a lower target slows the climb (docs/performance.md, time to solve).
     alpha_lr: float = 3e-4
     init_alpha: float = 1.0
     target_entropy: Optional[float] = None
@@ -45,6 +45,8 @@ class AgentConfig:
         if not isinstance(self.backup_entropy, bool):
             raise validation.ConfigError(f"agent.backup_entropy={self.backup_entropy!r} must be true or false")
         if not self.hidden or not all(isinstance(h, int) and h > 0 for h in self.hidden):
-            raise validation.ConfigError(f"agent.hidden={self.hidden!r} must be a non-empty sequence of positive integers")
+            raise validation.ConfigError(
+                f"agent.hidden={self.hidden!r} must be a non-empty sequence of positive integers"
+            )
         if not self.log_std_min < self.log_std_max:
             raise validation.ConfigError("agent.log_std_min must be below agent.log_std_max")

@@ -77,7 +77,9 @@ def losses(state: DDPGState, actor_params, critic_params, batch: Transition, wei
     actor, critic = _nets(cfg, state.scale.half.shape[-1])
     a = state.scale.to_unit(batch.action)
     next_a = actor.apply(state.target_actor_params, batch.next_obs)
-    y = batch.reward + cfg.gamma * (1.0 - batch.terminal) * critic.apply(state.target_critic_params, batch.next_obs, next_a)
+    y = batch.reward + cfg.gamma * (1.0 - batch.terminal) * critic.apply(
+        state.target_critic_params, batch.next_obs, next_a
+    )
     y = jax.lax.stop_gradient(y)
     q = critic.apply(critic_params, batch.obs, a)
     critic_loss = weighted_mse(q, y, weights)

@@ -90,26 +90,6 @@ def sample_action(actor, params, obs, key):
     return a, jnp.sum(log_normal - _tanh_log_det(u), axis=-1)
 
 
-def policy_stats(state: SACState, obs, key) -> dict:
-    """Where the policy's entropy goes, at observations ``obs`` (batch, O), one sample each:
-    H = H_gauss + E[log|d tanh(u)/du|], with H_gauss = sum(log sigma) + |A|/2 log(2 pi e) the
-    Gaussian's own, analytic, and the second term (<= 0) what the squashing takes away; it falls
-    without bound as the means move past the box's edges. ``saturated``: the fraction of action
-    components whose greedy value |tanh(mu)| exceeds 0.99. Means over the batch."""
-    actor, _ = _nets(state.config, state.scale.half.shape[-1])
-    mean, log_std = actor.apply(state.actor_params, obs)
-    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
-    gauss = jnp.sum(log_std, axis=-1) + 0.5 * mean.shape[-1] * math.log(2 * math.pi * math.e)
-    tanh_term = jnp.sum(_tanh_log_det(u), axis=-1)
-    return {
-        "entropy": jnp.mean(gauss + tanh_term),
-        "entropy_gaussian": jnp.mean(gauss),
-        "entropy_tanh": jnp.mean(tanh_term),
-        "log_std": jnp.mean(log_std),
-        "saturated": jnp.mean(jnp.abs(jnp.tanh(mean)) > 0.99),
-    }
-
-
 def _q(critic, params, obs, a):
     """Both critics' values, shape (2, batch)."""
     return jax.vmap(lambda p: critic.apply(p, obs, a))(params)
@@ -121,8 +101,10 @@ def target_entropy(config: AgentConfig, action_size: int) -> float:
     if config.target_entropy is None:
         return -float(action_size)
     if config.target_entropy > action_size * math.log(2.0):
-        raise ConfigError(f"agent.target_entropy={config.target_entropy!r} is out of range: allowed at most "
-                          f"|A| log 2 = {action_size * math.log(2.0):.4f} for {action_size} action dimensions")
+        raise ConfigError(
+            f"agent.target_entropy={config.target_entropy!r} is out of range: allowed at most "
+            f"|A| log 2 = {action_size * math.log(2.0):.4f} for {action_size} action dimensions"
+        )
     return float(config.target_entropy)
 
 

@@ -1,21 +1,22 @@
 """The Panda dynamic-obstacle environment and its two backends.
 
-    from netm_jax import envs
-    env = envs.make(scenario="dynamic", reward="gsr", backend="mjx", dynamics="kinematic")
-    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    state = jax.jit(env.step)(state, jnp.zeros(3))
+from netm_jax import envs
+env = envs.make(scenario="dynamic", reward="gsr", backend="mjx", dynamics="kinematic")
+state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+state = jax.jit(env.step)(state, jnp.zeros(3))
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib
 import io
 
 # mujoco.mjx prints "Failed to import warp" to stdout when the optional MJX-Warp backend is
 # absent (it is: its wheel is too large for the GPU machine). Import it once here, quietly.
 with contextlib.redirect_stdout(io.StringIO()):
-    from mujoco import mjx  # noqa: F401
+    importlib.import_module("mujoco.mjx")
 
 from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS, EnvConfig
 from netm_jax.rewards import RewardConfig

@@ -13,7 +13,7 @@ What comes from where:
   The callback is :func:`~netm_jax.envs.host_call.host_call`, not ``jax.pure_callback``: that one
   puts each of the six arrays on the device as a ``jax.Array`` on the way in, and a step's callback
   cost 0.64 ms there against 0.28 ms (the whole env step at one state, 2-core CPU,
-  ``benchmarks/results/host_call_cpu.md``);
+  docs/performance.md);
 - the IK's kinematics: ``chain_fk`` in JAX (tested against ``mj_kinematics``), not MuJoCo C: the IK
   would need four callbacks a step;
 - the rest (action, motion, distances, rewards, observation): the same ``task`` functions as both
@@ -59,8 +59,11 @@ class PandaCallbackEnv(SizesFromConfig):
         try:
             self._chain = chain_fk.chain(self.model, self.scene.ee_site, self.scene.capsule_geoms)
         except ConfigError as e:  # its advice (fk='mjx') is the MJX backend's; here the way out is the host loop
-            raise ConfigError(f"{str(e).split(';')[0]}; the cpu backend's jitted loop takes the IK's kinematics from the hinge chain: "
-                              "set cpu_loop='host'") from None
+            raise ConfigError(
+                f"{str(e).split(';')[0]}; the cpu backend's jitted loop takes the IK's kinematics from the hinge "
+                "chain: "
+                "set cpu_loop='host'"
+            ) from None
         # Every episode starts at the rest pose, so its frames are computed once (as the MJX backend does).
         self.host.data.qpos[:] = np.asarray(self.consts.q_rest, np.float64)
         mujoco.mj_kinematics(self.model, self.host.data)
@@ -87,13 +90,22 @@ class PandaCallbackEnv(SizesFromConfig):
         m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
 
         def iteration(q):
-            return ik.dls_update(q, *chain_fk.kinematics(self._chain, q), target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
+            return ik.dls_update(
+                q, *chain_fk.kinematics(self._chain, q), target, c.rot_des, c.q_rest, c.q_low, c.q_high, cfg
+            )
 
         q = loops.repeat(cfg.ik_iterations, iteration, jnp.asarray(ps.qpos, jnp.float32))
         qpos, qvel, ctrl, ee, cx, cm = self.physics(ps.qpos, ps.qvel, ps.ctrl, m_new.obstacle_pos, m_new.target_pos, q)
         t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
         new = CpuPandaState(qpos, qvel, ctrl, t)
-        return state.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
+        return state.replace(
+            pipeline_state=new,
+            obs=obs,
+            reward=reward,
+            done=done,
+            metrics={**state.metrics, **metrics},
+            info={**state.info, **info},
+        )
 
     # -- MuJoCo C, through callbacks ------------------------------------------------------------
     def physics(self, qpos, qvel, ctrl, obstacle_pos, target_pos, q):
@@ -112,8 +124,14 @@ class PandaCallbackEnv(SizesFromConfig):
         qpos, qvel, ctrl, q = (np.asarray(x, np.float64).reshape(-1, nq) for x in (qpos, qvel, ctrl, q))
         n = len(q)
         obstacle_pos, target_pos = np.asarray(obstacle_pos).reshape(n, -1, 3), np.asarray(target_pos).reshape(n, 3)
-        out = (np.empty((n, nq), np.float32), np.empty((n, nq), np.float32), np.empty((n, nq), np.float32),
-               np.empty((n, 3), np.float32), np.empty((n, ncap, 3), np.float32), np.empty((n, ncap, 3, 3), np.float32))  # fmt: skip
+        out = (
+            np.empty((n, nq), np.float32),
+            np.empty((n, nq), np.float32),
+            np.empty((n, nq), np.float32),
+            np.empty((n, 3), np.float32),
+            np.empty((n, ncap, 3), np.float32),
+            np.empty((n, ncap, 3, 3), np.float32),
+        )
         host, d = self.host, self.host.data
         with self._lock:
             for i in range(n):  # PandaCpuEnv.step_many's calls

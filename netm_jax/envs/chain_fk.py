@@ -3,7 +3,7 @@
 ``mjx.kinematics`` is general: it walks the body tree level by level and handles every joint
 type, free bodies and mocap bodies, which compiles to about 140 small fusions for this scene.
 Our step needs it five times (four IK iterations and the final frames), and on the GPU the
-protocol is latency-bound: each fusion is a kernel launch (``../shared/gpu/ANCHORS.md``). Here
+protocol is latency-bound: each fusion is a kernel launch (docs/performance.md). Here
 the arm is a fixed chain of bodies with at most one hinge each, known when the scene loads, so
 its kinematics unrolls into quaternion arithmetic on a few numbers per body; written component
 by component (no 3x3 dots), XLA fuses it into a handful of kernels.
@@ -40,8 +40,15 @@ def quat_mul(a, b):
     """Hamilton product of quaternions (w, x, y, z) on the last axis."""
     aw, ax, ay, az = (a[..., i] for i in range(4))
     bw, bx, by, bz = (b[..., i] for i in range(4))
-    return jnp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)  # fmt: skip
+    return jnp.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
 
 
 def quat_rotate(q, v):
@@ -54,9 +61,11 @@ def quat_rotate(q, v):
 def quat_to_mat(q):
     """The 3 x 3 rotation matrix of a unit quaternion (w, x, y, z)."""
     w, x, y, z = (q[..., i] for i in range(4))
-    rows = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]  # fmt: skip
+    rows = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
@@ -99,22 +108,40 @@ def chain(model: mujoco.MjModel, site: int, geoms: np.ndarray) -> Chain:
             raise ConfigError(f"scene: arm body {name!r} is a mocap body; set fk='mjx' for such scenes")
         n = int(model.body_jntnum[b])
         if n > 1:
-            raise ConfigError(f"scene: body {name!r} has {n} joints; fk='chain' takes at most one hinge a body (or set fk='mjx')")
+            raise ConfigError(
+                f"scene: body {name!r} has {n} joints; fk='chain' takes at most one hinge a body (or set fk='mjx')"
+            )
         j = int(model.body_jntadr[b]) if n else -1
         if n and model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
-            raise ConfigError(f"scene: body {name!r} has a non-hinge joint; fk='chain' takes hinges only (or set fk='mjx')")
+            raise ConfigError(
+                f"scene: body {name!r} has a non-hinge joint; fk='chain' takes hinges only (or set fk='mjx')"
+            )
         joints.append(j)
     if sorted(j for j in joints if j >= 0) != list(range(model.njnt)):
-        raise ConfigError(f"scene: fk='chain' needs every joint on the way to the end-effector (has {model.njnt} joints); set fk='mjx'")
+        raise ConfigError(
+            f"scene: fk='chain' needs every joint on the way to the end-effector (has {model.njnt} joints); set "
+            "fk='mjx'"
+        )
     f = np.float32
     return Chain(
-        bodies=tuple(bodies), parent=tuple(int(model.body_parentid[b]) for b in bodies), joint=tuple(joints),
-        body_pos=model.body_pos.astype(f), body_quat=model.body_quat.astype(f), jnt_pos=model.jnt_pos.astype(f),
-        jnt_axis=model.jnt_axis.astype(f), qpos0=model.qpos0.astype(f), qadr=model.jnt_qposadr.copy(),
-        site=int(site), site_body=int(model.site_bodyid[site]), site_pos=model.site_pos[site].astype(f),
-        site_quat=model.site_quat[site].astype(f), geoms=np.asarray(geoms), geom_body=tuple(int(model.geom_bodyid[g]) for g in geoms),
-        geom_pos=model.geom_pos[geoms].astype(f), geom_quat=model.geom_quat[geoms].astype(f),
-    )  # fmt: skip
+        bodies=tuple(bodies),
+        parent=tuple(int(model.body_parentid[b]) for b in bodies),
+        joint=tuple(joints),
+        body_pos=model.body_pos.astype(f),
+        body_quat=model.body_quat.astype(f),
+        jnt_pos=model.jnt_pos.astype(f),
+        jnt_axis=model.jnt_axis.astype(f),
+        qpos0=model.qpos0.astype(f),
+        qadr=model.jnt_qposadr.copy(),
+        site=int(site),
+        site_body=int(model.site_bodyid[site]),
+        site_pos=model.site_pos[site].astype(f),
+        site_quat=model.site_quat[site].astype(f),
+        geoms=np.asarray(geoms),
+        geom_body=tuple(int(model.geom_bodyid[g]) for g in geoms),
+        geom_pos=model.geom_pos[geoms].astype(f),
+        geom_quat=model.geom_quat[geoms].astype(f),
+    )
 
 
 @struct.dataclass

@@ -54,14 +54,11 @@ class EnvConfig:
     ik_orientation_gain: float = 0.3
     ik_max_step: float = 0.5  # rad per iteration
     # MJX backend's forward kinematics in the IK (and, in kinematic dynamics, the step's frames):
-    # "mjx" is mjx.kinematics; "chain" unrolls the arm's hinge chain (envs/chain_fk.py): half the
-    # step's compile time on CPU, but 2.8x the kernels a step on an H100 (1,112 vs 394, launch-bound
-    # there: benchmarks/NOTES.md), so not the default. "kernel": the IK's iterations on the chain's
-    # arithmetic, and in kinematic dynamics the step's frames, as one Pallas kernel (envs/ik_kernel.py;
-    # on a CPU Pallas's interpreter, slow to compile: for tests). On an H100 it makes the kinematic step 5.5-8.7x and
-    # the physics step 1.11-1.22x faster (benchmarks/results/env_throughput_kernel_h100.md), on an H200 SAC training
-    # 2.15-2.25x: pass it on a GPU. Not the default: the CPU's interpreter, the committed studies (made with "mjx"),
-    # and a compile that is fragile (one IK iteration hangs, refused).
+    # "mjx" is mjx.kinematics, the default everywhere. "chain" unrolls the arm's hinge chain
+    # (envs/chain_fk.py): half the step's compile time on a CPU (what the tests use it for), but 2.8x
+    # the kernels a step on an H100, where the protocol is launch-bound. "kernel": the IK's iterations,
+    # and in kinematic dynamics the step's frames, as one Pallas kernel (envs/ik_kernel.py), the fast
+    # path on a GPU (docs/performance.md); on a CPU it runs in Pallas's interpreter, slow to compile.
     fk: str = "mjx"
     contacts: bool = False
     scene_path: Optional[str] = None

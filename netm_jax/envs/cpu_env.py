@@ -52,11 +52,23 @@ class PandaCpuEnv(SizesFromConfig):
         self._prepare = jax.jit(jax.vmap(self._prepare_impl))
         # The Jacobians from the joint frames inside the jitted update: in NumPy between the MuJoCo
         # calls (np.cross, once per state and iteration) a step took 1.1-1.5x as long on a 2-core
-        # CPU, at 1 to 8 states (benchmarks/results/cpu_env_step.md).
-        self._dls = jax.jit(jax.vmap(
-            lambda q, ee, rot, xaxis, xanchor, target: ik.dls_update(q, ee, rot, *ik.hinge_jacobian(xaxis, xanchor, ee), target,
-                                                                     c.rot_des, c.q_rest, c.q_low, c.q_high, cfg)
-        ))  # fmt: skip
+        # CPU, at 1 to 8 states.
+        self._dls = jax.jit(
+            jax.vmap(
+                lambda q, ee, rot, xaxis, xanchor, target: ik.dls_update(
+                    q,
+                    ee,
+                    rot,
+                    *ik.hinge_jacobian(xaxis, xanchor, ee),
+                    target,
+                    c.rot_des,
+                    c.q_rest,
+                    c.q_low,
+                    c.q_high,
+                    cfg,
+                )
+            )
+        )
         self._finish = jax.jit(jax.vmap(functools.partial(task.finish_step, cfg, c)))
 
     def _prepare_impl(self, t: task.TaskState, action):
@@ -113,7 +125,14 @@ class PandaCpuEnv(SizesFromConfig):
         out = self._finish(ps.task, m_new, q, ee, cx, cm, invalid)
         t, obs, reward, done, metrics, info = jax.tree.map(np.asarray, out)
         new = CpuPandaState(*(np.stack(x) for x in zip(*joints)), t)
-        return states.replace(pipeline_state=new, obs=obs, reward=reward, done=done, metrics={**states.metrics, **metrics}, info={**states.info, **info})
+        return states.replace(
+            pipeline_state=new,
+            obs=obs,
+            reward=reward,
+            done=done,
+            metrics={**states.metrics, **metrics},
+            info={**states.info, **info},
+        )
 
     def kinematics(self, q):
         """End-effector position, orientation and Jacobians at joints ``q`` (MuJoCo C)."""
@@ -130,7 +149,12 @@ class PandaCpuEnv(SizesFromConfig):
 
     def _frames(self):
         d, s, caps = self.data, self.scene.ee_site, self.scene.capsule_geoms
-        return d.site_xpos[s].copy(), d.site_xmat[s].reshape(3, 3).copy(), d.geom_xpos[caps].copy(), d.geom_xmat[caps].reshape(-1, 3, 3).copy()
+        return (
+            d.site_xpos[s].copy(),
+            d.site_xmat[s].reshape(3, 3).copy(),
+            d.geom_xpos[caps].copy(),
+            d.geom_xmat[caps].reshape(-1, 3, 3).copy(),
+        )
 
     def _move(self, q):
         """The loaded state's step to joint targets ``q``: the joints set to them in kinematic dynamics

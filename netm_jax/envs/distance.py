@@ -30,7 +30,11 @@ def to_box_frame(vector, rot):
     lowers to a dot, and a sum over the axis of 3 to a reduction: XLA fuses neither with the
     arithmetic around it, so on the GPU each would be a kernel of its own, twice per search
     iteration below. Everything on the search's path is elementwise instead."""
-    return rot[..., 0, :] * vector[..., 0, None] + rot[..., 1, :] * vector[..., 1, None] + rot[..., 2, :] * vector[..., 2, None]
+    return (
+        rot[..., 0, :] * vector[..., 0, None]
+        + rot[..., 1, :] * vector[..., 1, None]
+        + rot[..., 2, :] * vector[..., 2, None]
+    )
 
 
 def _components(x):
@@ -53,8 +57,7 @@ def golden_section(l0, lseg, half, iterations: int = SEARCH_ITERATIONS):
     (distance, t). Elementwise only, the end candidates chosen by ``where`` (not a stack, an argmin
     and a gather): on an H100 XLA fuses the whole unrolled search into two kernels, 4 us a step at
     48 environments, where the same search on (..., 3) arrays, its ends picked by argmin, was about
-    30 kernels and 41 us (benchmarks/results/step_profile_h100.md; which of the two changes did it is
-    not measured). A Pallas kernel of the search was no faster (benchmarks/NOTES.md, session 48)."""
+    30 kernels and 41 us (benchmarks/step_profile.py). A Pallas kernel of the search was no faster."""
 
     def f(t):
         return box_sdf(tuple(a + t * b for a, b in zip(l0, lseg)), half)

@@ -27,7 +27,9 @@ class NetmPandaEnv(gymnasium.Env):
         cfg = make_config(scenario, reward, "cpu", **overrides)
         self.env = PandaCpuEnv(cfg)
         self.observation_space = spaces.Box(-np.inf, np.inf, (cfg.observation_size,), np.float32)
-        self.action_space = spaces.Box(np.asarray(cfg.action_low, np.float32), np.asarray(cfg.action_high, np.float32), dtype=np.float32)
+        self.action_space = spaces.Box(
+            np.asarray(cfg.action_low, np.float32), np.asarray(cfg.action_high, np.float32), dtype=np.float32
+        )
         self._state = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -5,7 +5,7 @@ function, and turns every result back with ``np.asarray`` (``jax/_src/callback.p
 ``pure_callback_impl``). On a 2-core CPU a callback that returns its one array costs 114 us that way
 against 9 us without, and one of six arrays in and out 339 us against 30 us: the CPU backend's
 env step at one state (its physics callback has six of each) took 0.64 ms against 0.28 ms, and the
-jitted training loop at one agent ran 1.41x as fast without (``benchmarks/results/host_call_cpu.md``).
+jitted training loop at one agent ran 1.41x as fast without (docs/performance.md).
 
 :func:`host_call` binds a primitive of its own whose lowering is the one ``pure_callback``'s uses,
 ``emit_python_callback``, with the NumPy function itself as the callback: XLA's buffers come in as
@@ -39,7 +39,17 @@ def _private_api():
         from jax._src.interpreters import batching, mlir
     except ImportError:
         return None
-    wanted = {"ctx", "callback", "token", "operands", "operand_avals", "result_avals", "has_side_effect", "returns_token", "sharding"}
+    wanted = {
+        "ctx",
+        "callback",
+        "token",
+        "operands",
+        "operand_avals",
+        "result_avals",
+        "has_side_effect",
+        "returns_token",
+        "sharding",
+    }
     if not wanted <= set(inspect.signature(emit_python_callback).parameters):
         return None
     if list(inspect.signature(_callback_op_sharding).parameters) != ["axis_context", "sharding", "avals_out"]:
@@ -68,7 +78,9 @@ if FAST:
         def call(*args):
             out = tuple(fn(*args))
             if len(out) != len(shapes):
-                raise RuntimeError(f"host_call: {getattr(fn, '__name__', fn)} returned {len(out)} arrays, {len(shapes)} were declared")
+                raise RuntimeError(
+                    f"host_call: {getattr(fn, '__name__', fn)} returned {len(out)} arrays, {len(shapes)} were declared"
+                )
             return tuple(np.asarray(x, dtype) for x, (_, dtype) in zip(out, shapes))
 
         return call
@@ -79,14 +91,25 @@ if FAST:
 
     def _lowering(ctx, *args, fn, shapes):
         sharding = _callback_op_sharding(ctx.module_context.axis_context, None, ctx.avals_out)
-        out, _, _ = _emit_python_callback(ctx, _checked(fn, shapes), None, list(args), ctx.avals_in, ctx.avals_out,
-                                          has_side_effect=False, returns_token=False, sharding=sharding)  # fmt: skip
+        out, _, _ = _emit_python_callback(
+            ctx,
+            _checked(fn, shapes),
+            None,
+            list(args),
+            ctx.avals_in,
+            ctx.avals_out,
+            has_side_effect=False,
+            returns_token=False,
+            sharding=sharding,
+        )
         return out
 
     def _batch(args, dims, *, fn, shapes):
         """``vmap_method="broadcast_all"``: the batch axis in front of every argument, one call for all."""
         size = next(a.shape[d] for a, d in zip(args, dims) if d is not None)
-        args = [jnp.broadcast_to(a, (size,) + a.shape) if d is None else jnp.moveaxis(a, d, 0) for a, d in zip(args, dims)]
+        args = [
+            jnp.broadcast_to(a, (size,) + a.shape) if d is None else jnp.moveaxis(a, d, 0) for a, d in zip(args, dims)
+        ]
         out = host_call_p.bind(*args, fn=fn, shapes=tuple(((size,) + shape, dtype) for shape, dtype in shapes))
         return out, [0] * len(out)
 

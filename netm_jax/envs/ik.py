@@ -37,9 +37,11 @@ def inverse3(m):
     a, b, c = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
     d, e, f = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     g, h, i = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
-    co = [[e * i - f * h, f * g - d * i, d * h - e * g],
-          [c * h - b * i, a * i - c * g, b * g - a * h],
-          [b * f - c * e, c * d - a * f, a * e - b * d]]  # fmt: skip  (cofactors; the adjugate is their transpose)
+    co = [
+        [e * i - f * h, f * g - d * i, d * h - e * g],
+        [c * h - b * i, a * i - c * g, b * g - a * h],
+        [b * f - c * e, c * d - a * f, a * e - b * d],
+    ]  # cofactors; the adjugate is their transpose
     det = a * co[0][0] + b * co[0][1] + c * co[0][2]
     adj = jnp.stack([jnp.stack([co[0][r], co[1][r], co[2][r]], axis=-1) for r in range(3)], axis=-2)
     return adj / det[..., None, None]

@@ -1,9 +1,8 @@
 """The step's inverse kinematics, and in kinematic dynamics its final frames, as one GPU kernel.
 
-On the GPU the protocol is latency-bound (``../shared/gpu/ANCHORS.md``): a step costs about 1.4 us
-a kernel, and the IK's four passes of ``mjx.kinematics`` with their damped-least-squares updates
-are about 140-160 of a step's 300-330 kernels, the final frames 23-29 more
-(``benchmarks/results/kernel_census_num_envs_h100.md``). Written as XLA ops, the arm's hinge chain
+On the GPU the protocol is latency-bound: a step costs about 1.4 us a kernel, and the IK's four passes
+of ``mjx.kinematics`` with their damped-least-squares updates are about 140-160 of a step's 300-330
+kernels, the final frames 23-29 more. Written as XLA ops, the arm's hinge chain
 does not fuse into fewer: ``fk="chain"`` (``envs/chain_fk.py``), the same arithmetic component by
 component, became 807 kernels, because XLA's GPU fusion will not duplicate a value into many
 consumers and so splits a long dependent chain at nearly every shared value. A kernel of our own
@@ -37,109 +36,28 @@ from typing import Tuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pl_triton
 
 from netm_jax.envs import chain_fk, ik
+from netm_jax.envs.components import (
+    add,
+    cross,
+    dot,
+    floats,
+    mul,
+    normalise,
+    quat_mul,
+    quat_rotate,
+    quat_to_mat,
+    scale,
+    sub,
+    vadd,
+    vsub,
+)
 from netm_jax.validation import ConfigError
 
 BLOCK = 128  # environments a kernel instance takes: one per GPU thread, four warps
-
-
-# -- arithmetic on components (arrays, or Python floats for the scene's constants) ---------------
-def _is(x, value) -> bool:
-    return isinstance(x, float) and x == value
-
-
-def _mul(a, b):
-    if _is(a, 0.0) or _is(b, 0.0):
-        return 0.0
-    if _is(a, 1.0):
-        return b
-    if _is(b, 1.0):
-        return a
-    if _is(a, -1.0):
-        return _neg(b)
-    if _is(b, -1.0):
-        return _neg(a)
-    return a * b
-
-
-def _neg(a):
-    return -a
-
-
-def _add(*xs):
-    total = 0.0
-    for x in xs:
-        if not _is(x, 0.0):
-            total = x if _is(total, 0.0) else total + x
-    return total
-
-
-def _sub(a, b):
-    if _is(b, 0.0):
-        return a
-    return _neg(b) if _is(a, 0.0) else a - b
-
-
-def _dot(u, v):
-    return _add(*(_mul(a, b) for a, b in zip(u, v)))
-
-
-def _cross(u, v):
-    return (_sub(_mul(u[1], v[2]), _mul(u[2], v[1])), _sub(_mul(u[2], v[0]), _mul(u[0], v[2])), _sub(_mul(u[0], v[1]), _mul(u[1], v[0])))
-
-
-def _vadd(u, v):
-    return tuple(_add(a, b) for a, b in zip(u, v))
-
-
-def _vsub(u, v):
-    return tuple(_sub(a, b) for a, b in zip(u, v))
-
-
-def _scale(s, v):
-    return tuple(_mul(s, x) for x in v)
-
-
-def quat_mul(a, b):
-    """Hamilton product, as ``chain_fk.quat_mul``."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (_sub(_sub(_sub(_mul(aw, bw), _mul(ax, bx)), _mul(ay, by)), _mul(az, bz)),
-            _sub(_add(_mul(aw, bx), _mul(ax, bw), _mul(ay, bz)), _mul(az, by)),
-            _add(_sub(_mul(aw, by), _mul(ax, bz)), _mul(ay, bw), _mul(az, bx)),
-            _add(_sub(_mul(aw, bz), _mul(ay, bx)), _mul(ax, by), _mul(az, bw)))  # fmt: skip
-
-
-def quat_rotate(q, v):
-    """R(q) v = v + 2 w (u x v) + 2 u x (u x v), as ``chain_fk.quat_rotate``."""
-    w, u = q[0], q[1:]
-    t = _scale(2.0, _cross(u, v))
-    return _vadd(_vadd(v, _scale(w, t)), _cross(u, t))
-
-
-def quat_to_mat(q):
-    """Row-major 3 x 3 rotation matrix (9 components), as ``chain_fk.quat_to_mat``."""
-    w, x, y, z = q
-    m = lambda a, b: _mul(2.0, _mul(a, b))  # noqa: E731
-    return (_sub(_sub(1.0, m(y, y)), m(z, z)), _sub(m(x, y), m(w, z)), _add(m(x, z), m(w, y)),
-            _add(m(x, y), m(w, z)), _sub(_sub(1.0, m(x, x)), m(z, z)), _sub(m(y, z), m(w, x)),
-            _sub(m(x, z), m(w, y)), _add(m(y, z), m(w, x)), _sub(_sub(1.0, m(x, x)), m(y, y)))  # fmt: skip
-
-
-def _floats(a) -> tuple:
-    return tuple(float(x) for x in np.asarray(a, np.float64).ravel())
-
-
-def _normalise(q):
-    if all(isinstance(x, float) for x in q):
-        n = math.sqrt(sum(x * x for x in q))
-        return tuple(x / n for x in q)
-    inv = 1.0 / jnp.sqrt(_dot(q, q))
-    return _scale(inv, q)
 
 
 # -- the plan: the chain and the IK's constants, resolved once -----------------------------------
@@ -170,13 +88,26 @@ def plan(chain: chain_fk.Chain, cfg, q_rest, q_low, q_high, rot_des, final_frame
     if int(cfg.ik_iterations) < 2 and jax.default_backend() == "gpu":
         # With one trip the compilers inline the loop, and the straight-line body is what would not compile:
         # on an H200 one iteration's kernel did not finish in 90 s in three of four tries (with and without
-        # the final frames), four iterations compile in 3-36 s (benchmarks/results/kernel_compile_h200.md).
-        raise ConfigError(f"env.ik_iterations={cfg.ik_iterations} with env.fk='kernel': on a GPU the kernel needs env.ik_iterations >= 2 "
-                          "(one iteration's kernel did not finish compiling in 90 s on an H200); use env.ik_iterations >= 2 or env.fk='mjx'")  # fmt: skip
-    return Plan(chain=chain, iterations=int(cfg.ik_iterations), damping=float(cfg.ik_damping), orientation_gain=float(cfg.ik_orientation_gain),
-                rest_gain=float(cfg.ik_rest_gain), max_step=float(cfg.ik_max_step), q_rest=_floats(q_rest),
-                q_low=tuple(x + ik.LIMIT_MARGIN for x in _floats(q_low)), q_high=tuple(x - ik.LIMIT_MARGIN for x in _floats(q_high)),
-                rot_des=_floats(rot_des), final_frames=bool(final_frames))  # fmt: skip
+        # the final frames), four iterations compile in 3-36 s.
+        raise ConfigError(
+            f"env.ik_iterations={cfg.ik_iterations} with env.fk='kernel': on a GPU the kernel needs "
+            "env.ik_iterations >= 2 "
+            "(one iteration's kernel did not finish compiling in 90 s on an H200); use env.ik_iterations >= 2 or "
+            "env.fk='mjx'"
+        )
+    return Plan(
+        chain=chain,
+        iterations=int(cfg.ik_iterations),
+        damping=float(cfg.ik_damping),
+        orientation_gain=float(cfg.ik_orientation_gain),
+        rest_gain=float(cfg.ik_rest_gain),
+        max_step=float(cfg.ik_max_step),
+        q_rest=floats(q_rest),
+        q_low=tuple(x + ik.LIMIT_MARGIN for x in floats(q_low)),
+        q_high=tuple(x - ik.LIMIT_MARGIN for x in floats(q_high)),
+        rot_des=floats(rot_des),
+        final_frames=bool(final_frames),
+    )
 
 
 # -- the arithmetic ----------------------------------------------------------------------------
@@ -188,51 +119,77 @@ def forward(c: chain_fk.Chain, q):
     quat = {0: (1.0, 0.0, 0.0, 0.0)}
     axes, anchors = {}, {}
     for b, p, j in zip(c.bodies, c.parent, c.joint):
-        xpos = _vadd(pos[p], quat_rotate(quat[p], _floats(c.body_pos[b])))
-        xquat = quat_mul(quat[p], _floats(c.body_quat[b]))
+        xpos = vadd(pos[p], quat_rotate(quat[p], floats(c.body_pos[b])))
+        xquat = quat_mul(quat[p], floats(c.body_quat[b]))
         if j >= 0:
-            jpos, jaxis = _floats(c.jnt_pos[j]), _floats(c.jnt_axis[j])
-            anchors[j] = _vadd(xpos, quat_rotate(xquat, jpos))
+            jpos, jaxis = floats(c.jnt_pos[j]), floats(c.jnt_axis[j])
+            anchors[j] = vadd(xpos, quat_rotate(xquat, jpos))
             axes[j] = quat_rotate(xquat, jaxis)
             half = 0.5 * (q[int(c.qadr[j])] - float(c.qpos0[c.qadr[j]]))
             cos, sin = jnp.cos(half), jnp.sin(half)
-            xquat = quat_mul(xquat, (cos, *_scale(sin, jaxis)))
-            xpos = _vsub(anchors[j], quat_rotate(xquat, jpos))
-        pos[b], quat[b] = xpos, _normalise(xquat)
+            xquat = quat_mul(xquat, (cos, *scale(sin, jaxis)))
+            xpos = vsub(anchors[j], quat_rotate(xquat, jpos))
+        pos[b], quat[b] = xpos, normalise(xquat)
     order = sorted(axes)
     s = c.site_body
-    site_pos = _vadd(pos[s], quat_rotate(quat[s], _floats(c.site_pos)))
-    site_mat = quat_to_mat(quat_mul(quat[s], _floats(c.site_quat)))
-    geoms = [(_vadd(pos[b], quat_rotate(quat[b], _floats(c.geom_pos[g]))), quat_to_mat(quat_mul(quat[b], _floats(c.geom_quat[g]))))
-             for g, b in enumerate(c.geom_body)]  # fmt: skip
+    site_pos = vadd(pos[s], quat_rotate(quat[s], floats(c.site_pos)))
+    site_mat = quat_to_mat(quat_mul(quat[s], floats(c.site_quat)))
+    geoms = [
+        (
+            vadd(pos[b], quat_rotate(quat[b], floats(c.geom_pos[g]))),
+            quat_to_mat(quat_mul(quat[b], floats(c.geom_quat[g]))),
+        )
+        for g, b in enumerate(c.geom_body)
+    ]
     return site_pos, site_mat, [axes[j] for j in order], [anchors[j] for j in order], geoms
 
 
 def _inverse3(m):
     """Adjugate inverse of a row-major 3 x 3 (as ``ik.inverse3``)."""
     a, b, c, d, e, f, g, h, i = m
-    co = (e * i - f * h, f * g - d * i, d * h - e * g,
-          c * h - b * i, a * i - c * g, b * g - a * h,
-          b * f - c * e, c * d - a * f, a * e - b * d)  # fmt: skip  (cofactor rows; the adjugate is their transpose)
+    co = (
+        e * i - f * h,
+        f * g - d * i,
+        d * h - e * g,
+        c * h - b * i,
+        a * i - c * g,
+        b * g - a * h,
+        b * f - c * e,
+        c * d - a * f,
+        a * e - b * d,
+    )  # cofactor rows; the adjugate is their transpose
     inv_det = 1.0 / (a * co[0] + b * co[1] + c * co[2])
     return tuple(co[3 * col + row] * inv_det for row in range(3) for col in range(3))
 
 
 def dls_update(p: Plan, q, ee, rot, axes, anchors, target):
     """``ik.dls_update`` on components, the Jacobian from the hinges (``ik.hinge_jacobian``)."""
-    jacp = [_cross(a, _vsub(ee, o)) for a, o in zip(axes, anchors)]  # column j of the 3 x n position Jacobian
-    err = _vsub(target, ee)
+    jacp = [cross(a, vsub(ee, o)) for a, o in zip(axes, anchors)]  # column j of the 3 x n position Jacobian
+    err = vsub(target, ee)
     lam2 = p.damping**2
-    jjt = tuple(_add(_dot([col[r] for col in jacp], [col[k] for col in jacp]), lam2 if r == k else 0.0) for r in range(3) for k in range(3))
+    jjt = tuple(
+        add(dot([col[r] for col in jacp], [col[k] for col in jacp]), lam2 if r == k else 0.0)
+        for r in range(3)
+        for k in range(3)
+    )
     inv = _inverse3(jjt)
-    jpinv = [tuple(_add(*(_mul(col[r], inv[3 * r + k]) for r in range(3))) for k in range(3)) for col in jacp]  # row j of J^T (JJ^T)^-1
+    jpinv = [
+        tuple(add(*(mul(col[r], inv[3 * r + k]) for r in range(3))) for k in range(3)) for col in jacp
+    ]  # row j of J^T (JJ^T)^-1
     rot_cols = [(rot[k], rot[3 + k], rot[6 + k]) for k in range(3)]
     des_cols = [(p.rot_des[k], p.rot_des[3 + k], p.rot_des[6 + k]) for k in range(3)]
-    e_o = _scale(0.5, _vadd(_vadd(_cross(rot_cols[0], des_cols[0]), _cross(rot_cols[1], des_cols[1])), _cross(rot_cols[2], des_cols[2])))
-    secondary = [_add(_mul(p.orientation_gain, _dot(a, e_o)), _mul(p.rest_gain, _sub(p.q_rest[j], q[j]))) for j, a in enumerate(axes)]
-    j_sec = [_dot([col[r] for col in jacp], secondary) for r in range(3)]  # J s: the null-space projection as (I - J# J) s = s - J# (J s)
-    dq = [_add(_dot(row, err), _sub(s, _dot(row, j_sec))) for row, s in zip(jpinv, secondary)]
-    norm = jnp.sqrt(_dot(dq, dq))
+    e_o = scale(
+        0.5,
+        vadd(vadd(cross(rot_cols[0], des_cols[0]), cross(rot_cols[1], des_cols[1])), cross(rot_cols[2], des_cols[2])),
+    )
+    secondary = [
+        add(mul(p.orientation_gain, dot(a, e_o)), mul(p.rest_gain, sub(p.q_rest[j], q[j]))) for j, a in enumerate(axes)
+    ]
+    j_sec = [
+        dot([col[r] for col in jacp], secondary) for r in range(3)
+    ]  # J s: the null-space projection as (I - J# J) s = s - J# (J s)
+    dq = [add(dot(row, err), sub(s, dot(row, j_sec))) for row, s in zip(jpinv, secondary)]
+    norm = jnp.sqrt(dot(dq, dq))
     step = jnp.minimum(1.0, p.max_step / jnp.maximum(norm, 1e-12))
     return [jnp.minimum(jnp.maximum(qj + d * step, lo), hi) for qj, d, lo, hi in zip(q, dq, p.q_low, p.q_high)]
 
@@ -243,13 +200,14 @@ def solve(p: Plan, q, target):
     result. Returns (q, site_pos, site_mat, geom_pos list, geom_mat list), the last four None
     without ``final_frames``. The chain is hinges only, so joint j's qpos entry is j (as
     ``ik.dls_update`` takes it too)."""
+
     def iteration(_, q):
         ee, rot, axes, anchors, _ = forward(p.chain, list(q))
         return tuple(dls_update(p, list(q), ee, rot, axes, anchors, target))
 
     # A loop, not unrolled: the body is about 2,000 scalar ops. With four copies of it the env step did
     # not finish compiling in 3 minutes on an H200 (nor a training chunk in 5), and the CPU's interpreter
-    # took 80 s (the loop: 5 s). See benchmarks/NOTES.md, session 40.
+    # took 80 s (the loop: 5 s).
     dtype = jnp.result_type(*q)
     q = list(jax.lax.fori_loop(0, p.iterations, iteration, tuple(jnp.asarray(x, dtype) for x in q)))
     if not p.final_frames:
@@ -272,7 +230,9 @@ def _flat_outputs(p: Plan, like, result):
     rows = list(q)
     if p.final_frames:
         rows += list(ee) + list(rot) + [x for v in gpos for x in v] + [x for m in gmat for x in m]
-    return [jnp.broadcast_to(jnp.asarray(r, like.dtype), like.shape) for r in rows]  # a constant frame (a geom on the base) is a float
+    return [
+        jnp.broadcast_to(jnp.asarray(r, like.dtype), like.shape) for r in rows
+    ]  # a constant frame (a geom on the base) is a float
 
 
 def _kernel(p: Plan, x_ref, o_ref):
@@ -299,7 +259,9 @@ def _launch(p: Plan, interpret: bool, q, target):
         in_specs=[pl.BlockSpec((in_rows, block), lambda i: (0, i))],
         out_specs=pl.BlockSpec((_pow2(out_rows), block), lambda i: (0, i)),
         interpret=interpret,
-        compiler_params=pl_triton.CompilerParams(num_warps=max(1, block // 32)),  # Triton (not Mosaic GPU): a thread an environment
+        compiler_params=pl_triton.CompilerParams(
+            num_warps=max(1, block // 32)
+        ),  # Triton (not Mosaic GPU): a thread an environment
         name="netm_ik",
     )(x)
     out = out[:out_rows, :n].T.reshape(*lead, out_rows).astype(q.dtype)
@@ -309,11 +271,13 @@ def _launch(p: Plan, interpret: bool, q, target):
     g = p.n_geoms
     o = p.nq
     frames = chain_fk.Frames(
-        site_pos=out[..., o : o + 3], site_mat=out[..., o + 3 : o + 12].reshape(*lead, 3, 3),
-        xaxis=None, xanchor=None,
+        site_pos=out[..., o : o + 3],
+        site_mat=out[..., o + 3 : o + 12].reshape(*lead, 3, 3),
+        xaxis=None,
+        xanchor=None,
         geom_pos=out[..., o + 12 : o + 12 + 3 * g].reshape(*lead, g, 3),
         geom_mat=out[..., o + 12 + 3 * g :].reshape(*lead, g, 3, 3),
-    )  # fmt: skip
+    )
     return q_new, frames
 
 
@@ -327,7 +291,10 @@ def build(p: Plan, interpret: bool | None = None):
     if interpret is None and backend not in ("cpu", "gpu"):
         # Pallas's Triton lowering serves GPUs only; elsewhere the failure would come from deep
         # inside the first step's lowering.
-        raise ConfigError(f"env.fk='kernel' runs on a GPU (a Triton kernel) or on the CPU (Pallas's interpreter); this host's JAX backend is {backend!r}: use env.fk='mjx'")
+        raise ConfigError(
+            "env.fk='kernel' runs on a GPU (a Triton kernel) or on the CPU (Pallas's interpreter); this host's JAX "
+            f"backend is {backend!r}: use env.fk='mjx'"
+        )
 
     @jax.custom_batching.custom_vmap
     def fused(q, target):
@@ -338,9 +305,11 @@ def build(p: Plan, interpret: bool | None = None):
             # (about 4 s on the 2-core CPU), and there it would sit on every program's start-up.
             return _launch(p, False, q, target)
         # On a CPU host, chosen when lowered, for the platform lowered for: a program traced here
-        # and lowered for "cuda" (benchmarks/program_size.py --platform cuda) holds the Triton
+        # and lowered for "cuda" (jax.jit(...).trace(...).lower(lowering_platforms=("cuda",))) holds the Triton
         # kernel and nothing of the interpreter; lowered for the CPU, the interpreter.
-        return jax.lax.platform_dependent(q, target, cpu=functools.partial(_launch, p, True), default=functools.partial(_launch, p, False))
+        return jax.lax.platform_dependent(
+            q, target, cpu=functools.partial(_launch, p, True), default=functools.partial(_launch, p, False)
+        )
 
     @fused.def_vmap
     def _batched(axis_size, in_batched, q, target):

@@ -6,34 +6,19 @@ unrolled there. On a CPU a loop costs nothing per iteration, while an unrolled b
 once per copy: XLA's CPU backend took about 10 s to compile the unrolled distance search alone,
 most of a small CPU training run's time and of the test suite's. Both forms run the same
 arithmetic (tests/test_distance.py checks the two against a dense scan).
-
-The environment variable ``NETM_ENV_LOOPS`` overrides the choice: ``unroll`` or ``keep`` on any
-backend (unset or ``auto``: by the backend, as above). It is for measuring the trade on a GPU:
-unrolled, the loops are a third of a lockstep grid's program (``benchmarks/program_size.py``), and
-its compile is the grid's critical path; kept, each iteration costs a loop's launches, unless XLA
-records the loop into a CUDA graph (``--xla_gpu_enable_command_buffer`` with ``WHILE``).
 """
 
 from __future__ import annotations
 
-import os
 from typing import Any, Callable
 
 import jax
 
-CHOICES = ("auto", "unroll", "keep")
-
 
 def unrolled() -> bool:
-    """Whether :func:`repeat` unrolls: decided when the calling function is traced, from
-    ``NETM_ENV_LOOPS`` or else the default backend (a function traced for the CPU and run
-    elsewhere keeps its loops)."""
-    choice = os.environ.get("NETM_ENV_LOOPS", "auto") or "auto"
-    if choice not in CHOICES:
-        from netm_jax.validation import ConfigError
-
-        raise ConfigError(f"NETM_ENV_LOOPS={choice!r}: expected one of {', '.join(CHOICES)} (unset: auto)")
-    return jax.default_backend() != "cpu" if choice == "auto" else choice == "unroll"
+    """Whether :func:`repeat` unrolls: decided when the calling function is traced, from the default
+    backend (a function traced for the CPU and run elsewhere keeps its loops)."""
+    return jax.default_backend() != "cpu"
 
 
 def repeat(n: int, body: Callable[[Any], Any], carry: Any) -> Any:

@@ -45,18 +45,27 @@ class PandaMjxEnv(SizesFromConfig, Env):
         self.mx = mjx.put_model(self.scene.model)
         self._caps = jnp.asarray(self.scene.capsule_geoms)
         self._jnt_body = jnp.asarray(self.scene.model.jnt_bodyid)
-        self._chain = chain_fk.chain(self.scene.model, self.scene.ee_site, self.scene.capsule_geoms) if cfg.fk in ("chain", "kernel") else None
-        # fk="kernel": the IK's iterations (and in kinematic dynamics the step's frames) as one GPU kernel (envs/ik_kernel.py).
+        self._chain = (
+            chain_fk.chain(self.scene.model, self.scene.ee_site, self.scene.capsule_geoms)
+            if cfg.fk in ("chain", "kernel")
+            else None
+        )
+        # fk="kernel": the IK's iterations (and in kinematic dynamics the step's frames) as one GPU kernel
+        # (envs/ik_kernel.py).
         self._ik_kernel = None
         if cfg.fk == "kernel":
             c = self.consts
-            self._ik_kernel = ik_kernel.build(ik_kernel.plan(self._chain, cfg, c.q_rest, c.q_low, c.q_high, c.rot_des, final_frames=cfg.dynamics == "kinematic"))
+            self._ik_kernel = ik_kernel.build(
+                ik_kernel.plan(
+                    self._chain, cfg, c.q_rest, c.q_low, c.q_high, c.rot_des, final_frames=cfg.dynamics == "kinematic"
+                )
+            )
         # Whether a state's mjx.Data holds the frames at its own joints (PandaState): then the IK's
         # first iteration reads them instead of computing them again.
         self._frames_current = not (self._chain is not None and cfg.dynamics == "kinematic")
         # Every episode starts at the rest pose, so its kinematics is computed once here, by MuJoCo C
         # (within 3e-7 of mjx.kinematics): traced into each reset, make_data and the kinematics were
-        # 5.9k of the reset's 8.6k operations, in every program that resets (benchmarks/program_size.py).
+        # 5.9k of the reset's 8.6k operations, in every program that resets.
         rest = mujoco.MjData(self.scene.model)
         rest.qpos[:], rest.ctrl[:] = self.scene.ready_pose, self.scene.ready_pose
         mujoco.mj_kinematics(self.scene.model, rest)
@@ -88,7 +97,7 @@ class PandaMjxEnv(SizesFromConfig, Env):
         action, invalid = task.clean_action(cfg, action)
         target = task.ik_target(cfg, t.ee_pos, action)
         q = d.qpos
-        # Named scopes label the compiled kernels by part (benchmarks/kernel_census.py); they cost nothing.
+        # Named scopes label the compiled kernels by part (benchmarks/step_profile.py); they cost nothing.
         with jax.named_scope("ik"):
             if self._ik_kernel is not None:
                 q, kernel_frames = self._ik_kernel(q, target)  # every iteration's kinematics inside (it is cheap there)
@@ -101,7 +110,9 @@ class PandaMjxEnv(SizesFromConfig, Env):
                 # The first iteration starts at d.qpos, where d's frames already are (the last step's
                 # kinematics, or the reset's rest pose): one forward kinematics pass fewer a step.
                 q = iteration(q, self.current_kinematics(d) if self._frames_current else self.kinematics(d, q))
-                q = loops.repeat(cfg.ik_iterations - 1, lambda q: iteration(q, self.kinematics(d, q)), q)  # unrolled on a GPU, a loop on a CPU (envs/loops.py)
+                q = loops.repeat(
+                    cfg.ik_iterations - 1, lambda q: iteration(q, self.kinematics(d, q)), q
+                )  # unrolled on a GPU, a loop on a CPU (envs/loops.py)
         with jax.named_scope("motion"):
             m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
             d = d.replace(mocap_pos=self._mocap(d, m_new))
@@ -121,7 +132,14 @@ class PandaMjxEnv(SizesFromConfig, Env):
                 ee, _, cx, cm = self._frames(d)
         with jax.named_scope("task"):
             t, obs, reward, done, metrics, info = task.finish_step(cfg, c, t, m_new, q, ee, cx, cm, invalid)
-        return state.replace(pipeline_state=PandaState(d, t), obs=obs, reward=reward, done=done, metrics={**state.metrics, **metrics}, info={**state.info, **info})
+        return state.replace(
+            pipeline_state=PandaState(d, t),
+            obs=obs,
+            reward=reward,
+            done=done,
+            metrics={**state.metrics, **metrics},
+            info={**state.info, **info},
+        )
 
     # -- backend pieces ----------------------------------------------------------------------
     def kinematics(self, d: mjx.Data, q):

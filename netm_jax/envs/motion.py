@@ -32,11 +32,17 @@ class Motion:
     # broadcasts its times over the three axes as a single motion's scalar time does.
     @property
     def target_pos(self):
-        return self.target_centre + self.target_amp * jnp.sin(self.target_omega * jnp.asarray(self.time)[..., None] + self.target_phase)
+        return self.target_centre + self.target_amp * jnp.sin(
+            self.target_omega * jnp.asarray(self.time)[..., None] + self.target_phase
+        )
 
     @property
     def target_vel(self):
-        return self.target_amp * self.target_omega * jnp.cos(self.target_omega * jnp.asarray(self.time)[..., None] + self.target_phase)
+        return (
+            self.target_amp
+            * self.target_omega
+            * jnp.cos(self.target_omega * jnp.asarray(self.time)[..., None] + self.target_phase)
+        )
 
 
 def _segment_distance(p, a, b):
@@ -62,7 +68,9 @@ def init_motion(key, cfg: EnvConfig, shoulder, hand, dynamic=None) -> Motion:
     else:
         amp = jax.random.uniform(k_amp, (3,), minval=cfg.target_amplitude[0], maxval=cfg.target_amplitude[1])
         amp = jnp.minimum(amp, 0.5 * (t_hi - t_lo))
-        omega = 2 * jnp.pi * jax.random.uniform(k_om, (3,), minval=cfg.target_frequency[0], maxval=cfg.target_frequency[1])
+        omega = (
+            2 * jnp.pi * jax.random.uniform(k_om, (3,), minval=cfg.target_frequency[0], maxval=cfg.target_frequency[1])
+        )
         phase = jax.random.uniform(k_ph, (3,), minval=0.0, maxval=2 * jnp.pi)
         if dynamic is not True:  # traced: the static scenario's zeros where it is False
             amp, omega, phase = (jnp.where(dynamic, x, 0.0) for x in (amp, omega, phase))

@@ -10,7 +10,8 @@ def rollout(env, policy, key, n_episodes: int, keep_path: bool = False, **reset_
 
     ``policy(obs) -> action`` must be pure JAX. ``reset_kwargs`` go to every episode's
     ``env.reset`` (a sweep's group: ``dynamic``, ``reward_values``; see
-    ``netm_jax.train.reset_kwargs_of``); none: the env's own scenario and reward. The trajectory holds reward, within, collision,
+    ``netm_jax.train.reset_kwargs_of``); none: the env's own scenario and reward. The trajectory holds
+    reward, within, collision,
     and with ``keep_path`` the end-effector and target positions (for plots).
     """
     length = env.cfg.episode_length

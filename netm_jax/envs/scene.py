@@ -66,12 +66,20 @@ def load_scene(path: Optional[str] = None, contacts: bool = False) -> Scene:
         message = " ".join(str(err).split())  # MuJoCo's parse error spans lines: one line
         raise ConfigError(f"scene_path={str(path)!r} is not a valid MJCF file: {message}") from None
     if model.nq != N_JOINTS or model.nu != N_JOINTS:
-        raise ConfigError(f"scene file {path} must have {N_JOINTS} joints and actuators (has nq={model.nq}, nu={model.nu})")
+        raise ConfigError(
+            f"scene file {path} must have {N_JOINTS} joints and actuators (has nq={model.nq}, nu={model.nu})"
+        )
     geom = mujoco.mjtObj.mjOBJ_GEOM
     capsules = np.array(
-        [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE and model.geom_bodyid[g] > 0]
+        [
+            g
+            for g in range(model.ngeom)
+            if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE and model.geom_bodyid[g] > 0
+        ]
     )
-    boxes = np.array([_id(model, geom, f"obstacle{i}", path) for i in range(N_OBSTACLES)] + [_id(model, geom, "table", path)])
+    boxes = np.array(
+        [_id(model, geom, f"obstacle{i}", path) for i in range(N_OBSTACLES)] + [_id(model, geom, "table", path)]
+    )
     table_names = set(_text(model, "table_geoms").split()) - {"none"}
     names = [mujoco.mj_id2name(model, geom, int(g)) for g in capsules]
     unknown = table_names - set(names)
@@ -86,7 +94,7 @@ def load_scene(path: Optional[str] = None, contacts: bool = False) -> Scene:
     ee_site = _id(model, mujoco.mjtObj.mjOBJ_SITE, "ee", path)
     ready = np.array(model.key_qpos[_id(model, mujoco.mjtObj.mjOBJ_KEY, "ready", path)], dtype=np.float64)
     if contacts:
-        # Study option: let the arm physically touch the cubes (slow in MJX; see DESIGN.md).
+        # Study option: let the arm physically touch the cubes (slow in MJX: capsule-box contacts cap a step's pace).
         model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         model.geom_contype[capsules] = 1
         model.geom_conaffinity[boxes] = 1

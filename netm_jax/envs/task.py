@@ -64,7 +64,10 @@ def constants(scene: Scene) -> Constants:
     d.qpos[:] = scene.ready_pose
     mujoco.mj_kinematics(m, d)
     table = scene.box_geoms[-1]
-    f32 = lambda x: jnp.asarray(np.asarray(x), jnp.float32)  # noqa: E731
+
+    def f32(x):
+        return jnp.asarray(np.asarray(x), jnp.float32)
+
     return Constants(
         capsule_radius=f32(scene.capsule_radius),
         capsule_half_length=f32(scene.capsule_half_length),
@@ -115,7 +118,9 @@ def observe(cfg: EnvConfig, m: motion.Motion, ee_pos, ee_vel, per_obstacle):
     return jnp.concatenate([ee_pos, ee_vel, m.target_pos - ee_pos, m.target_vel - ee_vel, rel_pos, rel_vel])
 
 
-def initial_task(cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, capsule_xpos, capsule_xmat, reward_values=None):
+def initial_task(
+    cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, capsule_xpos, capsule_xmat, reward_values=None
+):
     pair = arm_distances(c, m, capsule_xpos, capsule_xmat)
     zero_i = jnp.zeros((), jnp.int32)
     task = TaskState(
@@ -133,7 +138,15 @@ def initial_task(cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, caps
     )
     obs = observe(cfg, m, task.ee_pos, task.ee_vel, jnp.min(pair[:, :3], axis=0))
     reward_cfg = rewards.with_values(cfg.reward, task.reward_values)
-    return task, obs, _info(pair, rewards.reward(reward_cfg, task.d_target, task.d_target, jnp.min(pair), task.ee_vel, m.target_vel)[1], False)
+    return (
+        task,
+        obs,
+        _info(
+            pair,
+            rewards.reward(reward_cfg, task.d_target, task.d_target, jnp.min(pair), task.ee_vel, m.target_vel)[1],
+            False,
+        ),
+    )
 
 
 def _info(pair, terms, invalid):
@@ -147,15 +160,32 @@ def _info(pair, terms, invalid):
     }
 
 
-def finish_step(cfg: EnvConfig, c: Constants, task: TaskState, m_new: motion.Motion, q_cmd, ee_pos, capsule_xpos, capsule_xmat, invalid):
+def finish_step(
+    cfg: EnvConfig,
+    c: Constants,
+    task: TaskState,
+    m_new: motion.Motion,
+    q_cmd,
+    ee_pos,
+    capsule_xpos,
+    capsule_xmat,
+    invalid,
+):
     """Score the step the backend has just simulated: returns (task, obs, reward, done, metrics, info)."""
     ee_pos = jnp.asarray(ee_pos, jnp.float32)
     ee_vel = (ee_pos - task.ee_pos) / cfg.ctrl_dt
-    with jax.named_scope("distances"):  # named scopes label the compiled kernels (benchmarks/kernel_census.py)
+    with jax.named_scope("distances"):  # named scopes label the compiled kernels (benchmarks/step_profile.py)
         pair = arm_distances(c, m_new, capsule_xpos, capsule_xmat)
     d_obstacle = jnp.min(pair)
     d_target = jnp.linalg.norm(m_new.target_pos - ee_pos)
-    r, terms = rewards.reward(rewards.with_values(cfg.reward, task.reward_values), d_target, task.d_target, d_obstacle, ee_vel, m_new.target_vel)
+    r, terms = rewards.reward(
+        rewards.with_values(cfg.reward, task.reward_values),
+        d_target,
+        task.d_target,
+        d_obstacle,
+        ee_vel,
+        m_new.target_vel,
+    )
     within = d_target <= cfg.reward.eps
     collision = d_obstacle <= 0.0
     one = jnp.ones((), jnp.int32)
@@ -183,11 +213,25 @@ def finish_step(cfg: EnvConfig, c: Constants, task: TaskState, m_new: motion.Mot
         "accuracy": task.within_steps / steps,
         "safe_rate": 1.0 - task.collision_steps / steps,
         "episode_reward": task.reward_sum,
-        "success": metrics_lib.is_success(task.within_streak, task.collision_steps, cfg.success_window).astype(jnp.float32),
+        "success": metrics_lib.is_success(task.within_streak, task.collision_steps, cfg.success_window).astype(
+            jnp.float32
+        ),
     }
     return task, obs, r, done, step_metrics, _info(pair, terms, invalid)
 
 
 def zero_metrics():
     z = jnp.zeros(())
-    return {k: z for k in ("distance_target", "distance_obstacle", "within", "collision", "accuracy", "safe_rate", "episode_reward", "success")}
+    return {
+        k: z
+        for k in (
+            "distance_target",
+            "distance_obstacle",
+            "within",
+            "collision",
+            "accuracy",
+            "safe_rate",
+            "episode_reward",
+            "success",
+        )
+    }

@@ -4,7 +4,7 @@
 - ``per``: proportional prioritised replay over a sum-tree.
 - ``ntm``: episode cache routed to success / failure pools, sampled by a learned pool weight.
 - ``netm``: NTM plus the expert pool M_e (filled by the GAIL pipeline; until then it is empty
-  and NETM samples as NTM, which the runner says in its log).
+  and NETM samples as NTM, which the run says in its log).
 """
 
 from __future__ import annotations
@@ -58,10 +58,15 @@ class ReplayConfig:
         if self.pool_weights:
             want = {"ntm": 2, "netm": 3}.get(self.name)
             if want is None:
-                raise validation.ConfigError(f"replay.pool_weights is for ntm and netm, not {self.name!r}; leave it empty")
+                raise validation.ConfigError(
+                    f"replay.pool_weights is for ntm and netm, not {self.name!r}; leave it empty"
+                )
             if len(self.pool_weights) != want:
                 order = "(success, failure)" if want == 2 else "(expert, success, failure)"
-                raise validation.ConfigError(f"replay.pool_weights must hold {want} numbers {order} for {self.name}, got {len(self.pool_weights)}")
+                raise validation.ConfigError(
+                    f"replay.pool_weights must hold {want} numbers {order} for {self.name}, got "
+                    f"{len(self.pool_weights)}"
+                )
             for i, w in enumerate(self.pool_weights):
                 validation.number(f"replay.pool_weights[{i}]", w, 0.0, None)
             if sum(self.pool_weights) <= 0:
@@ -75,14 +80,29 @@ class ReplayConfig:
         return 2 * self.capacity + cache + (self.expert_capacity if self.name == "netm" else 0)
 
 
-def make(cfg: ReplayConfig, num_envs: int = 1, episode_length: int = 100, total_samples: int = 1, group_size: int = 1,
-         group_alphas=()) -> ReplayMechanism:  # fmt: skip
+def make(
+    cfg: ReplayConfig,
+    num_envs: int = 1,
+    episode_length: int = 100,
+    total_samples: int = 1,
+    group_size: int = 1,
+    group_alphas=(),
+) -> ReplayMechanism:
     """``group_alphas``: under a sweep, each group's PER alpha in seed order (TrainConfig.group_labels),
     groups of ``group_size`` agents; () = ``cfg.alpha_per`` for every agent."""
     if cfg.name == "uniform":
         return uniform.make(cfg.capacity)
     if cfg.name == "per":
         return per.make(cfg.capacity, cfg.alpha_per, cfg.beta, cfg.per_eps, total_samples, group_alphas, group_size)
-    mech, _ = ntm.make(cfg.capacity, num_envs, episode_length, cfg.name == "netm", cfg.expert_capacity,
-                       cfg.weight_lr, cfg.weight_hidden, cfg.baseline_decay, cfg.pool_weights or None)  # fmt: skip
+    mech, _ = ntm.make(
+        cfg.capacity,
+        num_envs,
+        episode_length,
+        cfg.name == "netm",
+        cfg.expert_capacity,
+        cfg.weight_lr,
+        cfg.weight_hidden,
+        cfg.baseline_decay,
+        cfg.pool_weights or None,
+    )
     return mech

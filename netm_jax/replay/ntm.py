@@ -2,7 +2,7 @@
 proportions alpha = softmax(f_w(reward, policy loss)) learned by a small network.
 
 The paper trains w on J(w) = -R without saying how R reaches w. We read it as a score-function
-(REINFORCE) update (DESIGN.md): the batch composition is *sampled* from alpha (each slot's pool
+(REINFORCE) update (docs/paper.md, docs/replay.md): the batch composition is *sampled* from alpha (each slot's pool
 ~ Categorical(alpha)), so the episode's compositions have log-probability
 sum_k n_k log alpha_k, with n_k the slots drawn from pool k over the episode's updates. At the
 episode's end, with return R and a running baseline b,
@@ -59,8 +59,53 @@ class NTMState:
     last_share: jax.Array  # share of that episode's slots from high-reward pools (expert + success)
 
 
-def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert_capacity: int = 10_000,
-         lr: float = 1e-3, hidden: int = 16, baseline_decay: float = 0.9, fixed_weights=None) -> ReplayMechanism:  # fmt: skip
+def _make_weight_update(alpha_of, opt, k: int, high, learned: bool, baseline_decay: float):
+    """``weight_update(state, episode return)``: one REINFORCE step on the episode's composition counts
+    (none where the weights are fixed or nothing was drawn), the running baseline, the counts reset."""
+
+    def weight_update(s: NTMState, ret):
+        size = jnp.stack([p.size for p in s.pools])
+        total = jnp.sum(s.counts)
+        adv = jnp.where(s.episodes > 0, ret - s.baseline, 0.0)
+
+        def loss(params):
+            w = pools.masked_weights(alpha_of(params, s.inputs), size)
+            logp = jnp.sum(s.counts * jnp.log(jnp.maximum(w, 1e-30))) / jnp.maximum(total, 1.0)
+            return -adv * logp
+
+        grads = jax.grad(loss)(s.params)
+        updates, opt_state = opt.update(grads, s.opt_state, s.params)
+        learn = (total > 0) & learned
+
+        def keep(new, old):
+            return jax.tree.map(lambda n, o: jnp.where(learn, n, o), new, old)
+
+        params, opt_state = keep(optax.apply_updates(s.params, updates), s.params), keep(opt_state, s.opt_state)
+        baseline = jnp.where(s.episodes > 0, baseline_decay * s.baseline + (1 - baseline_decay) * ret, ret)
+        return s.replace(
+            params=params,
+            opt_state=opt_state,
+            counts=jnp.zeros(k),
+            baseline=baseline,
+            episodes=s.episodes + 1,
+            last_weights=pools.masked_weights(alpha_of(s.params, s.inputs), size),
+            last_share=jnp.sum(s.counts * high) / jnp.maximum(total, 1.0),
+        )
+
+    return weight_update
+
+
+def make(
+    capacity: int,
+    num_envs: int,
+    episode_length: int,
+    expert: bool,
+    expert_capacity: int = 10_000,
+    lr: float = 1e-3,
+    hidden: int = 16,
+    baseline_decay: float = 0.9,
+    fixed_weights=None,
+) -> ReplayMechanism:
     """``fixed_weights``: pool proportions held constant (the fixed-ratio ablation); w is then not learned."""
     names = ("expert", "success", "failure") if expert else ("success", "failure")
     k = len(names)
@@ -91,7 +136,8 @@ def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert
             counts=jnp.zeros(k),
             baseline=z,
             episodes=jnp.zeros((), jnp.int32),
-            last_weights=jnp.full((k,), 1.0 / k, jnp.float32),  # strong-typed: a weak one retraces the chunk after its first call
+            # Strong-typed: a weak one retraces the chunk after its first call.
+            last_weights=jnp.full((k,), 1.0 / k, jnp.float32),
             last_share=z,
         )
 
@@ -107,6 +153,8 @@ def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert
         drawn = jnp.sum(jax.nn.one_hot(choice, k), axis=0)
         return s.replace(counts=s.counts + jnp.where(valid, drawn, 0.0))
 
+    weight_update = _make_weight_update(alpha_of, opt, k, high, fixed is None, baseline_decay)
+
     def end_episode(s: NTMState, episode: EpisodeEnd):
         ret = jnp.mean(episode.episode_return)
         s = weight_update(s, ret)
@@ -114,33 +162,6 @@ def make(capacity: int, num_envs: int, episode_length: int, expert: bool, expert
         new_pools = (s.pools[0], *routed) if expert else tuple(routed)
         inputs = jnp.stack([symlog(ret), symlog(jnp.mean(episode.actor_loss))])
         return s.replace(cache=cache, pools=new_pools, inputs=inputs)
-
-    def weight_update(s: NTMState, ret):
-        """One REINFORCE step on the episode's composition counts; resets the counts."""
-        size = sizes(s)
-        total = jnp.sum(s.counts)
-        adv = jnp.where(s.episodes > 0, ret - s.baseline, 0.0)
-
-        def loss(params):
-            w = pools.masked_weights(alpha_of(params, s.inputs), size)
-            logp = jnp.sum(s.counts * jnp.log(jnp.maximum(w, 1e-30))) / jnp.maximum(total, 1.0)
-            return -adv * logp
-
-        grads = jax.grad(loss)(s.params)
-        updates, opt_state = opt.update(grads, s.opt_state, s.params)
-        learn = (total > 0) & (fixed is None)
-        params = jax.tree.map(lambda new, old: jnp.where(learn, new, old), optax.apply_updates(s.params, updates), s.params)
-        opt_state = jax.tree.map(lambda new, old: jnp.where(learn, new, old), opt_state, s.opt_state)
-        baseline = jnp.where(s.episodes > 0, baseline_decay * s.baseline + (1 - baseline_decay) * ret, ret)
-        return s.replace(
-            params=params,
-            opt_state=opt_state,
-            counts=jnp.zeros(k),
-            baseline=baseline,
-            episodes=s.episodes + 1,
-            last_weights=pools.masked_weights(alpha_of(s.params, s.inputs), size),
-            last_share=jnp.sum(s.counts * high) / jnp.maximum(total, 1.0),
-        )
 
     def stats(s: NTMState):
         out = {f"pool_{n}_size": p.size for n, p in zip(names, s.pools)}

@@ -41,8 +41,15 @@ def beta_at(beta0: float, samples, total_samples: int):
     return beta0 + (1.0 - beta0) * jnp.minimum(1.0, samples / max(total_samples, 1))
 
 
-def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: int, alphas: Sequence[float] = (),
-         group_size: int = 1) -> ReplayMechanism:  # fmt: skip
+def make(
+    capacity: int,
+    alpha: float,
+    beta: float,
+    eps: float,
+    total_samples: int,
+    alphas: Sequence[float] = (),
+    group_size: int = 1,
+) -> ReplayMechanism:
     """``alphas`` (optional, one per group): agent i runs ``alphas[i // group_size]`` instead of ``alpha``."""
     table = jnp.asarray(tuple(alphas) or (alpha,), jnp.float32)
 
@@ -60,7 +67,9 @@ def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: in
     def sample(s: PERState, key, batch_size: int):
         idx = sum_tree.sample_stratified(s.tree, key, batch_size, s.buffer.size)
         probs = s.tree.nodes[s.tree.leaves_start + idx] / jnp.maximum(s.tree.total, 1e-30)
-        w = importance_weights(jnp.maximum(probs, 1e-30), jnp.maximum(s.buffer.size, 1), beta_at(beta, s.samples, total_samples))
+        w = importance_weights(
+            jnp.maximum(probs, 1e-30), jnp.maximum(s.buffer.size, 1), beta_at(beta, s.samples, total_samples)
+        )
         return s.replace(samples=s.samples + 1), ring_buffer.gather(s.buffer, idx), w, idx
 
     def after_update(s: PERState, idx, info, valid):
@@ -71,7 +80,11 @@ def make(capacity: int, alpha: float, beta: float, eps: float, total_samples: in
         return s.replace(tree=tree, max_priority=max_p)
 
     def stats(s: PERState):
-        return {"replay_size": s.buffer.size, "per_beta": beta_at(beta, s.samples, total_samples), "per_max_priority": s.max_priority,
-                "per_alpha": s.alpha}  # fmt: skip
+        return {
+            "replay_size": s.buffer.size,
+            "per_beta": beta_at(beta, s.samples, total_samples),
+            "per_max_priority": s.max_priority,
+            "per_alpha": s.alpha,
+        }
 
     return ReplayMechanism("per", init, add_step, lambda s, episode: s, sample, after_update, stats)

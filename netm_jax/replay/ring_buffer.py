@@ -42,8 +42,8 @@ def add(buf: RingBuffer, items: Any) -> RingBuffer:
     # One more index, out of bounds and dropped: a scatter of a single item would become a
     # dynamic-update-slice, which XLA's CPU fusion duplicates into the sample's gather later in the
     # same program, and the buffer then has to be copied (twice, for reward, next_obs and terminal:
-    # 72.5 -> 4.5 ms a learner call at capacity 1e6, one seed, 2-core CPU; benchmarks/NOTES.md,
-    # session 13). tests/test_train.py checks the one-seed program has no such copy.
+    # 72.5 -> 4.5 ms a learner call at capacity 1e6, one seed, 2-core CPU). tests/test_train.py checks
+    # the one-seed program has no such copy.
     idx = jnp.concatenate([(buf.insert + jnp.arange(n)) % cap, jnp.array([cap], jnp.int32)])
     data = jax.tree.map(lambda d, x: d.at[idx].set(jnp.concatenate([x, x[:1]]), mode="drop"), buf.data, items)
     return RingBuffer(data=data, insert=(buf.insert + n) % cap, size=jnp.minimum(buf.size + n, cap))

@@ -1,0 +1,7 @@
+"""``python -m netm_jax``: the ``netm-jax`` command line."""
+
+import sys
+
+from netm_jax.cli import main
+
+sys.exit(main())

@@ -1,0 +1,147 @@
+"""The commands around a run: ``eval``, ``plot``, ``expert`` and ``demos``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+from netm_jax.cli.args import UsageError, positive_int, seed_int
+
+
+def _env_flags(p: argparse.ArgumentParser, backend: bool = True):
+    """The environment's flags; ``backend=False`` where the command has one backend only (demos roll in MJX)."""
+    from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS
+    from netm_jax.rewards import REWARDS
+
+    p.add_argument("--scenario", choices=SCENARIOS, default="static")
+    p.add_argument("--reward", choices=REWARDS, default="osr")
+    if backend:
+        p.add_argument("--backend", choices=BACKENDS, default="cpu")
+    p.add_argument("--dynamics", choices=DYNAMICS, default="physics")
+    p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS, default="all")
+
+
+def cmd_expert(args) -> int:
+    import jax
+    import numpy as np
+
+    from netm_jax import envs, expert
+
+    env = envs.make(args.scenario, args.reward, args.backend, dynamics=args.dynamics, obstacle_obs=args.obstacle_obs)
+    policy = jax.jit(expert.make_policy(env.cfg))
+    key = jax.random.PRNGKey(args.seed)
+    if args.backend == "mjx":
+        from netm_jax.envs.rollout import rollout
+
+        final, _ = jax.jit(lambda k: rollout(env, policy, k, args.episodes))(key)
+        per_episode = {k: np.asarray(final[k]) for k in ("accuracy", "safe_rate", "episode_reward", "success")}
+    else:
+        rows = []
+        for k in jax.random.split(key, args.episodes):
+            s = env.reset(k)
+            for _ in range(env.cfg.episode_length):
+                s = env.step(s, np.asarray(policy(s.obs), np.float64))
+            rows.append({m: float(s.metrics[m]) for m in ("accuracy", "safe_rate", "episode_reward", "success")})
+        per_episode = {m: np.array([r[m] for r in rows]) for m in rows[0]}
+    summary = {k: {"mean": float(v.mean()), "std": float(v.std())} for k, v in per_episode.items()}
+    print(
+        f"scripted expert, {args.scenario} scenario, {args.episodes} episodes ({args.backend}, {args.dynamics}): "
+        f"accuracy {100 * summary['accuracy']['mean']:.1f}%  safe rate {100 * summary['safe_rate']['mean']:.1f}%  "
+        f"success {100 * summary['success']['mean']:.0f}%  reward {summary['episode_reward']['mean']:.0f}"
+    )
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def cmd_demos(args) -> int:
+    from netm_jax import envs
+    from netm_jax.gail import demos
+
+    overrides = {"dynamics": args.dynamics, "obstacle_obs": args.obstacle_obs}
+    if args.episode_length is not None:
+        overrides["episode_length"] = args.episode_length
+    cfg = envs.make_config(args.scenario, args.reward, "mjx", **overrides)
+    out = pathlib.Path(args.out)
+    # Refused before the rollout (minutes on a CPU): a file there already, or a folder in the way.
+    if out.is_dir():
+        raise UsageError(f"--out {args.out!r} is a folder; name the .npz file to write")
+    if out.exists() and not args.overwrite:
+        raise UsageError(f"--out {args.out!r} exists; pass --overwrite to replace it (nothing was changed)")
+    d = demos.generate(cfg, args.episodes, args.seed)
+    if d.episodes == 0:
+        print(
+            f"netm-jax demos: none of the {d.episodes_tried} scripted-expert episodes succeeded; nothing written "
+            "(try more --episodes)",
+            file=sys.stderr,
+        )
+        return 1
+    path = demos.save(args.out, d)
+    print(
+        f"{path}: {d.episodes} successful of {d.episodes_tried} scripted-expert episodes "
+        f"({d.transitions:,} transitions), {args.scenario} scenario, {args.dynamics} dynamics"
+    )
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from netm_jax import evaluate
+
+    result = evaluate.evaluate_run(args.run_dir, args.episodes, backend=args.backend, seed=args.seed)
+    for k in ("accuracy", "safe_rate", "reward", "success"):
+        r = result[k]
+        scale, unit = (100, "%") if k != "reward" else (1, "")
+        print(f"{k:10s} {scale * r['mean']:9.2f}{unit}  std over seeds {scale * r['std']:.2f}{unit}")
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from netm_jax import plotting
+
+    out = plotting.plot_runs(args.run_dirs, args.out, smooth=args.smooth)
+    print(f"wrote {out}")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """The commands around a run: eval, plot, expert, demos."""
+    from netm_jax.envs.config import BACKENDS
+
+    p = sub.add_parser("eval", help="evaluate a run's greedy policies")
+    p.add_argument("run_dir")
+    p.add_argument("--episodes", type=positive_int, default=100)
+    p.add_argument("--backend", choices=BACKENDS, help="default: the run's own")
+    p.add_argument("--seed", type=seed_int, default=12345, help="seed of the evaluation episodes")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("plot", help="learning curves (mean and band over seeds) of one or more runs")
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--out", default=None, help="PNG path (default: RUN_DIR/curves.png of the first run)")
+    p.add_argument("--smooth", type=positive_int, default=10, help="moving-average window in episodes")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("expert", help="run the scripted expert and print its metrics")
+    _env_flags(p)
+    p.add_argument("--episodes", type=positive_int, default=5)
+    p.add_argument("--seed", type=seed_int, default=0)
+    p.add_argument("--json", action="store_true", help="also print the summary as JSON")
+    p.set_defaults(func=cmd_expert)
+
+    p = sub.add_parser(
+        "demos", help="roll the scripted expert in MJX and save its successful episodes (NETM's demonstrations)"
+    )
+    _env_flags(p, backend=False)  # always MJX: a --backend here would be accepted and ignored
+    p.set_defaults(dynamics="physics")
+    p.add_argument(
+        "--episodes", type=positive_int, default=200, help="episodes rolled (only the successful ones are kept)"
+    )
+    p.add_argument("--episode-length", type=positive_int, help="steps per episode (default: the environment's, 100)")
+    p.add_argument("--seed", type=seed_int, default=0)
+    p.add_argument("--out", required=True, help=".npz file to write (refused if it exists)")
+    p.add_argument("--overwrite", action="store_true", help="replace the file already at --out")
+    p.set_defaults(func=cmd_demos)

@@ -1,0 +1,178 @@
+"""``netm-jax train``: a run's config from its flags (and ``--config``, ``--set``), then the host loop."""
+
+from __future__ import annotations
+
+import sys
+
+from netm_jax.cli.args import UsageError, positive_int, seed_int
+
+
+def train_config(args):
+    from netm_jax import config_io
+
+    data = config_io.load_file(args.config) if args.config else {}
+    flags = {
+        "episodes": args.episodes,
+        "seeds": args.seeds,
+        "seed": args.seed,
+        "num_envs": args.num_envs,
+        "updates_per_step": args.updates_per_step,
+        "batch_size": args.batch_size,
+        "warmup_steps": args.warmup_steps,
+        "chunk_episodes": args.chunk_episodes,
+        "checkpoint_every": args.checkpoint_every,
+        "cpu_loop": args.cpu_loop,
+        "agent": {"algo": args.algo},
+        "replay": {"name": args.replay, "capacity": args.capacity},
+        "gail": {"demos": args.demos},
+        "env": {
+            "scenario": args.scenario,
+            "backend": args.backend,
+            "dynamics": args.dynamics,
+            "fk": args.fk,
+            "obstacle_obs": args.obstacle_obs,
+            "reward": {"name": args.reward},
+        },
+    }
+
+    def prune(d):  # the flags not given, and the sections left empty by that
+        kept = {k: prune(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None}
+        return {k: v for k, v in kept.items() if v != {}}
+
+    data = config_io.apply_sets(config_io.merge(data, prune(flags)), args.set or [])
+    return config_io.from_dict(data)
+
+
+# `train` flags that steer a run rather than configure it: all that --resume accepts (--episodes
+# extends the run). Every other flag sets a config field, which a resumed run's config.json decides.
+RUN_CONTROL = (
+    "command",
+    "func",
+    "out",
+    "resume",
+    "overwrite",
+    "quiet",
+    "episodes",
+    "stop_accuracy",
+    "stop_after",
+    "devices",
+)
+
+
+def cmd_train(args) -> int:
+    from netm_jax import host_loop
+    from netm_jax.gail.rounds import PrefillError
+    from netm_jax.run_folder import NonFiniteError
+
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite exclude each other")
+    if args.resume:
+        # A resumed run keeps its saved config; only its length may change (--episodes extends it).
+        given = [
+            f"--{k.replace('_', '-')}" for k, v in vars(args).items() if k not in RUN_CONTROL and v not in (None, [])
+        ]
+        if given:
+            raise UsageError(
+                f"--resume continues the run under its saved config; {', '.join(given)} cannot change it "
+                "(only --episodes may, to extend the run)"
+            )
+    config = None if args.resume else train_config(args)
+    try:
+        summary = host_loop.train(
+            config,
+            args.out,
+            overwrite=args.overwrite,
+            progress=not args.quiet,
+            stop_accuracy=args.stop_accuracy,
+            resume=args.resume,
+            stop_after=args.stop_after,
+            devices=args.devices,
+            episodes=args.episodes if args.resume else None,
+        )
+    except NonFiniteError as err:
+        print(f"netm-jax train: stopped: {err} ({args.out}/diagnostic.json)", file=sys.stderr)
+        return 1
+    except PrefillError as err:
+        print(f"netm-jax train: stopped: {err}", file=sys.stderr)
+        return 1
+    f = summary["final_100"]
+    earlier = summary.get("wall_s_earlier") or 0.0  # a resumed run: the calls before this one (None: not recorded)
+    took = f"{summary['wall_s']:.1f} s" + (
+        f" ({earlier + summary['wall_s']:.1f} s with the earlier calls)" if earlier else ""
+    )
+    print(
+        f"{args.out}: {summary['episodes']} episodes x {summary['seeds']} seeds in {took} on {summary['device']}; "
+        f"last-100 accuracy {100 * f['accuracy']['mean']:.1f}% (std {100 * f['accuracy']['std_over_seeds']:.1f}), "
+        f"safe rate {100 * f['safe_rate']['mean']:.1f}%, reward {f['reward']['mean']:.0f}"
+    )
+    return 0
+
+
+def add_parser(sub) -> None:
+    from netm_jax.agents.config import ALGOS
+    from netm_jax.envs.config import BACKENDS, DYNAMICS, FK, OBSTACLE_OBS, SCENARIOS
+    from netm_jax.replay import REPLAYS
+    from netm_jax.rewards import REWARDS
+    from netm_jax.train_config import CPU_LOOPS
+
+    p = sub.add_parser("train", help="train agents side by side over seeds and write a run folder")
+    p.add_argument("--out", required=True, help="run folder (refused if it already holds a run)")
+    p.add_argument("--config", help="YAML or JSON file with any TrainConfig fields; flags override it")
+    p.add_argument("--algo", choices=ALGOS)
+    p.add_argument("--replay", choices=REPLAYS)
+    p.add_argument("--reward", choices=REWARDS)
+    p.add_argument("--scenario", choices=SCENARIOS)
+    p.add_argument("--backend", choices=BACKENDS)
+    p.add_argument("--dynamics", choices=DYNAMICS)
+    p.add_argument(
+        "--fk",
+        choices=FK,
+        help="the MJX backend's IK kinematics (default mjx; kernel: one GPU kernel, "
+        "the fast path on a GPU, docs/environment.md)",
+    )
+    p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS)
+    p.add_argument(
+        "--cpu-loop",
+        choices=CPU_LOOPS,
+        help="how the cpu backend trains (default host: MuJoCo C stepped from Python; "
+        "jit: each chunk one program, MuJoCo C through a callback, docs/training.md)",
+    )
+    p.add_argument("--seeds", type=positive_int)
+    p.add_argument("--seed", type=seed_int)
+    p.add_argument("--episodes", type=positive_int)
+    p.add_argument("--num-envs", type=positive_int)
+    p.add_argument("--updates-per-step", type=int)
+    p.add_argument("--batch-size", type=positive_int)
+    p.add_argument("--warmup-steps", type=int)
+    p.add_argument("--capacity", type=positive_int, help="replay capacity (transitions per agent)")
+    p.add_argument(
+        "--demos", help="netm: demonstrations file from `netm-jax demos` (default: roll the scripted expert at start)"
+    )
+    p.add_argument("--chunk-episodes", type=positive_int, help="episodes per jitted chunk between progress lines")
+    p.add_argument(
+        "--set", action="append", metavar="SECTION.FIELD=VALUE", help="any config field, e.g. env.ik_iterations=3"
+    )
+    p.add_argument(
+        "--stop-accuracy",
+        type=float,
+        help="stop when the last-100-episode mean accuracy, a fraction in (0, 1], reaches this",
+    )
+    p.add_argument(
+        "--stop-after", type=positive_int, help="checkpoint and stop after this many episodes (continue with --resume)"
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its latest checkpoint (its saved config; --episodes N extends it to N)",
+    )
+    p.add_argument("--checkpoint-every", type=positive_int, help="episodes between checkpoints (default 100)")
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=0,
+        help="local devices the seeds are split over (default 0: all that divide --seeds evenly; on a CPU, one "
+        "device per core; 1: the one-device program)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_train)

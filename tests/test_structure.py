@@ -1,0 +1,114 @@
+"""The repository's shape: no import circle in the package, small modules and functions, a short README,
+and text that speaks in the present tense (no work-log or tracker numbers, no files outside the repository)."""
+
+import ast
+import pathlib
+import re
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "netm_jax"
+CODE = [p for d in ("netm_jax", "experiments", "benchmarks", "tests", "mjcf") for p in (ROOT / d).rglob("*.py")]
+
+
+def _module_name(path: pathlib.Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph() -> dict:
+    """Module -> the package's modules it imports anywhere in its file (function-local imports included)."""
+    modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+
+    def resolve(name: str):
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                deps |= {resolve(a.name) for a in node.names if a.name.startswith("netm_jax")}
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("netm_jax") and not node.level:
+                deps |= {resolve(f"{node.module}.{a.name}") or resolve(node.module) for a in node.names}
+        graph[name] = deps - {name, None}
+    return graph
+
+
+def cycles(graph: dict) -> list:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, found = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_cycle_finder_finds_a_circle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circle_in_the_package():
+    graph = import_graph()
+    assert "netm_jax.host_loop" in graph and "netm_jax.run_folder" in graph["netm_jax.host_loop"]
+    assert cycles(graph) == []
+
+
+def test_modules_and_functions_are_small():
+    too_long = []
+    for path in CODE:
+        text = path.read_text()
+        if text.count("\n") > 400:
+            too_long.append(f"{path.relative_to(ROOT)}: {text.count(chr(10))} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 100:
+                too_long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}")
+    assert too_long == []
+
+
+def test_the_readme_reads_in_five_minutes():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) < 130 and max(len(line) for line in lines) < 120
+
+
+def test_the_text_speaks_in_the_present_tense():
+    pattern = re.compile(r"ses" r"sion ?[0-9]|iss" r"ue ?#?[0-9]|\.\./sha" r"red|DES" r"IGN\.md", re.IGNORECASE)
+    suffixes = {".py", ".md", ".ipynb", ".toml", ".cfg", ".txt", ".sh", ".xml", ""}
+    skip = {".git", ".jax_cache", "runs", "__pycache__", ".whl", ".gpu", ".pytest_cache", "build", "dist"}
+    found = []
+    for path in ROOT.rglob("*"):
+        parts = path.relative_to(ROOT).parts
+        if (
+            path.is_file()
+            and path.suffix in suffixes
+            and not skip & set(parts)
+            and not any(".egg-info" in p for p in parts)
+        ):
+            for i, line in enumerate(path.read_text(errors="ignore").splitlines(), 1):
+                if pattern.search(line):
+                    found.append(f"{path.relative_to(ROOT)}:{i}")
+    assert found == []
