@@ -1,6 +1,6 @@
 """The scripted expert's accuracy and safe rate over N episodes of each scenario (MJX rollout).
 
-    python -m experiments.expert_baseline --episodes 100 --out experiments/results
+    python -m experiments.expert_baseline --episodes 100 --out experiments/results/expert_baseline
 
 Writes ``expert_baseline.md`` and ``expert_baseline.json`` under ``--out``; quoted in
 docs/environment.md. Episodes are vmapped, steps scanned, on whatever device jax finds.
@@ -29,7 +29,7 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--dynamics", nargs="+", default=["physics", "kinematic"])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="experiments/results")
+    p.add_argument("--out", default="experiments/results/expert_baseline")
     args = p.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

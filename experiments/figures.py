@@ -1,6 +1,6 @@
 """The paper's Figures 8, 9 and 10: NETM-SAC in scenario 2 (dynamic target, dynamic obstacles).
 
-    python -m experiments.figures --preset paper --out experiments/results/figures   # GPU, across sessions
+    python -m experiments.figures --preset paper --out experiments/results/figures_8_to_10   # GPU
     python -m experiments.figures --preset paper --only osr ...                       # one call's share: OSR + Figure 8
     python -m experiments.figures --preset smoke --out /tmp/figures                   # CPU, a minute
 
@@ -289,7 +289,7 @@ def report(results: dict, counts: Optional[dict], pairs: Optional[list], preset:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(harness.PRESETS), default="smoke")
-    p.add_argument("--out", default="experiments/results/figures")
+    p.add_argument("--out", default="experiments/results/figures_8_to_10")
     p.add_argument(
         "--eval-episodes", type=int, default=100, help="greedy episodes per seed for the counts and Figure 10"
     )

@@ -1,6 +1,6 @@
 """The measurements behind the GAIL generator's defaults (docs/netm.md), on whatever device jax finds.
 
-    python -m experiments.generator_warm_start --out experiments/results/generator_warm_start.json
+    python -m experiments.generator_warm_start --out experiments/results/generator_warm_start/generator_warm_start.json
 
 1. ``bc``: success of the behaviour-cloned actor (greedy and sampled, 20 episodes) against the
    number of scripted-expert episodes rolled for the demonstrations (20, 200), for DDPG and SAC,
@@ -135,7 +135,7 @@ def release_study(
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--studies", nargs="+", default=["bc", "release"], choices=["bc", "release", "anchor"])
-    p.add_argument("--out", default="experiments/results/generator_warm_start.json")
+    p.add_argument("--out", default="experiments/results/generator_warm_start/generator_warm_start.json")
     args = p.parse_args(argv)
     device = jax.devices()[0]
     result = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}

@@ -174,7 +174,7 @@ def run_all(
     file as it stands at the end, runs of other processes sharing ``out`` included.
 
     A run that raises (a GAIL pre-fill short of its target, say) is recorded under ``failed`` with
-    its error, and the grid goes on with the next run: one device session should not be lost to
+    its error, and the grid goes on with the next run: one job's time should not be lost to
     one run. It is tried again by the next call; :func:`failures` lists what is still failed.
 
     ``lockstep``: the runs still to do train together, their agents in one program
@@ -184,7 +184,7 @@ def run_all(
     program compiles in a sibling process meanwhile (``lockstep_grid.train_lockstep(precompile=True)``).
 
     ``checkpoint_every``: each new run's episodes between checkpoints (None: its config's). A run
-    always saves at its end. A GPU session's study keeps only complete runs, so there the checkpoints
+    always saves at its end. A study kept for its results keeps only complete runs, so there the checkpoints
     along the way buy nothing, and for the paper's grid each costs 2.4-4.6 s."""
     if checkpoint_every is not None:
         named = [(n, k, c.replace(checkpoint_every=checkpoint_every)) for n, k, c in named]

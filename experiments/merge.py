@@ -1,4 +1,4 @@
-"""Bring a study's complete runs from one ``--out`` folder into another: a device session's
+"""Bring a study's complete runs from one ``--out`` folder into another: a lent machine's
 unpacked tarball, or runs made on another machine, into the committed results.
 
     python -m experiments.merge /tmp/table2 experiments/results/table2/kinematic

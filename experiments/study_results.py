@@ -52,7 +52,7 @@ def read_results(out: pathlib.Path, results_name: str) -> dict:
 
 
 def merge(src: pathlib.Path, dst: pathlib.Path, results_name: str) -> list:
-    """Bring the complete runs of the study in ``src`` (another process's, machine's or session's
+    """Bring the complete runs of the study in ``src`` (another process's, machine's or job's
     ``--out``) into ``dst``: each run's folder without its checkpoints (its metrics gzipped), and its entry
     in the results file, under ``dst``'s lock. Runs ``dst`` already holds are kept as they are. Returns the names
     merged. A run ``src`` holds no folder for is refused, before anything is written.
@@ -125,7 +125,7 @@ def wall_clock_line(results: dict) -> str:
 
 def runs_section(results: dict) -> list:
     """Markdown lines: each run's agents, wall-clock and card. Runs of one grid may come from
-    different sessions and devices (a grid run across sessions); this is where a reader sees which."""
+    different jobs and devices (a grid run across several); this is where a reader sees which."""
     if not results["runs"]:
         return []
     lines = ["", "| run | agents | wall-clock | card |", "|---|---|---|---|"]

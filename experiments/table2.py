@@ -1,8 +1,8 @@
 """The paper's Table 2 (and Figures 6-7): 8 methods x 2 scenarios x 3 seeds, OSR, after 1000 episodes.
 
-    python -m experiments.table2 --preset paper --out experiments/results/table2     # GPU, runs across sessions
+    python -m experiments.table2 --preset paper --lockstep --precompile --fk kernel --out DIR   # GPU, one program
     python -m experiments.table2 --preset smoke --out /tmp/table2                     # CPU, a few minutes
-    python -m experiments.table2 --no-run       # the table and figures again from table2.json (after experiments.merge)
+    python -m experiments.table2 --no-run --out DIR   # the table and figures again from table2.json (after a merge)
     python -m experiments.table2 --preset paper --lockstep --reward-set phi=0.05 --out DIR    # other OSR constants
     python -m experiments.table2 --preset paper --lockstep --dynamics physics --out DIR       # servos and substeps
 
@@ -11,11 +11,10 @@ Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`
 is one ``netm_jax.host_loop.train`` call, its seeds vmapped in one jitted program (the paper's
 protocol: one environment per agent, one update per step); both scenarios of a method share one
 call, NETM's too, and PER's whole alpha sweep with them (groups of seeds, see :func:`runs`): 8 calls,
-not 24. Runs already complete in ``--out`` are
-kept, so a grid interrupted by the end of a device session continues where it stopped (a partly
-done run is resumed from its checkpoint). Writes ``table2.md`` (ours beside the paper's values,
-wall-clock per run and card), ``table2.json``, and one learning-curve figure per scenario
-(``figure6_scenario1.png``, ``figure7_scenario2.png``).
+not 24; ``--lockstep`` puts the runs still to do in one program. Runs already complete in ``--out`` are
+kept, so a grid interrupted continues where it stopped (a partly done run is resumed from its checkpoint).
+Writes ``table2.md`` (ours beside the paper's values, wall-clock per run and card), ``table2.json``, and one
+learning-curve figure per scenario (``figure6_scenario1.png``, ``figure7_scenario2.png``).
 """
 
 from __future__ import annotations
@@ -236,7 +235,7 @@ def _reward_constant(text: str):
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default="smoke")
-    p.add_argument("--out", default="experiments/results/table2")
+    p.add_argument("--out", default="experiments/results/table2/kinematic")
     p.add_argument(
         "--only",
         nargs="*",

@@ -72,7 +72,7 @@ def test_runs_of_another_process_sharing_the_folder_are_kept(tmp_path, monkeypat
 
 
 def test_the_runs_section_names_each_runs_agents_wall_clock_and_card():
-    """A grid run across sessions mixes devices: each run's own card is in the table, not only the set of them."""
+    """A grid run across several jobs mixes devices: each run's own card is in the table, not only the set of them."""
     results = {
         "runs": {
             "a": {"wall_s": 180.4, "card": "NVIDIA H100 80GB HBM3", "config": {"seeds": 6}},
@@ -153,7 +153,7 @@ def test_a_run_listed_without_its_folder_is_refused_before_anything_is_written(t
 
 
 def test_a_resumed_run_counts_its_earlier_calls_wall_clock(tmp_path, monkeypatch):
-    """A run cut at a session's end and resumed in the next reports both calls' time, or says it cannot."""
+    """A run cut at a job's end and resumed in the next reports both calls' time, or says it cannot."""
     cfg = harness.PRESETS["smoke"].config()
     for name, earlier in (("known", 100.0), ("unknown", None)):
 

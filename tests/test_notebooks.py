@@ -88,7 +88,7 @@ def test_figures_smoke_writes_every_figure(tmp_path, monkeypatch):
     (merged / "figure10_paths.npz").unlink()
     with pytest.raises(SystemExit, match="need the runs' agents"):
         figures.main(["--no-run", "--out", str(merged), "--quiet"])
-    # --no-run with only the OSR side in (a study run across sessions): Figure 8's part, and what waits.
+    # --no-run with only the OSR side in (a study run across several jobs): Figure 8's part, and what waits.
     del results["runs"][figures.run_name("gsr")]
     (tmp_path / "figures.json").write_text(json.dumps(results))
     (tmp_path / "figure8.png").unlink()
@@ -112,7 +112,7 @@ def test_figure10_pairs_are_collision_free_distinct_and_closest():
 
 
 def test_paper_size_configs_are_valid():
-    """Every run the GPU sessions will start builds and passes validation (memory included)."""
+    """Every run the paper-size studies start builds and passes validation (memory included)."""
     from experiments import figures, harness, table2
 
     paper = harness.PRESETS["paper"]
