@@ -255,7 +255,7 @@ class GroupDemos:
 
 
 def group_demos(demos_per_group, held_out: float) -> GroupDemos:
-    """Split each group's :class:`netm_jax.demos.Demos` (:func:`split_demos`) and stack them.
+    """Split each group's :class:`Demos` (:func:`split_demos`) and stack them.
     Without a held-out episode the expert accuracy is measured on the training demos (the docs say so)."""
     length = demos_per_group[0].obs.shape[1]
     cap_train, cap_out = (length * e for e in padded_episodes(max(demo_capacity(d) for d in demos_per_group), held_out))
