@@ -30,6 +30,31 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 from netm_jax import envs
 
 
+# The files that take longest, heaviest first (seconds of a cold run on a 2-core CPU: 300, 250, 170, 155, 140,
+# 130, 130, 100, 85, 75, 65). `--dist loadfile` hands the files to the two workers in collection order, so
+# starting these first lets both workers finish together (longest-first) instead of one running a long file
+# alone at the end.
+HEAVIEST_FIRST = (
+    "test_checkpoint.py",
+    "test_notebooks.py",
+    "test_train.py",
+    "test_lockstep.py",
+    "test_sharding.py",
+    "test_gail.py",
+    "test_env_mjx.py",
+    "test_kill_resume.py",
+    "test_ik_kernel.py",
+    "test_compile_cache.py",
+    "test_gail_schedule.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Heaviest files first (HEAVIEST_FIRST), then the rest in their order; a file's own tests keep theirs."""
+    rank = {name: i for i, name in enumerate(HEAVIEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.fixture(autouse=True)
 def _restore_xla_flags():
     """Give each test back the XLA_FLAGS it started with. netm_jax.cli.main adds a CPU device count to
