@@ -38,7 +38,7 @@ apply_cpu_flags()
 import numpy as np
 
 from experiments import harness, study_results
-from netm_jax import evaluate, host_loop, plotting
+from netm_jax import checkpoint, config_io, evaluate, host_loop, plotting
 from netm_jax.logger import read_metrics
 
 PAPER = {
@@ -64,18 +64,23 @@ def fig9_runs(preset: harness.Preset):
 
 
 def extend_fig8(preset: harness.Preset, out: pathlib.Path, results: dict, progress: bool) -> None:
-    """Figure 8's run: the OSR run's folder copied and continued to 3x Table 2's length (from its
-    last checkpoint; without one, as on a machine that did not train it, from episode 0)."""
+    """Figure 8's run: the OSR run's folder copied and continued to 3x Table 2's length from its last
+    checkpoint; where it has none (a merged run, or one from another machine), its config trained again
+    at that length from episode 0 (the same seeds: the same first episodes)."""
     target, src, dst = preset.scaled(3), out / run_name("osr"), out / FIG8
     if FIG8 in results["runs"] and (dst / "summary.json").is_file():
         return
     if not (src / "summary.json").is_file():
         return  # Figure 9's OSR run first
-    if not (dst / "config.json").is_file():
-        shutil.copytree(src, dst, dirs_exist_ok=True)
-        (dst / "summary.json").unlink(missing_ok=True)
     t0 = time.perf_counter()
-    summary = host_loop.train(None, str(dst), progress=progress, resume=True, episodes=target)
+    if checkpoint.steps(dst) or (checkpoint.steps(src) and not (dst / "config.json").is_file()):
+        if not (dst / "config.json").is_file():
+            shutil.copytree(src, dst, dirs_exist_ok=True)
+            (dst / "summary.json").unlink(missing_ok=True)
+        summary = host_loop.train(None, str(dst), progress=progress, resume=True, episodes=target)
+    else:
+        config = config_io.read_run_config(src).replace(episodes=target)
+        summary = host_loop.train(config, str(dst), overwrite=True, progress=progress)
     results["runs"][FIG8] = {
         "key": ["sac", "netm", "osr", "dynamic"],
         "summary": summary,

@@ -20,7 +20,7 @@ from typing import Iterable, Optional, Sequence, Tuple
 
 import jax
 
-from netm_jax import config_io, envs, host_loop, lockstep, lockstep_grid
+from netm_jax import checkpoint, config_io, envs, host_loop, lockstep, lockstep_grid
 from netm_jax.agents.config import AgentConfig
 from netm_jax.gail.config import GailConfig
 from netm_jax.replay import ReplayConfig
@@ -246,7 +246,8 @@ def _complete(out: pathlib.Path, results_name: str, name: str) -> bool:
 
 
 def _partial(run_dir: pathlib.Path) -> bool:
-    return (run_dir / "config.json").is_file() and (run_dir / "checkpoints").is_dir()  # cut on this machine
+    """A run cut short on this machine: a checkpoint to continue from (a folder without one starts again)."""
+    return (run_dir / "config.json").is_file() and bool(checkpoint.steps(run_dir))
 
 
 def _run_lockstep(group, out: pathlib.Path, path: pathlib.Path, progress: bool, precompile: bool = False) -> bool:

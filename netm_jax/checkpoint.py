@@ -3,13 +3,15 @@
 The training state (agents, optimisers, targets, every replay structure, RNG keys, counters) is
 one pytree, so a checkpoint is that pytree under ``RUN_DIR/checkpoints/<episode>``. Orbax writes
 into a temporary folder and renames it when complete, so a process killed mid-write leaves the
-previous checkpoint as the latest complete one. The metric history is the run's
-``metrics.jsonl``; on resume the rows after the checkpoint's episode are dropped, so metrics and
-state always agree.
+previous checkpoint as the latest complete one. Each step carries the SHA-256 of its content; a
+restore checks it, and a damaged step (flipped bits, a file cut short or missing, junk metadata) is
+set aside for the newest intact one. The metric history is the run's ``metrics.jsonl``; on resume
+the rows after the checkpoint's episode are dropped, so metrics and state always agree.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import pathlib
@@ -17,20 +19,15 @@ import shutil
 from typing import Optional
 
 import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
 from netm_jax import logger
+from netm_jax.files import write_atomic
 from netm_jax.validation import ConfigError
 
-
-def write_atomic(path: pathlib.Path, text: str) -> None:
-    """Write a file whole or not at all: a process killed mid-write leaves the old file intact."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+DIGEST = "netm_jax_digest"  # the key of a step's content digest in its orbax metadata
+FILES = "netm_jax_files.json"  # a step's files and their sizes, written beside them once orbax has finished
 
 
 def check_free_space(
@@ -48,45 +45,176 @@ def check_free_space(
         )
 
 
-def manager(run_dir: pathlib.Path, keep: int) -> ocp.CheckpointManager:
-    options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False, create=True)
+def manager(run_dir: pathlib.Path, keep: int, cleanup: bool = True) -> ocp.CheckpointManager:
+    """``cleanup``: delete the temporary step folders a write cut short by a kill or a full disk left, so that
+    their space comes back; only the run's own process (holding the folder's lock) may, never a reader."""
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=keep, enable_async_checkpointing=False, create=True, cleanup_tmp_directories=cleanup
+    )
     # The handler named up front lets item_metadata read a step's shapes before any restore.
     return ocp.CheckpointManager(
         (run_dir / "checkpoints").absolute(), options=options, item_handlers=ocp.StandardCheckpointHandler()
     )
 
 
+class _Damaged(Exception):
+    """A step that cannot be read back as written: unreadable, cut short, or its digest differs."""
+
+
+def _leaf_sums(x):
+    """Two wrapping uint32 sums of a leaf's bit patterns, plain and weighted by position (Fletcher's
+    checksum): a flipped bit or a moved word changes one of them. Integer sums, so any reduction order
+    gives the same."""
+    x = jnp.ravel(x)
+    if x.dtype == jnp.bool_:
+        u = x.astype(jnp.uint32)
+    else:
+        width = {4: jnp.uint32, 2: jnp.uint16, 1: jnp.uint8}[x.dtype.itemsize]
+        u = jax.lax.bitcast_convert_type(x, width).astype(jnp.uint32)
+    w = jnp.arange(1, u.size + 1, dtype=jnp.uint32)
+    return jnp.stack([jnp.sum(u, dtype=jnp.uint32), jnp.sum(u * w, dtype=jnp.uint32)])
+
+
+@jax.jit
+def _tree_sums(state):
+    return [_leaf_sums(x) for x in jax.tree.leaves(state)]
+
+
+def content_digest(state) -> str:
+    """A digest of a training state's content: each leaf's path, dtype, shape and :func:`_leaf_sums`,
+    computed where the state lives, so that only the sums travel to the host."""
+    h = hashlib.sha256()
+    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(state)[0]]
+    for path, leaf, sums in zip(paths, jax.tree.leaves(state), jax.device_get(_tree_sums(state))):
+        h.update(f"{path}|{leaf.dtype}|{tuple(leaf.shape)}|{int(sums[0])}|{int(sums[1])}\n".encode())
+    return h.hexdigest()
+
+
 def save(mngr: ocp.CheckpointManager, episode: int, state) -> None:
-    mngr.save(episode, args=ocp.args.StandardSave(state), force=True)
+    """The state at ``episode``, with the digest of its content in the step's own metadata (written in the
+    same atomic step folder), so that a restore can tell a damaged checkpoint from a good one; then the
+    list of the step's files and their sizes beside them, so that a restore refuses a step with a file cut
+    short or missing before orbax reads any (a read that fails midway leaves orbax's reads unawaited)."""
+    mngr.save(episode, args=ocp.args.StandardSave(state), force=True, custom_metadata={DIGEST: content_digest(state)})
     mngr.wait_until_finished()
+    step_dir = pathlib.Path(mngr.directory) / str(episode)
+    write_atomic(step_dir / FILES, json.dumps(_file_sizes(step_dir), indent=0))
 
 
-def restore_latest(mngr: ocp.CheckpointManager, template, at: Optional[int] = None):
-    """(episode, state) of the latest complete checkpoint (or the one at episode ``at``, the latest
-    when None), or (0, None) when there is none (the run was stopped before its first one, or
-    ``at`` is 0); ``template`` gives shapes and dtypes."""
-    if at is not None and at not in mngr.all_steps() and at != 0:
-        raise ConfigError(f"{mngr.directory} holds no checkpoint at episode {at} (it holds {sorted(mngr.all_steps())})")
-    step = mngr.latest_step() if at is None else (at or None)
-    if step is None:
-        return 0, None
-    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
-    check_matches(mngr, step, abstract)
+def _file_sizes(step_dir: pathlib.Path) -> dict:
+    return {
+        str(f.relative_to(step_dir)): f.stat().st_size
+        for f in sorted(step_dir.rglob("*"))
+        if f.is_file() and f.name != FILES
+    }
+
+
+def _check_files(step_dir: pathlib.Path) -> None:
+    """_Damaged where the step's files differ from the list written with it (a step without the list, from a
+    process killed just after orbax finished it, is checked by its content digest alone)."""
+    try:
+        listed = json.loads((step_dir / FILES).read_text())
+    except FileNotFoundError:
+        return
+    except ValueError:
+        raise _Damaged(f"its {FILES} does not read") from None
+    held = _file_sizes(step_dir)
+    for name in sorted(set(listed) | set(held)):
+        if listed.get(name) != held.get(name):
+            what = "missing" if name not in held else "not written with it" if name not in listed else "cut or grown"
+            raise _Damaged(f"{name} is {what} ({held.get(name)} bytes, written with {listed.get(name)})")
+
+
+def discard_failed_write(mngr: ocp.CheckpointManager, episode: int) -> None:
+    """Delete what a save at ``episode`` that raised (a full disk) left, so that its space comes back."""
+    for tmp in pathlib.Path(mngr.directory).glob(f"{episode}.orbax-checkpoint-tmp*"):
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _restore_step(mngr: ocp.CheckpointManager, step: int, abstract):
+    """The state at ``step``, verified against its digest. ConfigError: the step was written by another
+    config (its metadata reads, and its arrays differ from this run's); _Damaged: anything else wrong."""
+    _check_files(pathlib.Path(mngr.directory) / str(step))
+    try:
+        meta = mngr.item_metadata(step)
+        expected = (mngr.metadata(step).custom_metadata or {}).get(DIGEST)
+    except Exception as err:  # junk or missing metadata files
+        raise _Damaged(f"its metadata does not read ({type(err).__name__}: {str(err).splitlines()[0][:120]})")
+    check_matches(mngr, step, abstract, meta)
+    if expected is None:
+        raise _Damaged("it carries no content digest")
     try:
         state = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
-    except Exception as err:  # any mismatch becomes one clear line
-        raise ConfigError(
-            f"checkpoint {mngr.directory}/{step} does not match this run's config (shapes or structure differ): "
-            f"{str(err).splitlines()[0][:300]}"
-        ) from None
-    return step, state
+    except Exception as err:  # a file cut short or missing
+        raise _Damaged(f"it does not read ({type(err).__name__}: {str(err).splitlines()[0][:120]})")
+    if content_digest(state) != expected:
+        raise _Damaged("its content differs from the digest written with it")
+    return state
 
 
-def check_matches(mngr: ocp.CheckpointManager, step: int, abstract) -> None:
+def set_aside(mngr: ocp.CheckpointManager, steps) -> pathlib.Path:
+    """Move damaged ``steps`` out of ``checkpoints/`` into ``corrupt_checkpoints/`` beside it (kept for a
+    look, never restored), so that the run can write those episodes' checkpoints again."""
+    src = pathlib.Path(mngr.directory)
+    dst = src.parent / "corrupt_checkpoints"
+    dst.mkdir(exist_ok=True)
+    for step in steps:
+        target, n = dst / str(step), 1
+        while target.exists():
+            target, n = dst / f"{step}-{n}", n + 1
+        os.replace(src / str(step), target)
+    mngr.reload()
+    return dst
+
+
+def discard_newer(mngr: ocp.CheckpointManager, step: int) -> list:
+    """Delete the checkpoints after ``step`` (a run resumed at an older one writes them again); returns them."""
+    newer = [s for s in sorted(mngr.all_steps()) if s > step]
+    for s in newer:
+        mngr.delete(s)
+    mngr.reload()
+    return newer
+
+
+def restore(mngr: ocp.CheckpointManager, template, at: Optional[int] = None, report=None):
+    """(episode, state) of the newest intact checkpoint (or the one at ``at``, 0 for none; a damaged one
+    there is refused), verified against its content digest; (0, None) when the folder holds none. A damaged newer
+    step is reported in one line through ``report`` and set aside (:func:`set_aside`); an older one is
+    tried instead. ConfigError when every step was written by another config, or none is intact."""
+    held = sorted(mngr.all_steps(), reverse=True)
+    if at == 0:  # from the start (the lockstep grid's runs with no checkpoint in common)
+        return 0, None
+    if at is not None and at not in held:
+        raise ConfigError(f"{mngr.directory} holds no checkpoint at episode {at} (it holds {sorted(held)})")
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    damaged, mismatched = {}, []
+    for step in [at] if at is not None else held:
+        try:
+            state = _restore_step(mngr, step, abstract)
+        except ConfigError as err:
+            mismatched.append(err)
+            continue
+        except _Damaged as err:
+            damaged[step] = str(err)
+            continue
+        if damaged:
+            where = set_aside(mngr, damaged)
+            for s, why in damaged.items():
+                (report or print)(f"checkpoint {s} is damaged ({why}): moved to {where}/, using episode {step}")
+        return step, state
+    if mismatched and not damaged:
+        raise mismatched[0]
+    if not held:
+        return 0, None
+    failed = "; ".join(f"{s}: {why}" for s, why in damaged.items()) or str(mismatched[0])
+    raise ConfigError(f"{mngr.directory} holds no intact checkpoint to resume from ({failed})")
+
+
+def check_matches(mngr: ocp.CheckpointManager, step: int, abstract, meta=None) -> None:
     """Refuse a checkpoint whose arrays differ from the run's (``abstract``: shapes and dtypes) by
     name, before reading any: a restore that fails midway leaves orbax's read coroutines
     unawaited, and its error names a TensorStore spec rather than the field."""
-    meta = mngr.item_metadata(step)
+    meta = mngr.item_metadata(step) if meta is None else meta
     if meta is None:  # no metadata on disk to compare: the restore's own error stands
         return
     held = ocp.tree.to_flat_dict(getattr(meta, "tree", meta))
@@ -108,7 +236,7 @@ def steps(run_dir: pathlib.Path) -> list:
     """The episodes a run folder holds complete checkpoints at, oldest first."""
     if not (run_dir / "checkpoints").is_dir():
         return []
-    mngr = manager(run_dir, 1_000_000)
+    mngr = manager(run_dir, 1_000_000, cleanup=False)  # a reader: another process may be writing a step now
     try:
         return sorted(mngr.all_steps())
     finally:

@@ -15,13 +15,14 @@ no program holds a select over the whole agent state.
 from __future__ import annotations
 
 import functools
+import json
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from netm_jax import envs, sharding, xla_flags
+from netm_jax import config_io, envs, sharding, xla_flags
 from netm_jax.agents.base import Transition
 from netm_jax.chunks import chunk_length
 from netm_jax.envs.cpu_env import stack_states
@@ -98,18 +99,40 @@ def learner_call(learner, mesh=None, keep: str = "select"):
     )
 
 
+# JAX's persistent cache does not keep programs that hold a host callback, so the process keeps the jitted
+# loop's: a second run of one config in a process (a resume, a notebook's rerun) calls the programs the
+# first compiled. Its env steps from its state alone (a scratch MjData loaded each step), so a program
+# serves any run of its config. Keyed by the config and the mesh's devices, the last KEEP_PROGRAMS kept;
+# not for NETM, whose programs close over the run's demonstrations.
+KEEP_PROGRAMS = 4
+_PROGRAMS: dict = {}
+
+
+def _programs_key(config: TrainConfig, mesh) -> tuple:
+    devices = None if mesh is None else tuple(d.id for d in mesh.devices.flat)
+    return json.dumps(config_io.to_dict(config), sort_keys=True), devices
+
+
 def jit_episodes(config: TrainConfig, ts, done: int, pipeline, mesh, learner):
     """(``episodes(ts, k) -> (ts, metrics)``, the schedule it keeps by) for ``cpu_loop="jit"``: each call's
     program keeps its updates as the host loop's steps do, a whole call at a time, one program per
-    :data:`~netm_jax.learner.KEEP` mode, each compiled at its first use. On a CPU a program compiles in
-    seconds, and the select over the agent state costs 5-17 % of a step (the mjx backend on a GPU keeps
-    one program: its compile is a minute, a large part of a protocol run). Compiled as the host loop's
-    learner calls are, with XLA's fusion emitters on: the callback env has no MJX kinematics, whose
-    trap on the CPU needs them off."""
-    env, options = make_env(config), xla_flags.learner_compiler_options(jax.default_backend())
-    programs = {
-        keep: sharding.jit_chunk(make_episodes(config, env, pipeline, learner, keep)[1], mesh, options) for keep in KEEP
-    }
+    :data:`~netm_jax.learner.KEEP` mode, each compiled at its first use in the process (``_PROGRAMS``).
+    On a CPU a program compiles in seconds, and the select over the agent state costs 5-17 % of a step
+    (the mjx backend on a GPU keeps one program: its compile is a minute, a large part of a protocol run).
+    Compiled as the host loop's learner calls are, with XLA's fusion emitters on: the callback env has no
+    MJX kinematics, whose trap on the CPU needs them off."""
+    key = _programs_key(config, mesh) if pipeline is None else None
+    programs = _PROGRAMS.pop(key, None)
+    if programs is None:
+        env, options = make_env(config), xla_flags.learner_compiler_options(jax.default_backend())
+        programs = {
+            keep: sharding.jit_chunk(make_episodes(config, env, pipeline, learner, keep)[1], mesh, options)
+            for keep in KEEP
+        }
+    if key is not None:
+        _PROGRAMS[key] = programs  # the newest last
+        while len(_PROGRAMS) > KEEP_PROGRAMS:
+            _PROGRAMS.pop(next(iter(_PROGRAMS)))
     schedule = keep_schedule(config, ts, done, learner, mesh)
 
     def episodes(ts, k):

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-from netm_jax import agents, config_io, envs
+from netm_jax import agents, checkpoint, config_io, envs
 from netm_jax.envs.rollout import rollout
 from netm_jax.learner import make_learner
 from netm_jax.train import reset_kwargs_of
@@ -23,11 +23,14 @@ def load_run(run_dir: str, backend: Optional[str] = None):
     d = pathlib.Path(run_dir)
     for name in ("config.json", "agent.msgpack"):
         if not (d / name).is_file():
-            hint = (
-                f" (a run stopped early: `netm-jax train --resume --out {run_dir}` finishes it)"
-                if name == "agent.msgpack"
-                else ""
-            )
+            hint = ""
+            if name == "agent.msgpack" and checkpoint.steps(d):
+                hint = f" (a run stopped early: `netm-jax train --resume --out {run_dir}` finishes it)"
+            elif name == "agent.msgpack":
+                hint = (
+                    " and it holds no checkpoint (a committed or merged run keeps its metrics only): "
+                    f"`netm-jax train --config {run_dir}/config.json --out NEW_FOLDER` trains its config again"
+                )
             raise ConfigError(f"{run_dir!r} is not a finished run folder: {name} is missing{hint}")
     config = config_io.read_run_config(d)
     if backend is not None:

@@ -9,7 +9,7 @@ guard, progress, checkpoints). How the episodes of a chunk are stepped depends o
 MJX backend runs each chunk as ``jit(vmap(...))`` programs over the seeds; the CPU backend either steps
 MuJoCo C from Python (``cpu_loop="host"``) or runs the same chunks around its jittable env
 (``cpu_loop="jit"``; :mod:`netm_jax.cpu_loop`). NETM's pre-fill of M_e comes first
-(:mod:`netm_jax.gail.rounds`). Ctrl-C stops at the next chunk boundary with a checkpoint.
+(:mod:`netm_jax.gail.rounds`). Ctrl-C or SIGTERM stops at the next chunk boundary with a checkpoint.
 """
 
 from __future__ import annotations
@@ -27,22 +27,37 @@ from netm_jax.train import make_episodes
 from netm_jax.train_config import TrainConfig
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # Ctrl-C, and what a cluster scheduler sends before preemption
+
+
+class Interrupted(KeyboardInterrupt):
+    """A signal stopped the run where no checkpoint could be written: a second signal (abort), or one during
+    NETM's pre-fill, which a resume runs again. ``signum``: the signal; the shell's status is 128 + it."""
+
+    def __init__(self, signum: int, message: str):
+        self.signum = signum
+        super().__init__(message)
+
+
 @contextlib.contextmanager
-def ctrl_c_stops(folders):
-    """Ctrl-C once: every run finishes its chunk and writes a checkpoint; twice: abort."""
+def stop_on_signals(folders):
+    """SIGINT (Ctrl-C) or SIGTERM once: every run finishes its chunk, writes a checkpoint and stops, its
+    folders' ``interrupted`` set to the signal; a second one aborts (:class:`Interrupted`)."""
 
     def interrupt(signum, frame):
+        name = signal.Signals(signum).name
         if folders[0].interrupted:
-            raise KeyboardInterrupt
+            raise Interrupted(signum, f"aborted by a second {name}; the last complete checkpoint is kept")
         for f in folders:
-            f.interrupted = True
-        print("interrupted: finishing this chunk, then writing a checkpoint (Ctrl-C again to abort)", file=sys.stderr)
+            f.interrupted = signum
+        print(f"{name}: finishing this chunk, then writing a checkpoint (send it again to abort)", file=sys.stderr)
 
-    previous = signal.signal(signal.SIGINT, interrupt)
+    previous = {s: signal.signal(s, interrupt) for s in STOP_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 def run_episodes(config: TrainConfig, on_chunk, ts, done: int, pipeline=None, mesh=None, learner=None, rounds=None):
@@ -74,31 +89,47 @@ def train(
     stop_after: Optional[int] = None,
     devices: Optional[int] = None,
     episodes: Optional[int] = None,
+    resume_at: Optional[int] = None,
 ) -> dict:
     """Train ``config.seeds`` agents side by side and write the run folder. Returns the summary.
 
     With ``resume`` the run in ``out`` continues from its latest complete checkpoint, under the
-    config saved there (``config`` is then ignored). Ctrl-C, or reaching ``stop_after``
-    episodes (for runs split across calls), stops at the next chunk boundary with a
-    checkpoint; ``--resume`` then continues it. ``devices``: how many local devices the seeds
+    config saved there (``config`` is then ignored). Ctrl-C or SIGTERM (the summary's ``interrupted``
+    names it), or reaching ``stop_after`` episodes (for runs split across calls), stops at the next
+    chunk boundary with a checkpoint; ``--resume`` then continues it. ``devices``: how many local devices the seeds
     are split over (None or 0: all that divide the seeds evenly; results do not depend on it).
     ``episodes`` (with ``resume``): a new length for the run, at least the episodes it has done; a
     finished run continues to it as if it had been started with that length (PER's beta anneal,
     the one schedule that depends on the length, then follows the new length from there).
+    ``resume_at``: the checkpoint a resume continues from (default: the newest intact one).
     """
-    folder = RunFolder(config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after)
+    folder = RunFolder(
+        config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after, resume_at
+    )
     config, pipeline = folder.config, folder.pipeline
-    with ctrl_c_stops([folder]):
-        # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
-        learner = make_learner(config, config.env.observation_size, pipeline)
-        rounds = jit_gail_rounds(learner, folder.mesh) if pipeline is not None else None
-        try:
+    try:
+        with stop_on_signals([folder]):
+            # One learner for the pre-fill and the loop, and one jitted GAIL round for both: it compiles once.
+            learner = make_learner(config, config.env.observation_size, pipeline)
+            rounds = jit_gail_rounds(learner, folder.mesh) if pipeline is not None else None
             if pipeline is not None and folder.done == 0:
                 folder.ts, _ = prefill_expert_pool(
-                    config, learner, folder.ts, folder.run_dir, progress, mesh=folder.mesh, rounds=rounds
+                    config,
+                    learner,
+                    folder.ts,
+                    folder.run_dir,
+                    progress,
+                    mesh=folder.mesh,
+                    rounds=rounds,
+                    should_stop=lambda: folder.interrupted,
                 )
+                if folder.interrupted:
+                    raise Interrupted(
+                        folder.interrupted,
+                        "stopped during NETM's GAIL pre-fill, before the first checkpoint; --resume runs it again",
+                    )
             if folder.done < config.episodes:
                 run_episodes(config, folder.on_chunk, folder.ts, folder.done, pipeline, folder.mesh, learner, rounds)
-        finally:
-            folder.close()
-    return folder.finish()
+            return folder.finish()
+    finally:
+        folder.close()

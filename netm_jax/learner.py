@@ -117,12 +117,31 @@ def _make_init(config: TrainConfig, agent, mech, obs_size: int, pipeline):
     return init
 
 
+def _poisons(config: TrainConfig, where: str) -> bool:
+    """Whether TrainConfig.debug_nan_* poisons ``where`` (decided when tracing: a run without it traces
+    the same program as before the option existed)."""
+    return config.debug_nan_seed >= 0 and config.debug_nan_in == where
+
+
+def _poisoned(config: TrainConfig, ts: TrainState):
+    """Whether TrainConfig.debug_nan_* poisons this seed's current episode."""
+    return (ts.seed_index == config.debug_nan_seed) & (ts.episode + 1 >= config.debug_nan_episode)
+
+
+def _poison_float(config: TrainConfig, ts: TrainState, x):
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        return x
+    return jnp.where(_poisoned(config, ts), jnp.nan, x)
+
+
 def _make_store(config: TrainConfig, mech):
     def store(ts: TrainState, transitions: Transition):
         """One env step's transitions into the replay; the step's guard flags beside."""
-        if config.debug_nan_seed >= 0:
-            poison = (ts.seed_index == config.debug_nan_seed) & (ts.episode + 1 >= config.debug_nan_episode)
-            transitions = transitions.replace(reward=jnp.where(poison, jnp.nan, transitions.reward))
+        for field in ("reward", "obs"):
+            if not _poisons(config, field):
+                continue
+            bad = jnp.where(_poisoned(config, ts), jnp.nan, getattr(transitions, field))
+            transitions = transitions.replace(**{field: bad})
         # The guard's flags: one reduction per step, no host sync (the host reads them per chunk).
         guard = {
             "nonfinite_reward": ~jnp.all(jnp.isfinite(transitions.reward)),
@@ -241,6 +260,10 @@ def _make_end_episode(config: TrainConfig, mech, pipeline):
             return jnp.sum(x * infos["updated"]) / jnp.maximum(n_up, 1.0)
 
         actor_loss, critic_loss = mean_up(infos["actor_loss"]), mean_up(infos["critic_loss"])
+        if _poisons(config, "loss"):
+            critic_loss = jnp.where(_poisoned(config, ts), jnp.nan, critic_loss)
+        if _poisons(config, "params"):
+            ts = ts.replace(agent=jax.tree.map(lambda x: _poison_float(config, ts, x), ts.agent))
         episode = EpisodeEnd(
             success=final_metrics["success"] > 0.5,
             episode_return=final_metrics["episode_reward"],

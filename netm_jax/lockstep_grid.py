@@ -21,10 +21,11 @@ import numpy as np
 from netm_jax import checkpoint, config_io, lockstep
 from netm_jax.chunks import block_length, next_chunk, run_blocks
 from netm_jax.gail.rounds import gail_every, gail_rounds_program, on_state, prefill_expert_pool
-from netm_jax.host_loop import ctrl_c_stops
+from netm_jax.host_loop import Interrupted, stop_on_signals
 from netm_jax.learner import make_learner
 from netm_jax.precompile import Precompile, calling_compiled, wrapper
-from netm_jax.run_folder import NonFiniteError, RunFolder, check_run_dir, check_stops, folder_parts_line
+from netm_jax.run_folder import NonFiniteError, RunFolder, folder_parts_line
+from netm_jax.run_folder_checks import check_run_dir, check_stops
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -199,13 +200,21 @@ def train_lockstep(
                 rounds[i] = on_state(gail_rounds_program(lr) if wrap is None else wrap(gail_rounds_program(lr)))
         episodes = lockstep.jit_run(lockstep.make_lockstep(cfgs, learners=learners)[1])
         first = block_length(next_chunk(cfgs[0], every, folders[0].done), every)  # the first call's episodes
-        with ctrl_c_stops(folders):
+        with stop_on_signals(folders):
             t_prefill = time.perf_counter()
             for i in rounds:
                 if folders[i].done == 0:
                     folders[i].ts, _ = prefill_expert_pool(
-                        cfgs[i], learners[i], folders[i].ts, folders[i].run_dir, progress, rounds=rounds[i]
+                        cfgs[i],
+                        learners[i],
+                        folders[i].ts,
+                        folders[i].run_dir,
+                        progress,
+                        rounds=rounds[i],
+                        should_stop=lambda: folders[0].interrupted,
                     )
+                    if folders[0].interrupted:
+                        raise Interrupted(folders[0].interrupted, "stopped during a NETM run's GAIL pre-fill")
             if progress:
                 _print_setup(outs, folders, setup_s, t_setup, t_prefill)
             if (
@@ -219,12 +228,12 @@ def train_lockstep(
                 return tuple(rounds[i](ts, k)[0] if i in refresh else ts for i, ts in enumerate(tss)), None
 
             _step_grid(folders, cfgs, episodes, all_rounds, tuple(f.ts for f in folders), every, progress)
+        bad = [f for f in folders if f.nonfinite is not None]
+        if bad:
+            raise NonFiniteError(bad[0].nonfinite)
+        return [f.finish() for f in folders]  # before the folders close: their locks cover these writes
     finally:
         for f in folders:
             f.close()
         for s in siblings.values():
             s.close()
-    bad = [f for f in folders if f.nonfinite is not None]
-    if bad:
-        raise NonFiniteError(bad[0].nonfinite)
-    return [f.finish() for f in folders]

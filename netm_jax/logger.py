@@ -9,9 +9,13 @@ from __future__ import annotations
 
 import gzip
 import json
+import os
 import pathlib
+import shutil
 
 import numpy as np
+
+from netm_jax.files import write_atomic
 
 METRICS = "metrics.jsonl"
 ARCHIVED = METRICS + ".gz"
@@ -22,36 +26,66 @@ class RunLogger:
         self.path = run_dir / METRICS
         self._file = self.path.open("a")
         self.seeds = seeds
-        self._tb = None
-        if tensorboard:
-            try:
-                from tensorboardX import SummaryWriter
-
-                self._tb = SummaryWriter(str(run_dir / "tensorboard"))
-            except ImportError:  # optional: JSONL is the record, TensorBoard a convenience
-                self._tb = None
+        self._tb = _tensorboard_writer(run_dir) if tensorboard else None
 
     def write(self, first_episode: int, metrics: dict):
-        """``metrics``: name -> array (seeds, n_episodes)."""
+        """``metrics``: name -> array (seeds, n_episodes). One write, flushed to the disk before it returns:
+        a checkpoint written after it never covers episodes whose rows a power cut could lose."""
         arrays = {k: np.asarray(v) for k, v in metrics.items()}
         n = next(iter(arrays.values())).shape[1]
+        rows = []
         for e in range(n):
-            episode = first_episode + e + 1
             for s in range(self.seeds):
-                row = {"episode": episode, "seed": s}
+                row = {"episode": first_episode + e + 1, "seed": s}
                 row.update({k: shortest(v[s, e]) for k, v in arrays.items()})
-                self._file.write(json.dumps(row) + "\n")
-            if self._tb is not None:
-                for k, v in arrays.items():
-                    self._tb.add_scalar(f"mean/{k}", float(v[:, e].mean()), episode)
+                rows.append(json.dumps(row) + "\n")
+        self._file.write("".join(rows))
         self._file.flush()
+        os.fsync(self._file.fileno())
         if self._tb is not None:
-            self._tb.flush()
+            _tensorboard_means(self._tb, first_episode, arrays)
 
     def close(self):
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError:  # a full disk: the rows it could not write are after the last checkpoint anyway
+            pass
         if self._tb is not None:
             self._tb.close()
+
+
+def _tensorboard_writer(run_dir: pathlib.Path, suffix: str = ""):
+    """``suffix``: a file name of its own (an events file is named by the second it opened in)."""
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:  # optional: JSONL is the record, TensorBoard a convenience
+        return None
+    return SummaryWriter(str(run_dir / "tensorboard"), filename_suffix=suffix)
+
+
+def _tensorboard_means(tb, first_episode: int, arrays: dict) -> None:
+    """Each metric's mean over the seeds, per episode, as ``mean/<metric>``."""
+    n = next(iter(arrays.values())).shape[1]
+    for e in range(n):
+        for k, v in arrays.items():
+            tb.add_scalar(f"mean/{k}", float(v[:, e].mean()), first_episode + e + 1)
+    tb.flush()
+
+
+def rebuild_tensorboard(run_dir: pathlib.Path) -> None:
+    """``tensorboard/`` written again from the metrics rows (a resumed run's, cut back to its checkpoint),
+    so that the episodes a killed call logged after its last checkpoint do not show twice."""
+    run_dir = pathlib.Path(run_dir)
+    shutil.rmtree(run_dir / "tensorboard", ignore_errors=True)
+    if not has_metrics(run_dir):
+        return
+    metrics = read_metrics(run_dir)
+    tb = _tensorboard_writer(run_dir, ".rebuilt") if metrics else None
+    if tb is None:
+        return
+    # The float32 values the rows were written from, so that the means are those the first call logged.
+    _tensorboard_means(tb, 0, {k: v.astype(np.float32) for k, v in metrics.items()})
+    tb.close()
 
 
 def shortest(x) -> float:
@@ -81,9 +115,7 @@ def archive_metrics(run_dir) -> None:
     src = run_dir / METRICS
     if not src.is_file():
         return
-    tmp = run_dir / f".{ARCHIVED}.tmp"
-    tmp.write_bytes(gzip.compress(src.read_bytes(), compresslevel=9, mtime=0))
-    tmp.replace(run_dir / ARCHIVED)
+    write_atomic(run_dir / ARCHIVED, gzip.compress(src.read_bytes(), compresslevel=9, mtime=0))
     src.unlink()
 
 

@@ -1,18 +1,19 @@
-"""A run folder through one training call: its refusals, its preparation, and what is written into it.
+"""A run folder through one training call: what is written into it, and how it is resumed.
 
     folder = RunFolder(config, "runs/sac-static")          # or resume=True: the saved config and checkpoint
     stop = folder.on_chunk(done, n, ts, metrics)           # after each chunk: metrics, guard, progress, checkpoint
     summary = folder.finish()                              # agent.msgpack, summary.json
+    folder.close()                                         # the lock released last
 
 Contents: ``config.json`` (the resolved config), ``metrics.jsonl`` (per episode, every seed),
 ``tensorboard/``, ``checkpoints/``, ``wall.json`` (the wall-clock at each checkpoint), and at the end
 ``agent.msgpack`` (the final agent states of all seeds) and ``summary.json``; NETM's
-``gail_prefill.json``; ``diagnostic.json`` where the numerical guard stopped the run.
-
-Every refusal comes before the folder changes: ``--out`` is a file, it holds a run and ``--overwrite``
-is off, ``--resume`` names a folder with no run, the scene or the demonstrations fail, or the disk has
-no room for the run's checkpoints (where ``--overwrite`` would delete an old run, that run's bytes count
-as free, so that a refusal for room never loses it).
+``gail_prefill.json``; ``diagnostic.json`` where the numerical guard stopped the run;
+``corrupt_checkpoints/`` where a resume found damaged ones; ``.lock`` while a process has it open
+(:mod:`netm_jax.run_lock`). Every file but the append-only metrics is written atomically
+(:mod:`netm_jax.files`). The refusals before a run opens the folder are in
+:mod:`netm_jax.run_folder_checks`; a resume never deletes what it cannot train again: a folder with
+metrics but no intact checkpoint is refused, and the metrics are cut only back to a checkpoint it restores.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import functools
 import json
 import pathlib
 import shutil
+import signal
 import sys
 import time
 from typing import Optional
@@ -29,17 +31,18 @@ import jax
 import numpy as np
 from flax import serialization
 
-from netm_jax import checkpoint, config_io, sharding, validation
+from netm_jax import checkpoint, config_io, logger, sharding
 from netm_jax.envs.scene import load_scene
+from netm_jax.files import DiskFullError, is_disk_full, write_atomic
 from netm_jax.gail import pipeline as gail_pipeline
-from netm_jax.progress import Progress
 from netm_jax.learner import NONFINITE
 from netm_jax.logger import RunLogger, read_metrics
+from netm_jax.progress import Progress
+from netm_jax.run_folder_checks import check_room_for_run, check_run_dir, check_stops, prepare_run_dir
+from netm_jax.run_lock import RunLock
 from netm_jax.train import initial_state
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
-
-RUN_MARKERS = ("config.json", "metrics.jsonl", "metrics.jsonl.gz", "checkpoints")
 
 
 class NonFiniteError(RuntimeError):
@@ -51,75 +54,6 @@ class NonFiniteError(RuntimeError):
             f"non-finite {diagnostic['quantity']} in seed {diagnostic['seed']} at episode {diagnostic['episode']}; "
             f"last good checkpoint: episode {diagnostic['last_checkpoint_episode']}"
         )
-
-
-def holds_run(run_dir: pathlib.Path) -> bool:
-    return run_dir.is_dir() and any((run_dir / m).exists() for m in RUN_MARKERS)
-
-
-def check_run_dir(out: str, overwrite: bool, resume: bool = False) -> pathlib.Path:
-    """The refusals that change nothing: ``out`` is a file, or holds a run and ``overwrite`` is off;
-    with ``resume``, ``out`` holds no run to continue."""
-    run_dir = pathlib.Path(out)
-    if resume:
-        if not (run_dir / "config.json").is_file():
-            raise ConfigError(f"--resume: {out!r} holds no run (config.json is missing)")
-        return run_dir
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ConfigError(f"--out {out!r} exists and is not a folder")
-    if holds_run(run_dir) and not overwrite:
-        raise ConfigError(f"--out {out!r} already holds a run; pass --overwrite to replace it (nothing was changed)")
-    return run_dir
-
-
-def check_room_for_run(out: str, overwrite: bool, state_bytes: int, keep: int) -> None:
-    """Whether ``out``'s disk holds a new run's checkpoints, before anything there is replaced: the
-    space of the run that ``overwrite`` would delete counts as free."""
-    run_dir = pathlib.Path(out).absolute()
-    existing = run_dir
-    while not existing.exists():
-        existing = existing.parent
-    freed = 0
-    if overwrite and holds_run(run_dir):
-        freed = sum(f.stat().st_size for f in run_dir.rglob("*") if f.is_file() and not f.is_symlink())
-    checkpoint.check_free_space(existing, state_bytes, keep, freed=freed, out=out)
-
-
-def prepare_run_dir(out: str, overwrite: bool) -> pathlib.Path:
-    """The folder made (or an old run in it deleted, with ``overwrite``) and checked writable."""
-    run_dir = check_run_dir(out, overwrite)
-    if holds_run(run_dir):
-        for m in (
-            "config.json",
-            "metrics.jsonl",
-            "metrics.jsonl.gz",
-            "agent.msgpack",
-            "summary.json",
-            checkpoint.WALL_FILE,
-        ):
-            (run_dir / m).unlink(missing_ok=True)
-        for d in ("tensorboard", "checkpoints"):
-            shutil.rmtree(run_dir / d, ignore_errors=True)
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".write-test"
-        probe.write_text("ok")
-        probe.unlink()
-    except OSError as err:
-        raise ConfigError(f"--out {out!r} is not writable: {err.strerror}") from None
-    return run_dir
-
-
-def check_stops(stop_accuracy, stop_after) -> None:
-    """The early stops, checked before anything is written. Accuracy is a fraction of episodes (the
-    progress line prints it as a percentage), so 62.69 for the paper's 62.69 % would never be reached."""
-    if stop_accuracy is not None:
-        try:
-            validation.number("stop_accuracy", stop_accuracy, 0.0, 1.0, lo_open=True)
-        except ConfigError as e:
-            raise ConfigError(f"{e} (a fraction of episodes: 0.6269 for 62.69 %)") from None
-    if stop_after is not None:
-        validation.number("stop_after", stop_after, 1, None, integer=True)
 
 
 def final_100(metrics: dict, tail: slice) -> dict:
@@ -169,7 +103,7 @@ class RunFolder:
         wrap_init=None,
     ):
         self.t_call = time.perf_counter()
-        self.mngr, self._started = None, None
+        self.mngr, self.lock, self._started, self._made = None, None, None, None
         # Seconds of the set-up's two slow parts: NETM's pipeline (the expert's demonstrations, rolled and
         # compiled here) and the initial state (NETM's behaviour-cloned generator). The lockstep grid prints them.
         self.setup_parts = {}
@@ -179,64 +113,82 @@ class RunFolder:
                 opened = self._open_resumed(out, devices, episodes, resume_at, wrap_init)
             else:
                 opened = self._open_fresh(config, out, overwrite, devices, wrap_init)
-        except (
-            BaseException
-        ):  # a refused resume or a full disk: the manager opened so far is closed, nothing else changes
+        except BaseException:  # a refused resume or a full disk: what was opened is closed, nothing else changes
             if self.mngr is not None:
                 self.mngr.close()
             if self._started is not None:  # a new run that never began: no config.json left to make --out "hold a run"
                 (self._started / "config.json").unlink(missing_ok=True)
                 shutil.rmtree(self._started / "checkpoints", ignore_errors=True)
+            self._release_lock()
             raise
         self.config, self.run_dir, self.mesh, self.pipeline, self.done, self.ts, self.earlier = opened
         self.stop_accuracy, self.stop_after = stop_accuracy, stop_after
         self.log = RunLogger(self.run_dir, self.config.seeds)
         self.bar = Progress(self.config.episodes, enabled=progress)
         self.bar.last_steps = self.done * self._steps_per_episode()
-        self.last_ckpt, self.interrupted, self.nonfinite = self.done, False, None
+        # interrupted: the signal (SIGINT, SIGTERM) that asked the run to stop at its next chunk boundary, 0 if none.
+        self.last_ckpt, self.interrupted, self.nonfinite = self.done, 0, None
         self.t0 = time.perf_counter()
 
     def _steps_per_episode(self) -> int:
         c = self.config
         return c.env.episode_length * c.num_envs * c.seeds
 
+    def _take_lock(self, run_dir: pathlib.Path, out: str) -> None:
+        """The folder's lock, before anything in it changes; a folder made only to hold it goes on a refusal."""
+        if not run_dir.exists():
+            run_dir.mkdir(parents=True)
+            self._made = run_dir
+        self.lock = RunLock(run_dir, out)
+
+    def _release_lock(self) -> None:
+        if self.lock is not None:
+            self.lock.release()
+        if self._made is not None and not any(self._made.iterdir()):
+            self._made.rmdir()
+
     def _open_fresh(self, config, out, overwrite, devices, wrap_init):
         """Everything that can refuse comes before the run folder is touched (with ``overwrite``, before the
-        old run is deleted): the device count, the folder, the scene file (the env itself is built later,
-        by the run), the demonstrations, the initial state and the disk's room for its checkpoints."""
+        old run is deleted): the device count, the folder and its lock, the scene file (the env itself is
+        built later, by the run), the demonstrations, the initial state and the disk's room for its checkpoints."""
         timed = functools.partial(_timed, self.setup_parts)
         mesh = sharding.seed_mesh(config.seeds, devices)
-        check_run_dir(out, overwrite)
+        run_dir = check_run_dir(out, overwrite)
+        self._take_lock(run_dir, out)
         load_scene(config.env.scene_path, config.env.contacts)  # MuJoCo's compile of the MJCF: milliseconds
         pipeline = timed("demonstrations", gail_pipeline.for_run, config)
         ts = timed("initial_state", initial_state, config, pipeline, mesh, wrap_init)
         check_room_for_run(out, overwrite, state_bytes(ts), config.keep_checkpoints)
         run_dir = self._started = prepare_run_dir(out, overwrite)
-        checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+        write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
         self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
+        self._made = None  # a run's folder now: kept whatever follows
         return config, run_dir, mesh, pipeline, 0, ts, 0.0
 
     def _open_resumed(self, out, devices, episodes, resume_at, wrap_init):
-        """The saved config and the latest (or ``resume_at``'s) complete checkpoint; a run stopped before its
-        first checkpoint starts again from episode 0 with the same config and seeds."""
+        """The saved config and the newest intact (or ``resume_at``'s) checkpoint. A folder with no checkpoint
+        starts again from episode 0 (same config and seeds) only where it holds nothing a rerun would not
+        write again: no metrics, no final agents."""
         timed = functools.partial(_timed, self.setup_parts)
         run_dir = check_run_dir(out, False, resume=True)
+        self._take_lock(run_dir, out)
         config = config_io.read_run_config(run_dir)
         mesh = sharding.seed_mesh(config.seeds, devices)
         load_scene(config.env.scene_path, config.env.contacts)  # a scene moved since: refused before the folder changes
         pipeline = timed("demonstrations", gail_pipeline.for_run, config)
         self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
         fresh = timed("initial_state", initial_state, config, pipeline, mesh, wrap_init)
-        done, ts = checkpoint.restore_latest(self.mngr, fresh, resume_at)
-        ts = sharding.place(ts, mesh)  # None (no checkpoint yet) stays None
+        done, ts = checkpoint.restore(self.mngr, fresh, resume_at, report=lambda line: print(line, file=sys.stderr))
         if ts is None:
+            _refuse_without_checkpoint(run_dir, out)
             ts = fresh
             print(
-                f"{out} has no complete checkpoint yet: starting it again from episode 0 (same config and seeds)",
+                f"{out} has no checkpoint yet: starting it again from episode 0 (same config and seeds)",
                 file=sys.stderr,
             )
         else:
             print(f"resuming {out} from episode {done}", file=sys.stderr)
+        ts = sharding.place(ts, mesh)
         checkpoint.check_free_space(run_dir, state_bytes(ts), config.keep_checkpoints)  # before the folder changes
         if episodes is not None and episodes != config.episodes:
             if episodes < done:
@@ -244,16 +196,40 @@ class RunFolder:
                     f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}"
                 )
             config = config.replace(episodes=episodes)
-            checkpoint.write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
+            write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
             print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
+        newer = checkpoint.discard_newer(self.mngr, done)
+        if newer:
+            print(
+                f"{out}: deleted the checkpoints after episode {done} ({newer}): the run writes them again",
+                file=sys.stderr,
+            )
         checkpoint.truncate_metrics(run_dir, done)
+        logger.rebuild_tensorboard(run_dir)  # its events past the checkpoint would show twice
         return config, run_dir, mesh, pipeline, done, ts, checkpoint.wall_at(run_dir, done)
 
+    def _disk_full(self, what: str, done: int, err: BaseException) -> DiskFullError:
+        """``err`` as one line where it is a full disk (re-raised as it is otherwise)."""
+        if not is_disk_full(err):
+            raise err
+        return DiskFullError(
+            f"the disk under {self.run_dir} filled up while writing {what} at episode {done}; the last complete "
+            f"checkpoint (episode {self.last_ckpt}) is kept: free some space, then "
+            f"`netm-jax train --resume --out {self.run_dir}` continues from it"
+        )
+
     def save(self, done: int, ts) -> None:
-        checkpoint.save(self.mngr, done, ts)
+        try:
+            checkpoint.save(self.mngr, done, ts)
+        except Exception as err:
+            checkpoint.discard_failed_write(self.mngr, done)  # its space back
+            raise self._disk_full("the checkpoint", done, err) from None
         self.last_ckpt = done
         if self.earlier is not None:  # the run's wall-clock to this checkpoint, for the call that resumes it
-            checkpoint.record_wall(self.run_dir, done, self.earlier + time.perf_counter() - self.t_call)
+            try:
+                checkpoint.record_wall(self.run_dir, done, self.earlier + time.perf_counter() - self.t_call)
+            except OSError as err:
+                raise self._disk_full(checkpoint.WALL_FILE, done, err) from None
 
     def _guard(self, done: int, n: int, metrics: dict) -> bool:
         """The numerical guard: True (and ``diagnostic.json`` written) where the chunk saw a non-finite value.
@@ -274,7 +250,7 @@ class RunFolder:
             },
             "last_checkpoint_episode": self.last_ckpt,
         }
-        (self.run_dir / "diagnostic.json").write_text(json.dumps(diag, indent=2))
+        write_atomic(self.run_dir / "diagnostic.json", json.dumps(diag, indent=2))
         self.nonfinite = diag
         print(
             f"non-finite {diag['quantity']} in seed {seed} at episode {diag['episode']}; stopped, "
@@ -284,14 +260,18 @@ class RunFolder:
         return True
 
     def on_chunk(self, done: int, n: int, ts, metrics) -> bool:
-        """Record the chunk that ended at episode ``done`` (``n`` episodes). True: stop here."""
+        """Record the chunk that ended at episode ``done`` (``n`` episodes). True: stop here. A full disk
+        raises :class:`~netm_jax.files.DiskFullError` with the last complete checkpoint kept."""
         metrics = {k: np.asarray(v) for k, v in metrics.items()}
-        self.log.write(done - n, metrics)
+        try:
+            self.log.write(done - n, metrics)
+        except OSError as err:
+            raise self._disk_full("the metrics", done, err) from None
         if self._guard(done, n, metrics):
             return True
         self.ts, self.done = ts, done
         self.bar.update(done, done * self._steps_per_episode(), metrics)
-        stop = self.interrupted or (self.stop_after is not None and done >= self.stop_after)
+        stop = bool(self.interrupted) or (self.stop_after is not None and done >= self.stop_after)
         if self.stop_accuracy is not None:
             recent = read_metrics(self.run_dir)["accuracy"][:, :done][:, -100:]
             if recent.mean() >= self.stop_accuracy:
@@ -306,8 +286,12 @@ class RunFolder:
         return stop
 
     def close(self) -> None:
-        self.log.close()
-        self.mngr.close()
+        """The metrics log and the checkpoint manager closed, then the lock released."""
+        try:
+            self.log.close()
+            self.mngr.close()
+        finally:
+            self._release_lock()
 
     def _summary(self, wall: float) -> dict:
         config, mesh = self.config, self.mesh
@@ -322,7 +306,11 @@ class RunFolder:
             "wall_s_earlier": self.earlier,
             "device": getattr(jax.devices()[0], "device_kind", jax.devices()[0].platform),
             "devices": 1 if mesh is None else mesh.size,
-            "interrupted": self.interrupted,
+            # The signal that stopped the run at a chunk boundary before its end ("SIGINT", "SIGTERM"), or None
+            # (also where it came after the last episode: the run is complete).
+            "interrupted": signal.Signals(self.interrupted).name
+            if self.interrupted and self.done < config.episodes
+            else None,
             "final_100": final_100(all_m, tail),
         }
         if config.groups() > 1:  # the sweeps: each group's own figures
@@ -339,11 +327,30 @@ class RunFolder:
 
     def finish(self) -> dict:
         """After the last chunk: the final agents and ``summary.json`` (raises the numerical guard's
-        :class:`NonFiniteError` instead when it stopped the run). Returns the summary."""
+        :class:`NonFiniteError` instead when it stopped the run). Returns the summary. Before :meth:`close`,
+        so that the lock covers these writes too."""
         wall = time.perf_counter() - self.t0
         if self.nonfinite is not None:
             raise NonFiniteError(self.nonfinite)
-        (self.run_dir / "agent.msgpack").write_bytes(serialization.to_bytes(jax.device_get(self.ts.agent)))
         summary = self._summary(wall)
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        try:
+            write_atomic(self.run_dir / "agent.msgpack", serialization.to_bytes(jax.device_get(self.ts.agent)))
+            write_atomic(self.run_dir / "summary.json", json.dumps(summary, indent=2))
+        except OSError as err:
+            raise self._disk_full("the final agents", self.done, err) from None
         return summary
+
+
+def _refuse_without_checkpoint(run_dir: pathlib.Path, out: str) -> None:
+    """A resume with no checkpoint to restore would train from episode 0 and replace what the folder holds:
+    refused where that is more than a config (a finished or merged run keeps its metrics, never its
+    checkpoints)."""
+    held = [n for n in ("agent.msgpack", "summary.json") if (run_dir / n).is_file()]
+    if logger.has_metrics(run_dir) and logger.metrics_text(run_dir).strip():
+        held.insert(0, "metrics" if not (run_dir / logger.ARCHIVED).is_file() else "archived metrics")
+    if held:
+        raise ConfigError(
+            f"--resume: {out!r} holds {', '.join(held)} but no checkpoint to continue from (nothing was changed); "
+            f"train its config again with `netm-jax train --config {out}/config.json --episodes N --out NEW_FOLDER`, "
+            "or replace this run with --overwrite in place of --resume"
+        )

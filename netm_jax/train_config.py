@@ -14,6 +14,9 @@ from netm_jax.replay.ring_buffer import nbytes
 
 # Bytes of device memory a run may plan for its replay buffers before we refuse up front.
 DEFAULT_MEMORY_LIMIT = 16 * 2**30
+# Where TrainConfig.debug_nan_* poisons a seed: the env's rewards or observations as stored, the
+# episode's critic loss, or the agent's parameters at the episode's end (each a flag of the guard).
+DEBUG_NAN_IN = ("reward", "obs", "loss", "params")
 CPU_LOOPS = ("host", "jit")
 
 
@@ -42,9 +45,10 @@ class TrainConfig:
     keep_checkpoints: int = 3
     memory_limit_bytes: int = DEFAULT_MEMORY_LIMIT
     # Testing the numerical guard: from episode ``debug_nan_episode`` (1-based) on, seed
-    # ``debug_nan_seed``'s rewards are NaN. -1 (the default) disables it.
+    # ``debug_nan_seed``'s ``debug_nan_in`` (one of DEBUG_NAN_IN) is NaN. -1 (the default) disables it.
     debug_nan_seed: int = -1
     debug_nan_episode: int = -1
+    debug_nan_in: str = "reward"
     # Both scenarios in one program: the seeds split into len(scenario_sweep) equal groups (outer;
     # PER's alpha sweep nests inside), group g running scenario_sweep[g] in place of env.scenario,
     # each group meeting the same seeds. NETM's groups each get their scenario's demonstrations and
@@ -67,6 +71,7 @@ class TrainConfig:
         validation.number("checkpoint_every", self.checkpoint_every, 1, None, integer=True)
         validation.number("keep_checkpoints", self.keep_checkpoints, 1, 1000, integer=True)
         validation.choice("cpu_loop", self.cpu_loop, CPU_LOOPS)
+        validation.choice("debug_nan_in", self.debug_nan_in, DEBUG_NAN_IN)
         if self.env.backend == "cpu" and self.cpu_loop == "host" and self.num_envs != 1:
             raise validation.ConfigError(
                 f"num_envs={self.num_envs}: the cpu backend's host loop runs one environment per agent (set "

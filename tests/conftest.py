@@ -24,28 +24,30 @@ import pytest
 
 _CACHE = pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+# Every program, however quick its compile: the suite's tiny programs repeat across files and processes.
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 from netm_jax import envs
 
 
-# The files that take longest, heaviest first (seconds of a cold run on a 2-core CPU: 300, 250, 170, 155, 140,
-# 130, 130, 100, 85, 75, 65). `--dist loadfile` hands the files to the two workers in collection order, so
+# The files that take longest, heaviest first (seconds of a cold run on a 2-core CPU: 265, 250, 190, 160, 150,
+# 130, 105, 105, 70, 70, 65, 50). `--dist loadfile` hands the files to the two workers in collection order, so
 # starting these first lets both workers finish together (longest-first) instead of one running a long file
 # alone at the end.
 HEAVIEST_FIRST = (
-    "test_checkpoint.py",
+    "test_kill_resume.py",
     "test_notebooks.py",
-    "test_train.py",
+    "test_checkpoint.py",
     "test_lockstep.py",
-    "test_sharding.py",
+    "test_train.py",
     "test_gail.py",
     "test_env_mjx.py",
-    "test_kill_resume.py",
-    "test_ik_kernel.py",
+    "test_run_safety.py",
     "test_compile_cache.py",
+    "test_ik_kernel.py",
     "test_gail_schedule.py",
+    "test_sharding.py",
 )
 
 

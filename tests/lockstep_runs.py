@@ -44,7 +44,7 @@ from netm_jax.train import initial_state, make_episodes
 
 def main(out: str):
     jax.config.update("jax_compilation_cache_dir", str(pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     tmp = pathlib.Path(out)
     cfgs = [c.replace(chunk_episodes=1, checkpoint_every=1) for c in (A, B, C)]
     outs = [str(tmp / "a"), str(tmp / "b"), str(tmp / "c")]

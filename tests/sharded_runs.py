@@ -39,7 +39,7 @@ def main(out: str, backend: str):
     backend = "cpu" if backend == "cpu-jit" else backend
     cache = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".jax_cache")
     jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     assert len(jax.devices()) == 4, jax.devices()
     env = envs.make_config("static", "osr", backend, dynamics="kinematic", episode_length=6, success_window=2)
     cfg = TrainConfig(

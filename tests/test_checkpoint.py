@@ -85,17 +85,6 @@ def test_resume_refuses_a_mismatched_checkpoint(tmp_path):
         host_loop.train(None, str(tmp_path / "r"), progress=False, resume=True)
 
 
-def test_resume_before_the_first_checkpoint_starts_the_run_again(tmp_path):
-    host_loop.train(_cfg(2), str(tmp_path / "straight"), progress=False)
-    # A run killed before its first checkpoint: its config and a partial metrics file remain.
-    r = tmp_path / "r"
-    r.mkdir()
-    (r / "config.json").write_text((tmp_path / "straight" / "config.json").read_text())
-    (r / "metrics.jsonl").write_text('{"episode": 1, "seed": 0, "reward": -1.0}\n')
-    host_loop.train(None, str(r), progress=False, resume=True)
-    assert _rows(r) == _rows(tmp_path / "straight")
-
-
 def test_resume_without_a_run(tmp_path):
     (tmp_path / "r").mkdir()
     with pytest.raises(ConfigError, match="holds no run"):

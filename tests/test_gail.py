@@ -117,6 +117,36 @@ def test_prefill_stops_when_the_expert_pool_holds_its_target(tmp_path):
     assert json.loads((tmp_path / "gail_prefill.json").read_text())["rounds"] == 100
 
 
+def test_a_signal_during_the_prefill_stops_it_after_its_round():
+    """SIGTERM (or Ctrl-C) in the pre-fill: the round in flight finishes, then it returns without a report;
+    host_loop.train then stops with host_loop.Interrupted (no checkpoint: a resume runs the pre-fill again)."""
+    import os
+    import signal
+    import types
+
+    from netm_jax.host_loop import stop_on_signals
+
+    from netm_jax.gail.rounds import jit_gail_rounds
+
+    one_round, calls = jit_gail_rounds(_OneEpisodePerRound()), []
+
+    def rounds(ts, n):  # the jitted round, the signal sent from inside the third
+        calls.append(n)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return one_round(ts, n)
+
+    folder = types.SimpleNamespace(interrupted=0)
+    cfg = _netm_config(prefill=10_000, prefill_max_rounds=1000)
+    with stop_on_signals([folder]):
+        ts, report = prefill_expert_pool(
+            cfg, None, _fake_state(2, 10_000), progress=False, rounds=rounds, should_stop=lambda: folder.interrupted
+        )
+    assert report is None and folder.interrupted == signal.SIGTERM
+    assert np.asarray(ts.replay.pools[0].size).tolist() == [300, 300]  # three rounds of one 100-step episode
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are given back
+
+
 def test_prefill_short_of_its_target_errors_or_falls_back():
     cfg = _netm_config(prefill=10_000, prefill_max_rounds=20)
     with pytest.raises(PrefillError, match=r"after 20 rounds .* M_e holds \[2000, 2000\] of 10000"):

@@ -38,7 +38,11 @@ def _runs(tmp_path, backend):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("backend", ["cpu", "cpu-jit"])  # cpu-jit: the jitted loop, MuJoCo C's callback on every device
+SLOW = pytest.mark.skipif(not os.environ.get("NETM_SLOW_TESTS"), reason="minutes on CPU; NETM_SLOW_TESTS=1 runs it")
+
+
+# cpu-jit: the jitted loop, MuJoCo C's callback on every device (its resume: test_checkpoint.py; 80 s on CI's CPU).
+@pytest.mark.parametrize("backend", ["cpu", pytest.param("cpu-jit", marks=SLOW)])
 def test_cpu_backend_equal_to_rounding_across_device_counts_and_resume(tmp_path, backend):
     runs = _runs(tmp_path, backend)
     base = runs["devices=1"]

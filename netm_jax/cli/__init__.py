@@ -15,6 +15,8 @@ Compiled programs are kept in JAX's persistent compilation cache, ``~/.cache/net
 from __future__ import annotations
 
 import argparse
+import pathlib
+import signal
 import sys
 
 from netm_jax.cli import tools, train
@@ -45,10 +47,63 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM outside a training loop (which stops at its next chunk boundary instead), raised like Ctrl-C's
+    KeyboardInterrupt so that the command's clean-up runs."""
+
+    signum = signal.SIGTERM
+
+    def __str__(self):
+        return "terminated (SIGTERM)"
+
+
+def _terminate(signum, frame):
+    raise _Terminated()
+
+
+def _interrupt_in(err: BaseException):
+    """The KeyboardInterrupt ``err`` is or was raised from (an extension module's import turns one into an
+    ImportError), or None."""
+    while err is not None:
+        if isinstance(err, KeyboardInterrupt):
+            return err
+        err = err.__cause__ or err.__context__
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    _cpu_flags()
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """The command's exit status: 0 done, 1 a run stopped on an error of its own, 2 a refused command line,
+    128 + the signal where SIGINT (130) or SIGTERM (143) stopped it, at any moment, its imports included."""
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    args = None
+    try:
+        _cpu_flags()
+        args = build_parser().parse_args(argv)
+        return _run(args)
+    except BaseException as err:
+        interrupt = _interrupt_in(err)
+        if interrupt is None:
+            raise
+        command = getattr(args, "command", None)
+        prefix = f"netm-jax {command}" if command else "netm-jax"
+        print(f"{prefix}: {str(interrupt) or 'interrupted (SIGINT)'}{_how_to_go_on(args)}", file=sys.stderr)
+        return 128 + int(getattr(interrupt, "signum", signal.SIGINT))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _how_to_go_on(args) -> str:
+    """After an interrupt: the command that continues what it stopped."""
+    if args is None:  # before the command line was read
+        return "; nothing had begun: the same command starts it"
+    if args.command != "train":
+        return ""
+    if (pathlib.Path(args.out) / "config.json").is_file():
+        return f"; `netm-jax train --resume --out {args.out}` continues the run"
+    return "; the run had not begun: the same command starts it"
+
+
+def _run(args) -> int:
     from netm_jax import compile_cache
     from netm_jax.validation import ConfigError
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 
 from netm_jax.cli.args import UsageError, positive_int, seed_int
@@ -56,16 +57,23 @@ RUN_CONTROL = (
     "stop_accuracy",
     "stop_after",
     "devices",
+    "resume_at",
 )
 
 
 def cmd_train(args) -> int:
+    """Exit status: 0 a finished run; 1 the run stopped on an error of its own (non-finite values, a
+    pre-fill short of its target, a full disk); 2 a refused command line or config; 128 + the signal
+    (130 SIGINT, 143 SIGTERM) where a signal stopped it, as shells report a process the signal killed."""
     from netm_jax import host_loop
+    from netm_jax.files import DiskFullError
     from netm_jax.gail.rounds import PrefillError
     from netm_jax.run_folder import NonFiniteError
 
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other")
+    if args.resume_at is not None and not args.resume:
+        raise UsageError("--resume-at picks the checkpoint --resume continues from: pass --resume too")
     if args.resume:
         # A resumed run keeps its saved config; only its length may change (--episodes extends it).
         given = [
@@ -88,11 +96,12 @@ def cmd_train(args) -> int:
             stop_after=args.stop_after,
             devices=args.devices,
             episodes=args.episodes if args.resume else None,
+            resume_at=args.resume_at,
         )
     except NonFiniteError as err:
         print(f"netm-jax train: stopped: {err} ({args.out}/diagnostic.json)", file=sys.stderr)
         return 1
-    except PrefillError as err:
+    except (PrefillError, DiskFullError) as err:
         print(f"netm-jax train: stopped: {err}", file=sys.stderr)
         return 1
     f = summary["final_100"]
@@ -105,6 +114,14 @@ def cmd_train(args) -> int:
         f"last-100 accuracy {100 * f['accuracy']['mean']:.1f}% (std {100 * f['accuracy']['std_over_seeds']:.1f}), "
         f"safe rate {100 * f['safe_rate']['mean']:.1f}%, reward {f['reward']['mean']:.0f}"
     )
+    if summary["interrupted"]:
+        signum = int(getattr(signal, summary["interrupted"]))
+        print(
+            f"netm-jax train: {summary['interrupted']}: stopped at episode {summary['episodes']} with a checkpoint; "
+            f"`netm-jax train --resume --out {args.out}` continues the run",
+            file=sys.stderr,
+        )
+        return 128 + signum
     return 0
 
 
@@ -165,6 +182,13 @@ def add_parser(sub) -> None:
         "--resume",
         action="store_true",
         help="continue the run in --out from its latest checkpoint (its saved config; --episodes N extends it to N)",
+    )
+    p.add_argument(
+        "--resume-at",
+        type=positive_int,
+        metavar="EPISODE",
+        help="with --resume: continue from the checkpoint at this episode, not the newest intact one "
+        "(the newer ones are deleted: the run writes them again)",
     )
     p.add_argument("--checkpoint-every", type=positive_int, help="episodes between checkpoints (default 100)")
     p.add_argument(

@@ -23,6 +23,7 @@ import jax
 import numpy as np
 
 from netm_jax import sharding
+from netm_jax.files import write_atomic
 
 
 class PrefillError(RuntimeError):
@@ -111,9 +112,11 @@ def prefill_expert_pool(
     rounds_per_call: int = 5,
     mesh=None,
     rounds=None,
+    should_stop=None,
 ):
     """Run GAIL rounds (jitted, vmapped over seeds) until every seed's M_e holds ``gail.prefill``
     transitions, or ``gail.prefill_max_rounds`` rounds have run. Writes ``gail_prefill.json``.
+    ``should_stop()``, asked after each round: true (a signal came) returns at once, with no report.
     ``rounds``: the jitted round call (:func:`jit_gail_rounds`) training goes on to use, so it
     compiles once; built from ``learner`` when not given. A progress line every ``rounds_per_call`` rounds.
 
@@ -131,6 +134,8 @@ def prefill_expert_pool(
         done += 1
         success.append(np.asarray(s))
         sizes = np.asarray(ts.replay.pools[0].size)
+        if should_stop is not None and should_stop():
+            return ts, None
         if progress and (done % rounds_per_call == 0 or sizes.min() >= target):
             print(
                 f"gail pre-fill: round {done} | M_e {int(sizes.min()):,}/{target:,} (least-filled seed) | "
@@ -141,7 +146,7 @@ def prefill_expert_pool(
         config, ts, target, done, np.concatenate(success, axis=1), sizes, t0
     )  # success: (seeds, rounds)
     if run_dir is not None:
-        (run_dir / "gail_prefill.json").write_text(json.dumps(report, indent=2))
+        write_atomic(run_dir / "gail_prefill.json", json.dumps(report, indent=2))
     if not report["reached"]:
         msg = (
             f"GAIL pre-fill: after {done} rounds (gail.prefill_max_rounds) M_e holds {sizes.tolist()} of {target} "
