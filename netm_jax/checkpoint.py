@@ -3,10 +3,11 @@
 The training state (agents, optimisers, targets, every replay structure, RNG keys, counters) is
 one pytree, so a checkpoint is that pytree under ``RUN_DIR/checkpoints/<episode>``. Orbax writes
 into a temporary folder and renames it when complete, so a process killed mid-write leaves the
-previous checkpoint as the latest complete one. Each step carries the SHA-256 of its content; a
-restore checks it, and a damaged step (flipped bits, a file cut short or missing, junk metadata) is
-set aside for the newest intact one. The metric history is the run's ``metrics.jsonl``; on resume
-the rows after the checkpoint's episode are dropped, so metrics and state always agree.
+previous checkpoint as the latest complete one. Each step carries a digest of its content and the
+list of its files with their sizes; a restore checks both, and a damaged step (flipped bits, a file
+cut short or missing, junk metadata) is set aside for the newest intact one. The metric history is
+the run's ``metrics.jsonl``; on resume the rows after the checkpoint's episode are dropped, so
+metrics and state always agree.
 """
 
 from __future__ import annotations
@@ -84,9 +85,11 @@ def content_digest(state) -> str:
     """A digest of a training state's content: each leaf's path, dtype, shape and :func:`_leaf_sums`,
     computed where the state lives, so that only the sums travel to the host."""
     h = hashlib.sha256()
-    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(state)[0]]
-    for path, leaf, sums in zip(paths, jax.tree.leaves(state), jax.device_get(_tree_sums(state))):
-        h.update(f"{path}|{leaf.dtype}|{tuple(leaf.shape)}|{int(sums[0])}|{int(sums[1])}\n".encode())
+    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
+    for (path, leaf), sums in zip(leaves, jax.device_get(_tree_sums(state))):
+        h.update(
+            f"{jax.tree_util.keystr(path)}|{leaf.dtype}|{tuple(leaf.shape)}|{int(sums[0])}|{int(sums[1])}\n".encode()
+        )
     return h.hexdigest()
 
 

@@ -18,6 +18,7 @@ metrics but no intact checkpoint is refused, and the metrics are cut only back t
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import pathlib
@@ -208,28 +209,31 @@ class RunFolder:
         logger.rebuild_tensorboard(run_dir)  # its events past the checkpoint would show twice
         return config, run_dir, mesh, pipeline, done, ts, checkpoint.wall_at(run_dir, done)
 
-    def _disk_full(self, what: str, done: int, err: BaseException) -> DiskFullError:
-        """``err`` as one line where it is a full disk (re-raised as it is otherwise)."""
-        if not is_disk_full(err):
-            raise err
-        return DiskFullError(
-            f"the disk under {self.run_dir} filled up while writing {what} at episode {done}; the last complete "
-            f"checkpoint (episode {self.last_ckpt}) is kept: free some space, then "
-            f"`netm-jax train --resume --out {self.run_dir}` continues from it"
-        )
+    @contextlib.contextmanager
+    def _writing(self, what: str, done: int, on_error=None):
+        """A full disk during the block raised as one line (:class:`~netm_jax.files.DiskFullError`), after
+        ``on_error()``; any other error as it is. Orbax's disk-full error is a ValueError, hence Exception."""
+        try:
+            yield
+        except Exception as err:
+            if on_error is not None:
+                on_error()
+            if not is_disk_full(err):
+                raise
+            raise DiskFullError(
+                f"the disk under {self.run_dir} filled up while writing {what} at episode {done}; the last complete "
+                f"checkpoint (episode {self.last_ckpt}) is kept: free some space, then "
+                f"`netm-jax train --resume --out {self.run_dir}` continues from it"
+            ) from None
 
     def save(self, done: int, ts) -> None:
-        try:
+        # A failed write's temporary folder goes, so that its space comes back.
+        with self._writing("the checkpoint", done, on_error=lambda: checkpoint.discard_failed_write(self.mngr, done)):
             checkpoint.save(self.mngr, done, ts)
-        except Exception as err:
-            checkpoint.discard_failed_write(self.mngr, done)  # its space back
-            raise self._disk_full("the checkpoint", done, err) from None
         self.last_ckpt = done
         if self.earlier is not None:  # the run's wall-clock to this checkpoint, for the call that resumes it
-            try:
+            with self._writing(checkpoint.WALL_FILE, done):
                 checkpoint.record_wall(self.run_dir, done, self.earlier + time.perf_counter() - self.t_call)
-            except OSError as err:
-                raise self._disk_full(checkpoint.WALL_FILE, done, err) from None
 
     def _guard(self, done: int, n: int, metrics: dict) -> bool:
         """The numerical guard: True (and ``diagnostic.json`` written) where the chunk saw a non-finite value.
@@ -263,10 +267,8 @@ class RunFolder:
         """Record the chunk that ended at episode ``done`` (``n`` episodes). True: stop here. A full disk
         raises :class:`~netm_jax.files.DiskFullError` with the last complete checkpoint kept."""
         metrics = {k: np.asarray(v) for k, v in metrics.items()}
-        try:
+        with self._writing("the metrics", done):
             self.log.write(done - n, metrics)
-        except OSError as err:
-            raise self._disk_full("the metrics", done, err) from None
         if self._guard(done, n, metrics):
             return True
         self.ts, self.done = ts, done
@@ -333,11 +335,9 @@ class RunFolder:
         if self.nonfinite is not None:
             raise NonFiniteError(self.nonfinite)
         summary = self._summary(wall)
-        try:
+        with self._writing("the final agents", self.done):
             write_atomic(self.run_dir / "agent.msgpack", serialization.to_bytes(jax.device_get(self.ts.agent)))
             write_atomic(self.run_dir / "summary.json", json.dumps(summary, indent=2))
-        except OSError as err:
-            raise self._disk_full("the final agents", self.done, err) from None
         return summary
 
 
