@@ -5,6 +5,8 @@
     python -m experiments.table2 --no-run --out DIR   # the table and figures again from table2.json (after a merge)
     python -m experiments.table2 --preset paper --lockstep --reward-set phi=0.05 --out DIR    # other OSR constants
     python -m experiments.table2 --preset paper --lockstep --dynamics physics --out DIR       # servos and substeps
+    python -m experiments.table2 --preset paper --lockstep --seeds 10 --set env.obstacle_layout=through --out DIR
+                                                  # ten seeds a cell, another reading (docs/readings.md)
 
 Methods: {NTM, NETM, PER, plain} x {DDPG, SAC}; PER is run at every ``alpha_per`` of the sweep
 (the paper's row is the best, by final accuracy; the sweep is shown too). Each (method, scenario)
@@ -29,7 +31,7 @@ from netm_jax.xla_flags import apply_cpu_flags
 apply_cpu_flags()
 
 from experiments import harness, study_results
-from netm_jax import plotting, rewards
+from netm_jax import config_io, plotting, rewards
 from netm_jax.envs import DYNAMICS
 from netm_jax.envs.config import FK
 from netm_jax.cli import positive_int
@@ -66,14 +68,20 @@ def method_name(algo: str, replay: str) -> str:
 RUN_ORDER = ("uniform", "per", "ntm", "netm")
 
 
-def runs(preset: harness.Preset, alphas=ALPHAS["paper"], reward_changes=None):
+def with_sets(cfg, sets):
+    """``cfg`` with ``--set`` items (``section.field=value``, netm_jax.config_io) applied; () leaves it as it is."""
+    return config_io.from_dict(config_io.apply_sets(config_io.to_dict(cfg), sets)) if sets else cfg
+
+
+def runs(preset: harness.Preset, alphas=ALPHAS["paper"], reward_changes=None, sets=()):
     """(run name, key, TrainConfig) for the whole grid, in the order they run: 8 programs.
 
     Agents that can share a program do (the protocol is latency-bound: 18 agents vmapped cost
     about what 3 do): both scenarios of a method are one run (``scenario_sweep``; NETM's groups
     each with their scenario's demonstrations and generator), and PER's alpha sweep nests inside
     it (``replay.alpha_per_sweep``: 2 scenarios x 3 alphas x 3 seeds). ``reward_changes``: OSR's
-    constants over the defaults, the same for every run (``--reward-set``)."""
+    constants over the defaults, the same for every run (``--reward-set``); ``sets``: any config fields
+    over every run's (``--set``, e.g. another reading of docs/readings.md)."""
     both = tuple(SCENARIOS)
     for replay in RUN_ORDER:
         for algo in ALGOS:
@@ -89,6 +97,7 @@ def runs(preset: harness.Preset, alphas=ALPHAS["paper"], reward_changes=None):
                 scenario_sweep=both,
                 reward_changes=reward_changes,
             )
+            cfg = with_sets(cfg, sets)
             yield (
                 f"{algo}-{replay}{'-sweep' if sweep else ''}-osr-both",
                 (algo, replay, "sweep" if sweep else None, "both"),
@@ -107,12 +116,16 @@ def run_grid(
     precompile: bool = False,
     dynamics: str = "kinematic",
     fk: Optional[str] = None,
+    seeds: Optional[int] = None,
+    sets=(),
 ) -> dict:
     """``dynamics``: the env's ("kinematic", the preset's, or "physics": servos and substeps, every run).
     ``fk``: the MJX env's kinematics implementation for the runs made now (None: the preset's; envs/config.py),
-    a speed choice over the same equations, so a folder may hold runs of several (a resumed run keeps its own)."""
-    preset = dataclasses.replace(PRESETS[preset_name], dynamics=dynamics, fk=fk or PRESETS[preset_name].fk)
-    named = list(runs(preset, ALPHAS[preset_name], reward_changes))  # a generator: read twice below
+    a speed choice over the same equations, so a folder may hold runs of several (a resumed run keeps its own).
+    ``seeds``: seeds a cell (None: the preset's); ``sets``: ``--set`` items over every run's config."""
+    base = PRESETS[preset_name]
+    preset = dataclasses.replace(base, dynamics=dynamics, fk=fk or base.fk, seeds=seeds or base.seeds)
+    named = list(runs(preset, ALPHAS[preset_name], reward_changes, sets))  # a generator: read twice below
     harness.check_only([n for n, _, _ in named], only)
     return harness.run_all(
         named,
@@ -280,6 +293,17 @@ def _parser() -> argparse.ArgumentParser:
         '"kernel": one Pallas kernel, envs/ik_kernel.py): the same equations, a speed choice',
     )
     p.add_argument(
+        "--seeds", type=positive_int, metavar="N", help="seeds a cell (default: the preset's, 3 at paper, 2 at smoke)"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="any config field over every run's, e.g. env.obstacle_layout=through (docs/readings.md); with --only "
+        "for a field only some methods take (replay.pool_prior=size: --only ntm netm)",
+    )
+    p.add_argument(
         "--checkpoint-every",
         type=positive_int,
         metavar="N",
@@ -295,6 +319,8 @@ def _markdown(args, results: dict, changes: dict) -> str:
         (f" --reward-set{reward_flags(changes)}" if changes else "")
         + (f" --dynamics {args.dynamics}" if physics else "")
         + (f" --fk {fk}" if fk not in (None, PRESETS[args.preset].fk) else "")
+        + (f" --seeds {results['seeds']}" if results.get("seeds") else "")
+        + "".join(f" --set {item}" for item in results.get("sets", []))
     )
     title = (", OSR with" + reward_flags(changes) if changes else "") + (
         f", {args.dynamics} dynamics" if physics else ""
@@ -368,7 +394,17 @@ def main(argv=None):
                 f"{out} holds runs made with dynamics {made_with!r}, and --dynamics asks for {args.dynamics!r}: "
                 "one folder holds one grid (use another --out)"
             )
+        if existing and existing["runs"] and (existing.get("sets", []), existing.get("seeds")) != (args.set, args.seeds):
+            p.error(
+                f"{out} holds runs made with --seeds {existing.get('seeds')} and --set {existing.get('sets', [])}, and "
+                f"this call asks for --seeds {args.seeds} and --set {args.set}: one folder holds one grid (use another --out)"
+            )
         try:
+            for _ in runs(PRESETS[args.preset], ALPHAS[args.preset], changes or None, args.set):
+                pass  # every run's config with the --set items, checked before anything trains
+            out.mkdir(parents=True, exist_ok=True)
+            with study_results.locked_results(out / "table2.json") as saved:
+                saved.update(seeds=args.seeds, sets=args.set)  # before any run: a resumed grid is checked against it
             results = run_grid(
                 args.preset,
                 out,
@@ -380,6 +416,8 @@ def main(argv=None):
                 precompile=args.precompile,
                 dynamics=args.dynamics,
                 fk=args.fk,
+                seeds=args.seeds,
+                sets=args.set,
             )
         except ConfigError as err:  # run_grid's refusals before any run (a run's own errors are recorded, not raised)
             p.error(str(err))

@@ -5,10 +5,14 @@ backends and can be unit-tested by hand. Each returns ``(reward, terms)``; ``ter
 term on its own (already signed as it enters the sum) so a user can plot them.
 
     OSR: r = -c1 dT^2 - Ro,   Ro = c2 (phi / max(dO, floor) - 1) if dO <= phi else 0
-    GSR: r = -c1 dT^2 - c3 |v_e - v_t|^2 - c2 (1 / (1 + max(dO, 0)))^n - c2_local Ro' + R1 + R2
+    GSR: r = -c1 dT^2 - c3 |v_e - v_t|^2 - c2 (1 / (1 + dO))^n - c2_local Ro' + R1 + R2
          R1 = +tau if dT shrank this step, -tau if it grew, 0 if equal
          R2 = +delta if dT <= eps
          Ro' = OSR's local repulsion with unit weight (phi / max(dO, floor) - 1 within phi)
+
+dO is the signed arm-to-obstacle distance (negative inside a cube). GSR uses it as written
+(``gsr_distance="signed"``; "clipped" takes max(dO, 0)); OSR's formula divides by zero at contact
+and changes sign inside, so it floors dO at ``distance_floor`` (docs/readings.md).
 
 ``c2_local`` is ours, not the paper's (default 0: the paper's GSR). Our measurements found GSR's
 global term weak near contact (15 x 0.18 = 2.7 a step at 5 mm against OSR's 15 within 0.1 m)
@@ -28,6 +32,7 @@ import jax.numpy as jnp
 from netm_jax import validation
 
 REWARDS = ("osr", "gsr")
+GSR_DISTANCES = ("signed", "clipped")
 # The constants a sweep may set per group of seeds (TrainConfig.reward_sweep). They enter the
 # reward and nothing else, so groups that differ only in them can share one program, their values
 # carried in each env's state. eps (what "within" and accuracy mean) and distance_floor stay per
@@ -58,15 +63,22 @@ class RewardConfig:
     phi: float = 0.1
     distance_floor: float = 0.01
     c2_local: float = 0.0
+    gsr_distance: str = "signed"
 
     def __post_init__(self):
         validation.choice("reward", self.name, REWARDS)
+        validation.choice("reward.gsr_distance", self.gsr_distance, GSR_DISTANCES)
         for field in ("c1", "c2", "c3", "tau", "delta", "c2_local"):
             validation.number(f"reward.{field}", getattr(self, field), 0.0, None)
         if self.name == "osr" and self.c2_local != 0:
             raise validation.ConfigError(
                 f"reward.c2_local={self.c2_local} applies to reward 'gsr' only (OSR's local repulsion weight is "
                 "reward.c2)"
+            )
+        if self.name == "osr" and self.gsr_distance != "signed":
+            raise validation.ConfigError(
+                f"reward.gsr_distance={self.gsr_distance!r} applies to reward 'gsr' only (OSR floors the distance at "
+                "reward.distance_floor)"
             )
         validation.number("reward.n", self.n, 0.0, None, lo_open=True)
         validation.number("reward.eps", self.eps, 0.0, None, lo_open=True)
@@ -151,7 +163,8 @@ def gsr(cfg: RewardConfig, d_target, d_target_prev, d_obstacle, ee_vel, target_v
     with ``c2_local`` > 0 also OSR's local repulsion (summed into the ``repulsion`` term)."""
     attraction = -cfg.c1 * d_target**2
     velocity = -cfg.c3 * jnp.sum((ee_vel - target_vel) ** 2, axis=-1)
-    repulsion = -cfg.c2 * (1.0 / (1.0 + jnp.maximum(d_obstacle, 0.0))) ** cfg.n
+    d = d_obstacle if cfg.gsr_distance == "signed" else jnp.maximum(d_obstacle, 0.0)
+    repulsion = -cfg.c2 * (1.0 / (1.0 + d)) ** cfg.n
     if not (
         isinstance(cfg.c2_local, (int, float)) and cfg.c2_local == 0
     ):  # a compiled-in 0: the paper's GSR, no extra ops

@@ -58,11 +58,13 @@ class NonFiniteError(RuntimeError):
 
 
 def final_100(metrics: dict, tail: slice) -> dict:
-    """Mean over the seeds' last-100 episodes, and the spread of the seeds' own means."""
-    return {
-        k: {"mean": float(metrics[k][:, tail].mean()), "std_over_seeds": float(metrics[k][:, tail].mean(axis=1).std())}
-        for k in ("reward", "accuracy", "safe_rate", "success")
-    }
+    """Mean over the seeds' last-100 episodes, the spread of the seeds' own means, and those means
+    (``per_seed``, what a study's intervals are drawn from)."""
+    out = {}
+    for k in ("reward", "accuracy", "safe_rate", "success"):
+        per_seed = metrics[k][:, tail].mean(axis=1)
+        out[k] = {"mean": float(per_seed.mean()), "std_over_seeds": float(per_seed.std()), "per_seed": per_seed.tolist()}
+    return out
 
 
 def state_bytes(tree) -> int:

@@ -56,9 +56,29 @@ def test_gsr_progress_sign_and_tie():
     assert rewards.reward(GSR, 0.3, 0.3, 1.0, z, z)[1]["arrival"] == 0.0  # far
 
 
-def test_gsr_repulsion_at_contact_is_c2():
+def test_gsr_repulsion_as_written_grows_inside_a_cube():
+    # The signed distance as the formula has it: 5 cm deep, -15 (1 / 0.95)^35 = -90.32; at contact exactly -c2.
     z = np.zeros(3)
-    assert np.isclose(rewards.reward(GSR, 1.0, 1.0, -0.05, z, z)[1]["repulsion"], -15.0)
+    assert np.isclose(rewards.reward(GSR, 1.0, 1.0, -0.05, z, z)[1]["repulsion"], -15 * (1 / 0.95) ** 35, rtol=1e-5)
+    assert np.isclose(rewards.reward(GSR, 1.0, 1.0, -0.05, z, z)[1]["repulsion"], -90.32, atol=0.01)
+    assert np.isclose(rewards.reward(GSR, 1.0, 1.0, 0.0, z, z)[1]["repulsion"], -15.0)
+
+
+def test_gsr_clipped_distance_caps_contact_at_c2():
+    z = np.zeros(3)
+    cfg = RewardConfig(name="gsr", gsr_distance="clipped")
+    assert np.isclose(rewards.reward(cfg, 1.0, 1.0, -0.05, z, z)[1]["repulsion"], -15.0)
+    # Outside a cube both readings agree: 2 cm away, -15 (1 / 1.02)^35 = -7.50.
+    for c in (GSR, cfg):
+        assert np.isclose(rewards.reward(c, 1.0, 1.0, 0.02, z, z)[1]["repulsion"], -7.500, atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    "kw", [{"name": "gsr", "gsr_distance": "clip"}, {"name": "osr", "gsr_distance": "clipped"}]
+)
+def test_bad_gsr_distance_names_the_field(kw):
+    with pytest.raises(ConfigError, match="reward.gsr_distance"):
+        RewardConfig(**kw)
 
 
 def test_defaults_are_table1():
@@ -88,7 +108,8 @@ def test_gsr_local_repulsion_by_hand():
     assert np.isclose(t["repulsion"], -15 * (1 / 1.05) ** 35 - 15.0, rtol=1e-5)
     # Outside phi only the global term is left; at penetration the floor caps the local one at 135.
     assert np.isclose(rewards.reward(cfg, 1.0, 1.0, 0.3, z, z)[1]["repulsion"], -15 * (1 / 1.3) ** 35, rtol=1e-5)
-    assert np.isclose(rewards.reward(cfg, 1.0, 1.0, -0.2, z, z)[1]["repulsion"], -15.0 - 135.0, rtol=1e-5)
+    deep = rewards.reward(cfg, 1.0, 1.0, -0.2, z, z)[1]["repulsion"]
+    assert np.isclose(deep, -15 * (1 / 0.8) ** 35 - 135.0, rtol=1e-5)
 
 
 def test_gsr_reduced_to_osr_plus_arrival():

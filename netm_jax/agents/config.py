@@ -18,8 +18,9 @@ class AgentConfig:
     gamma: float = 0.99
     tau: float = 0.001  # soft (Polyak) target update rate
     hidden: Tuple[int, ...] = (256, 256)  # not in the paper; the common choice for both algorithms
-    # DDPG: Gaussian exploration noise, as a fraction of the action box's half-width.
-    exploration_noise: float = 0.2
+    # DDPG: Gaussian exploration noise, as a fraction of the action box's half-width. The paper gives none;
+    # 0.1 is CleanRL's and TD3's N(0, 0.1 max action) (docs/readings.md).
+    exploration_noise: float = 0.1
     # SAC: learned temperature with target entropy -|A| (in the normalised action space [-1, 1]^3), or
     # target_entropy where set (nats). A reaching task that wants a sharper policy than -|A| allows drives alpha up
     # for as long as it trains; a lower target slows the climb (docs/performance.md, time to solve).

@@ -17,6 +17,12 @@ BACKENDS = ("mjx", "cpu")
 DYNAMICS = ("physics", "kinematic")
 OBSTACLE_OBS = ("all", "nearest")
 FK = ("chain", "kernel", "mjx")
+# Where the cubes may go (docs/readings.md): "around" keeps them obstacle_clearance from the target all
+# episode (they bounce off a sphere that moves with it); "through" keeps that clearance at reset only.
+OBSTACLE_LAYOUTS = ("around", "through")
+# Which episode succeeds (docs/readings.md): "hold", success_window consecutive steps within eps at any
+# point; "hold_to_end", the episode's last success_window steps. Both need no collision step.
+SUCCESS_RULES = ("hold", "hold_to_end")
 
 Vec3 = Tuple[float, float, float]
 
@@ -31,6 +37,7 @@ class EnvConfig:
     episode_length: int = 100
     ctrl_dt: float = 0.05
     success_window: int = 10
+    success_rule: str = "hold"
     # Action: end-effector displacement per step (m), a box.
     action_low: Vec3 = (-0.1, -0.1, -0.1)
     action_high: Vec3 = (0.1, 0.1, 0.1)
@@ -47,6 +54,7 @@ class EnvConfig:
     obstacle_high: Vec3 = (0.8, 0.5, 0.6)
     obstacle_speed: Tuple[float, float] = (0.02, 0.08)  # m/s
     obstacle_clearance: float = 0.25  # initial cubes keep this far from the target and the arm's ready pose (m)
+    obstacle_layout: str = "around"
     # Damped-least-squares IK.
     ik_iterations: int = 4
     ik_damping: float = 0.03
@@ -69,6 +77,8 @@ class EnvConfig:
         validation.choice("dynamics", self.dynamics, DYNAMICS)
         validation.choice("obstacle_obs", self.obstacle_obs, OBSTACLE_OBS)
         validation.choice("fk", self.fk, FK)
+        validation.choice("obstacle_layout", self.obstacle_layout, OBSTACLE_LAYOUTS)
+        validation.choice("success_rule", self.success_rule, SUCCESS_RULES)
         if not isinstance(self.reward, RewardConfig):
             raise validation.ConfigError(f"reward must be a RewardConfig, got {type(self.reward).__name__}")
         validation.number("episode_length", self.episode_length, 1, 100000, integer=True)

@@ -1,7 +1,9 @@
 """How the cubes and the target move: pure functions of a small state and the time step.
 
 Cubes move at constant speed in a random direction and bounce (mirror reflection) off the walls
-of their region, so they never leave it. The static scenario's target stands still; the dynamic
+of their region, so they never leave it. With ``obstacle_layout="around"`` (docs/readings.md) they
+also bounce off a sphere of radius ``obstacle_clearance`` around the target that moves with it,
+so the target's neighbourhood stays free for the whole episode; a reflection keeps the speed. The static scenario's target stands still; the dynamic
 scenario's target follows a per-axis sinusoid around a random centre, which is smooth (its
 velocity is continuous) and stays inside the target box by construction.
 """
@@ -98,10 +100,30 @@ def init_motion(key, cfg: EnvConfig, shoulder, hand, dynamic=None) -> Motion:
     )
 
 
+def keep_clear_of(pos, vel, centre, radius):
+    """Cubes (..., N, 3) inside the sphere (``centre`` (..., 3), ``radius``) put back on its surface,
+    their velocity mirrored about the surface where it points inward (speed unchanged)."""
+    rel = pos - centre[..., None, :]
+    dist = jnp.linalg.norm(rel, axis=-1, keepdims=True)
+    # A cube exactly at the centre (measure zero) leaves along +x rather than dividing by zero.
+    normal = jnp.where(dist > 1e-9, rel / jnp.maximum(dist, 1e-9), jnp.asarray([1.0, 0.0, 0.0]))
+    inside = dist < radius
+    inward = jnp.sum(vel * normal, axis=-1, keepdims=True)
+    pos = jnp.where(inside, centre[..., None, :] + normal * radius, pos)
+    vel = jnp.where(inside & (inward < 0), vel - 2.0 * inward * normal, vel)
+    return pos, vel
+
+
 def advance(m: Motion, cfg: EnvConfig, dt: float) -> Motion:
     lo, hi = jnp.asarray(cfg.obstacle_low), jnp.asarray(cfg.obstacle_high)
     pos = m.obstacle_pos + m.obstacle_vel * dt
+    vel = m.obstacle_vel
+    m = m.replace(time=m.time + dt)
+    if cfg.obstacle_layout == "around":
+        pos, vel = keep_clear_of(pos, vel, m.target_pos, cfg.obstacle_clearance)
+    # The region's walls last: where the sphere and a wall disagree (a target near the region's edge),
+    # the cube stays in its region.
     above, below = pos > hi, pos < lo
     pos = jnp.where(above, 2 * hi - pos, jnp.where(below, 2 * lo - pos, pos))
-    vel = jnp.where(above | below, -m.obstacle_vel, m.obstacle_vel)
-    return m.replace(time=m.time + dt, obstacle_pos=jnp.clip(pos, lo, hi), obstacle_vel=vel)
+    vel = jnp.where(above | below, -vel, vel)
+    return m.replace(obstacle_pos=jnp.clip(pos, lo, hi), obstacle_vel=vel)

@@ -33,6 +33,7 @@ class TaskState:
     within_steps: jax.Array  # int32 steps within eps (accuracy numerator)
     collision_steps: jax.Array  # int32 steps with distance <= 0
     within_streak: jax.Array  # int32 consecutive steps within eps, ending now
+    best_streak: jax.Array  # int32 the longest such run this episode (success_rule="hold")
     reward_sum: jax.Array
     # This env's reward constants where its group of a reward sweep sets them (a dict of a few
     # scalars, rewards.SWEEPABLE); None otherwise: the config's, compiled in.
@@ -133,6 +134,7 @@ def initial_task(
         within_steps=zero_i,
         collision_steps=zero_i,
         within_streak=zero_i,
+        best_streak=zero_i,
         reward_sum=jnp.zeros(()),
         reward_values=None if not reward_values else {k: jnp.asarray(v, jnp.float32) for k, v in reward_values.items()},
     )
@@ -189,6 +191,7 @@ def finish_step(
     within = d_target <= cfg.reward.eps
     collision = d_obstacle <= 0.0
     one = jnp.ones((), jnp.int32)
+    streak = jnp.where(within, task.within_streak + one, 0)
     task = TaskState(
         motion=m_new,
         q_cmd=jnp.asarray(q_cmd, jnp.float32),
@@ -198,7 +201,8 @@ def finish_step(
         step=task.step + one,
         within_steps=task.within_steps + within.astype(jnp.int32),
         collision_steps=task.collision_steps + collision.astype(jnp.int32),
-        within_streak=jnp.where(within, task.within_streak + one, 0),
+        within_streak=streak,
+        best_streak=jnp.maximum(task.best_streak, streak),
         reward_sum=task.reward_sum + r,
         reward_values=task.reward_values,
     )
@@ -213,9 +217,11 @@ def finish_step(
         "accuracy": task.within_steps / steps,
         "safe_rate": 1.0 - task.collision_steps / steps,
         "episode_reward": task.reward_sum,
-        "success": metrics_lib.is_success(task.within_streak, task.collision_steps, cfg.success_window).astype(
-            jnp.float32
-        ),
+        "success": metrics_lib.is_success(
+            task.best_streak if cfg.success_rule == "hold" else task.within_streak,
+            task.collision_steps,
+            cfg.success_window,
+        ).astype(jnp.float32),
     }
     return task, obs, r, done, step_metrics, _info(pair, terms, invalid)
 

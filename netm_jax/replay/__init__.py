@@ -17,6 +17,10 @@ from netm_jax.replay import ntm, per, uniform
 from netm_jax.replay.base import EpisodeEnd, ReplayMechanism
 
 REPLAYS = ("uniform", "per", "ntm", "netm")
+# Where NTM's and NETM's learned pool weights start (docs/readings.md): "uniform", alpha = softmax(f_w(x))
+# (equal weights at the start, the paper's formula); "size", alpha proportional to pool size x exp(f_w(x))
+# (uniform replay over every stored transition at the start).
+POOL_PRIORS = ("uniform", "size")
 
 __all__ = ["ReplayConfig", "make", "REPLAYS", "EpisodeEnd", "ReplayMechanism"]
 
@@ -38,9 +42,16 @@ class ReplayConfig:
     # NTM/NETM: fixed pool proportions instead of the learned ones (an ablation); () = learned.
     # Order: (success, failure) for NTM, (expert, success, failure) for NETM; normalised to sum 1.
     pool_weights: Tuple[float, ...] = ()
+    pool_prior: str = "uniform"
 
     def __post_init__(self):
         validation.choice("replay", self.name, REPLAYS)
+        validation.choice("replay.pool_prior", self.pool_prior, POOL_PRIORS)
+        if self.pool_prior != "uniform" and (self.name not in ("ntm", "netm") or self.pool_weights):
+            raise validation.ConfigError(
+                f"replay.pool_prior={self.pool_prior!r} sets where learned pool weights start: it needs replay ntm or "
+                "netm and no replay.pool_weights"
+            )
         validation.number("replay.capacity", self.capacity, 1, None, integer=True)
         validation.number("replay.expert_capacity", self.expert_capacity, 1, None, integer=True)
         validation.number("replay.alpha_per", self.alpha_per, 0.0, 1.0)
@@ -104,5 +115,6 @@ def make(
         cfg.weight_hidden,
         cfg.baseline_decay,
         cfg.pool_weights or None,
+        cfg.pool_prior,
     )
     return mech

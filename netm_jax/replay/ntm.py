@@ -13,6 +13,8 @@ and one Adam step moves w to make compositions that preceded better-than-usual r
 likely. The inputs x = (symlog R_prev, symlog policy_loss_prev) are those of the episode before,
 fixed during an episode; alpha is therefore constant within an episode and the pools only
 change at episode ends, so the log-probability above is exact. Pools without data get weight 0.
+``prior="size"`` (docs/readings.md) adds log(pool size) to the logits: alpha_k is proportional to
+size_k exp(f_w(x)_k), so the zero-initialised network starts as uniform replay over every stored transition.
 """
 
 from __future__ import annotations
@@ -69,7 +71,7 @@ def _make_weight_update(alpha_of, opt, k: int, high, learned: bool, baseline_dec
         adv = jnp.where(s.episodes > 0, ret - s.baseline, 0.0)
 
         def loss(params):
-            w = pools.masked_weights(alpha_of(params, s.inputs), size)
+            w = pools.masked_weights(alpha_of(params, s.inputs, size), size)
             logp = jnp.sum(s.counts * jnp.log(jnp.maximum(w, 1e-30))) / jnp.maximum(total, 1.0)
             return -adv * logp
 
@@ -88,7 +90,7 @@ def _make_weight_update(alpha_of, opt, k: int, high, learned: bool, baseline_dec
             counts=jnp.zeros(k),
             baseline=baseline,
             episodes=s.episodes + 1,
-            last_weights=pools.masked_weights(alpha_of(s.params, s.inputs), size),
+            last_weights=pools.masked_weights(alpha_of(s.params, s.inputs, size), size),
             last_share=jnp.sum(s.counts * high) / jnp.maximum(total, 1.0),
         )
 
@@ -105,8 +107,10 @@ def make(
     hidden: int = 16,
     baseline_decay: float = 0.9,
     fixed_weights=None,
+    prior: str = "uniform",
 ) -> ReplayMechanism:
-    """``fixed_weights``: pool proportions held constant (the fixed-ratio ablation); w is then not learned."""
+    """``fixed_weights``: pool proportions held constant (the fixed-ratio ablation); w is then not learned.
+    ``prior``: where the learned weights start, "uniform" or "size" (the module docstring)."""
     names = ("expert", "success", "failure") if expert else ("success", "failure")
     k = len(names)
     high = jnp.asarray([n in ("expert", "success") for n in names], jnp.float32)
@@ -115,10 +119,13 @@ def make(
 
     fixed = None if fixed_weights is None else jnp.asarray(fixed_weights, jnp.float32) / sum(fixed_weights)
 
-    def alpha_of(params, inputs):
+    def alpha_of(params, inputs, size):
         if fixed is not None:
             return fixed
-        return jax.nn.softmax(net.apply(params, inputs))
+        logits = net.apply(params, inputs)
+        if prior == "size":
+            logits = logits + jnp.log(jnp.maximum(size.astype(jnp.float32), 1.0))
+        return jax.nn.softmax(logits)
 
     def sizes(s: NTMState):
         return jnp.stack([p.size for p in s.pools])
@@ -145,7 +152,7 @@ def make(
         return s.replace(cache=pools.cache_add(s.cache, items))
 
     def sample(s: NTMState, key, batch_size: int):
-        w = pools.masked_weights(alpha_of(s.params, s.inputs), sizes(s))
+        w = pools.masked_weights(alpha_of(s.params, s.inputs, sizes(s)), sizes(s))
         batch, choice = pools.sample_pools(s.pools, w, key, batch_size)
         return s, batch, jnp.ones((batch_size,), jnp.float32), choice
 
