@@ -1,6 +1,6 @@
 """The paper's Figures 8, 9 and 10: NETM-SAC in scenario 2 (dynamic target, dynamic obstacles).
 
-    python -m experiments.figures --preset paper --out experiments/results/figures_8_to_10   # GPU
+    python -m experiments.figures --preset paper --seeds 10 --out experiments/results/figures_8_to_10   # GPU
     python -m experiments.figures --preset paper --only osr ...                       # one call's share: OSR + Figure 8
     python -m experiments.figures --preset smoke --out /tmp/figures                   # CPU, a minute
 
@@ -24,6 +24,7 @@ Writes ``figures.json`` (runs, counts, the chosen episodes), ``figures.md``, ``f
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import pathlib
@@ -39,6 +40,7 @@ import numpy as np
 
 from experiments import harness, study_results
 from netm_jax import checkpoint, config_io, evaluate, host_loop, plotting
+from netm_jax.cli import positive_int
 from netm_jax.logger import read_metrics
 
 PAPER = {
@@ -242,10 +244,12 @@ def fig8_lines(shares: dict) -> list:
 
 
 def report(results: dict, counts: Optional[dict], pairs: Optional[list], preset: str) -> str:
+    seeds = sorted({r["config"]["seeds"] for r in results["runs"].values() if "config" in r})
+    flag = f" --seeds {seeds[0]}" if len(seeds) == 1 and seeds[0] != harness.PRESETS[preset].seeds else ""
     lines = [
         f"# Figures 8-10, preset `{preset}`",
         "",
-        f"Made by `python -m experiments.figures --preset {preset}`.",
+        f"Made by `python -m experiments.figures --preset {preset}{flag}`.",
         "",
         "| run | episodes | accuracy (last 100) | safe rate | reward |",
         "|---|---|---|---|---|",
@@ -301,12 +305,15 @@ def main(argv=None):
     p.add_argument(
         "--only", choices=REWARDS, help="train only this reward's runs (osr: Figure 9's OSR run and Figure 8's)"
     )
+    p.add_argument("--seeds", type=positive_int, metavar="N", help="seeds a run (default: the preset's)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument(
         "--no-run", action="store_true", help="train nothing: rewrite the figures and figures.md from figures.json"
     )
     args = p.parse_args(argv)
     preset, out = harness.PRESETS[args.preset], pathlib.Path(args.out)
+    if args.seeds:
+        preset = dataclasses.replace(preset, seeds=args.seeds)
     if args.no_run:
         if not (out / "figures.json").is_file():
             p.error(f"--no-run: {out / 'figures.json'} does not exist (nothing to draw from)")

@@ -40,7 +40,8 @@ from netm_jax.replay import ring_buffer
 
 
 def cloned_success(env, d, algo: str) -> dict:
-    pipe = gail_pipeline.make(GailConfig(), AgentConfig(algo=algo), env, d)  # the defaults: 2000 BC steps
+    # The generator of this algorithm (the default generator is SAC whatever the learner), 2000 BC steps.
+    pipe = gail_pipeline.make(GailConfig(generator_algo=algo), AgentConfig(algo=algo), env, d)
     gs = jax.jit(pipe.init)(jax.random.PRNGKey(0))
     agent = agents.get(algo)
     out = {}

@@ -223,6 +223,9 @@ def run_all(
         with locked_results(path) as results:
             results.get("failed", {}).pop(name, None)
             results["runs"][name] = _entry(key, summary, time.perf_counter() - t0, cfg)
+        if summary.get("interrupted"):  # a signal asked the study to stop: the runs after this one wait too
+            print(f"{name}: stopped ({summary['interrupted']}); the next call continues it", file=sys.stderr)
+            break
     return read_results(out, results_name)
 
 
@@ -242,7 +245,10 @@ def _entry(key, summary: dict, wall: float, cfg: TrainConfig, **extra) -> dict:
 
 
 def _complete(out: pathlib.Path, results_name: str, name: str) -> bool:
-    return name in read_results(out, results_name)["runs"] and (out / name / "summary.json").is_file()
+    """Recorded, its folder there, and not stopped by a signal (a stopped run is recorded so that its table can
+    show what it ran, flagged; the next call continues it from its checkpoint, or trains it again without one)."""
+    entry = read_results(out, results_name)["runs"].get(name)
+    return entry is not None and not entry["summary"].get("interrupted") and (out / name / "summary.json").is_file()
 
 
 def _partial(run_dir: pathlib.Path) -> bool:

@@ -65,7 +65,11 @@ def measure(layout: str, scenario: str, policy_name: str, episodes: int, seed: i
     wall = time.perf_counter() - t0
     success = {
         rule: float(
-            np.mean(metrics_lib.episode_summary(within, collision, np.zeros_like(within), cfg.success_window, rule)["success"])
+            np.mean(
+                metrics_lib.episode_summary(within, collision, np.zeros_like(within), cfg.success_window, rule)[
+                    "success"
+                ]
+            )
         )
         for rule in SUCCESS_RULES
     }
@@ -116,10 +120,9 @@ def main(argv=None):
                 rows.append(measure(layout, scenario, name, args.episodes, args.seed))
                 print(table(rows[-1:]).splitlines()[-1], flush=True)
     md = (
-        f"# What each obstacle layout asks\n\nMade by `python -m experiments.scene_statistics --episodes {args.episodes} "
-        f"--seed {args.seed}` on {card()}: kinematic dynamics, the same {args.episodes} episodes for every row.\n\n"
-        + table(rows)
-        + "\n"
+        "# What each obstacle layout asks\n\nMade by `python -m experiments.scene_statistics "
+        f"--episodes {args.episodes} --seed {args.seed}` on {card()}: kinematic dynamics, the same "
+        f"{args.episodes} episodes for every row.\n\n" + table(rows) + "\n"
     )
     (out / "scene_statistics.md").write_text(md)
     (out / "scene_statistics.json").write_text(json.dumps({"card": card(), "rows": rows}, indent=2))

@@ -141,6 +141,27 @@ def runs_section(results: dict) -> list:
     return lines + [line for n in notes for line in ("", n)]
 
 
+def stopped_lines(results: dict) -> list:
+    """Markdown lines naming each run a signal stopped before its last episode (its figures are of the episodes it
+    ran); none: no lines."""
+    lines = []
+    for name, r in results["runs"].items():
+        s = r["summary"]
+        if s.get("interrupted"):
+            of = r.get("config", {}).get("episodes", "?")
+            lines.append(
+                f"- `{name}` stopped ({s['interrupted']}) after episode {s['episodes']} of {of}: its figures are its "
+                f"last 100 episodes of those; the study's command continues it"
+            )
+    return [""] + lines if lines else []
+
+
 def footer(results: dict, names=None) -> list:
-    """The lines a study's table ends with: the wall-clock line, the table of runs, the failures (of ``names``)."""
-    return ["", wall_clock_line(results)] + runs_section(results) + failure_section(results, names)
+    """The lines a study's table ends with: the wall-clock line, the table of runs, the runs a signal stopped, the
+    failures (of ``names``)."""
+    return (
+        ["", wall_clock_line(results)]
+        + runs_section(results)
+        + stopped_lines(results)
+        + failure_section(results, names)
+    )

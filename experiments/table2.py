@@ -31,36 +31,31 @@ from netm_jax.xla_flags import apply_cpu_flags
 apply_cpu_flags()
 
 from experiments import harness, study_results
-from netm_jax import config_io, plotting, rewards
+from experiments.table2_report import (  # noqa: F401  (the table's constants and readers, re-exported)
+    ALGOS,
+    PAPER,
+    REPLAYS,
+    SCENARIOS,
+    draw_figures,
+    dynamics_of,
+    entries,
+    entry,
+    fk_of,
+    method_name,
+    reward_changes_of,
+    reward_flags,
+    table,
+)
+from netm_jax import config_io, rewards
 from netm_jax.envs import DYNAMICS
 from netm_jax.envs.config import FK
 from netm_jax.cli import positive_int
 from netm_jax.rewards import RewardConfig
 from netm_jax.validation import ConfigError
 
-SCENARIOS = {"static": "Environment 1", "dynamic": "Environment 2"}
-REPLAYS = ("ntm", "netm", "uniform", "per")
-ALGOS = ("ddpg", "sac")
-# Table 2 of the paper: (R_c, A_c %, S_c %) per environment.
-PAPER = {
-    ("ddpg", "ntm"): ((-804, 44.68, 99.80), (-856, 50.76, 99.57)),
-    ("ddpg", "netm"): ((-405, 59.93, 99.43), (-616, 55.89, 99.68)),
-    ("ddpg", "uniform"): ((-1161, 32.15, 98.81), (-2144, 22.18, 97.40)),
-    ("ddpg", "per"): ((-885, 43.22, 99.81), (-1209, 34.30, 96.93)),
-    ("sac", "ntm"): ((-565, 67.25, 99.85), (-636, 57.94, 99.86)),
-    ("sac", "netm"): ((-360, 70.51, 99.96), (-500, 62.69, 99.86)),
-    ("sac", "uniform"): ((-701, 61.43, 99.88), (-939, 43.35, 99.58)),
-    ("sac", "per"): ((-596, 63.26, 99.82), (-808, 50.26, 99.65)),
-}
-
-
 # The PER sweep of each preset (the paper's row is the best of it).
 ALPHAS = {"paper": (0.4, 0.6, 0.8), "smoke": (0.4, 0.8)}
 PRESETS = harness.PRESETS
-
-
-def method_name(algo: str, replay: str) -> str:
-    return {"uniform": "", "per": "PER-", "ntm": "NTM-", "netm": "NETM-"}[replay] + algo.upper()
 
 
 # The order the runs go in: NETM's last (the longest: its GAIL pre-fill and rounds), so that a
@@ -73,7 +68,7 @@ def with_sets(cfg, sets):
     return config_io.from_dict(config_io.apply_sets(config_io.to_dict(cfg), sets)) if sets else cfg
 
 
-def runs(preset: harness.Preset, alphas=ALPHAS["paper"], reward_changes=None, sets=()):
+def runs(preset: harness.Preset, alphas=ALPHAS["paper"], reward_changes=None, sets=(), only=None):
     """(run name, key, TrainConfig) for the whole grid, in the order they run: 8 programs.
 
     Agents that can share a program do (the protocol is latency-bound: 18 agents vmapped cost
@@ -81,7 +76,8 @@ def runs(preset: harness.Preset, alphas=ALPHAS["paper"], reward_changes=None, se
     each with their scenario's demonstrations and generator), and PER's alpha sweep nests inside
     it (``replay.alpha_per_sweep``: 2 scenarios x 3 alphas x 3 seeds). ``reward_changes``: OSR's
     constants over the defaults, the same for every run (``--reward-set``); ``sets``: any config fields
-    over every run's (``--set``, e.g. another reading of docs/readings.md)."""
+    over the configs of the runs ``only`` selects (``--set``, e.g. another reading of docs/readings.md;
+    ``--only``: every run where None), so that a field only some methods take can be set for them."""
     both = tuple(SCENARIOS)
     for replay in RUN_ORDER:
         for algo in ALGOS:
@@ -97,9 +93,11 @@ def runs(preset: harness.Preset, alphas=ALPHAS["paper"], reward_changes=None, se
                 scenario_sweep=both,
                 reward_changes=reward_changes,
             )
-            cfg = with_sets(cfg, sets)
+            name = f"{algo}-{replay}{'-sweep' if sweep else ''}-osr-both"
+            if not only or any(o in name for o in only):
+                cfg = with_sets(cfg, sets)
             yield (
-                f"{algo}-{replay}{'-sweep' if sweep else ''}-osr-both",
+                name,
                 (algo, replay, "sweep" if sweep else None, "both"),
                 cfg,
             )
@@ -125,7 +123,7 @@ def run_grid(
     ``seeds``: seeds a cell (None: the preset's); ``sets``: ``--set`` items over every run's config."""
     base = PRESETS[preset_name]
     preset = dataclasses.replace(base, dynamics=dynamics, fk=fk or base.fk, seeds=seeds or base.seeds)
-    named = list(runs(preset, ALPHAS[preset_name], reward_changes, sets))  # a generator: read twice below
+    named = list(runs(preset, ALPHAS[preset_name], reward_changes, sets, only))  # a generator: read twice below
     harness.check_only([n for n, _, _ in named], only)
     return harness.run_all(
         named,
@@ -137,105 +135,6 @@ def run_grid(
         checkpoint_every=checkpoint_every,
         precompile=precompile,
     )
-
-
-def reward_changes_of(results: dict) -> Optional[dict]:
-    """The OSR constants the results' runs were made with, where they differ from the defaults;
-    None without runs (every run's the same, or a ConfigError: a folder of one grid holds one reward)."""
-    seen = {
-        name: rewards.changed_constants(r["config"]["env"]["reward"])
-        for name, r in results["runs"].items()
-        if "config" in r
-    }
-    if len({tuple(sorted(c.items())) for c in seen.values()}) > 1:
-        raise ConfigError(f"the runs' reward constants differ: {seen}")
-    return next(iter(seen.values()), None)
-
-
-def _env_values(results: dict, field: str, default: str) -> set:
-    """The values of env config ``field`` over the results' runs (``default`` where a saved config predates it)."""
-    return {r["config"]["env"].get(field, default) for r in results["runs"].values() if "env" in r.get("config", {})}
-
-
-def dynamics_of(results: dict) -> Optional[str]:
-    """The env dynamics the results' runs were made with; None without runs (a ConfigError where
-    they differ: a folder holds one grid)."""
-    seen = _env_values(results, "dynamics", "physics")
-    if len(seen) > 1:
-        raise ConfigError(f"the runs' env dynamics differ: {sorted(seen)}")
-    return next(iter(seen), None)
-
-
-def fk_of(results: dict) -> Optional[str]:
-    """The MJX env's kinematics implementation the results' runs were made with, where one is
-    common to all; None without runs or where they differ (allowed: the same equations, a speed
-    choice, so a grid resumed with another --fk is still one grid)."""
-    seen = _env_values(results, "fk", "mjx")
-    return next(iter(seen)) if len(seen) == 1 else None
-
-
-def reward_flags(changes: dict) -> str:
-    return "".join(f" {k}={v:g}" for k, v in sorted(changes.items()))
-
-
-def entries(results: dict):
-    """One entry per (algorithm, replay, alpha, scenario): a run, or one group of a sweep run."""
-    for name, r in results["runs"].items():
-        algo, replay = r["key"][:2]
-        for g in r["summary"].get("groups") or [
-            {"scenario": r["key"][3], "final_100": r["summary"]["final_100"], "seeds": None}
-        ]:
-            yield {
-                "key": [algo, replay, g.get("alpha_per"), g["scenario"]],
-                "final_100": g["final_100"],
-                "run": name,
-                "seeds": g["seeds"],
-            }
-
-
-def entry(results: dict, algo: str, replay: str, scenario: str):
-    """The table's cell source: the run (group) of this method and scenario; PER's best alpha."""
-    cands = [e for e in entries(results) if e["key"][:2] == [algo, replay] and e["key"][3] == scenario]
-    return max(cands, key=lambda e: e["final_100"]["accuracy"]["mean"]) if cands else None
-
-
-def table(results: dict) -> str:
-    head = (
-        "| method | " + " | ".join(f"{SCENARIOS[s]} R_c | A_c | S_c | paper R_c | A_c | S_c" for s in SCENARIOS) + " |"
-    )
-    lines = [head, "|---|" + "---|" * 12]
-    for algo in ALGOS:
-        for replay in REPLAYS:
-            cells = []
-            for i, scenario in enumerate(SCENARIOS):
-                e = entry(results, algo, replay, scenario)
-                if e is None:
-                    cells += ["not run"] * 3
-                else:
-                    f = e["final_100"]
-                    cells += [
-                        f"{f['reward']['mean']:.0f} ± {f['reward']['std_over_seeds']:.0f}",
-                        f"{100 * f['accuracy']['mean']:.2f} ± {100 * f['accuracy']['std_over_seeds']:.2f} %",
-                        f"{100 * f['safe_rate']['mean']:.2f} ± {100 * f['safe_rate']['std_over_seeds']:.2f} %",
-                    ]
-                p = PAPER[(algo, replay)][i]
-                cells += [f"{p[0]}", f"{p[1]:.2f} %", f"{p[2]:.2f} %"]
-            lines.append(f"| {method_name(algo, replay)} | " + " | ".join(cells) + " |")
-    sweep = [
-        "",
-        "PER's alpha_per sweep (final accuracy, mean over seeds):",
-        "",
-        "| method | scenario | alpha_per | A_c |",
-        "|---|---|---|---|",
-    ]
-    for e in entries(results):
-        if e["key"][1] == "per":
-            sweep.append(
-                f"| {method_name(e['key'][0], 'per')} | {e['key'][3]} | {e['key'][2]} | "
-                f"{100 * e['final_100']['accuracy']['mean']:.2f} % |"
-            )
-    foot = study_results.footer(results)
-    return "\n".join(lines + sweep + foot)
 
 
 def _reward_constant(text: str):
@@ -332,28 +231,6 @@ def _markdown(args, results: dict, changes: dict) -> str:
     return md
 
 
-def _figures(results: dict, out: pathlib.Path) -> None:
-    """Figures 6 and 7: each scenario's learning curves, one per method (PER's best alpha)."""
-    for fig, scenario in (("figure6_scenario1.png", "static"), ("figure7_scenario2.png", "dynamic")):
-        curves = []  # (run, label, seed range): a sweep run's curve is its group's (PER: the best alpha's)
-        for algo in ALGOS:
-            for replay in REPLAYS:
-                e = entry(results, algo, replay, scenario)
-                if e is not None:
-                    alpha = f" (alpha {e['key'][2]})" if replay == "per" else ""
-                    curves.append(
-                        (e["run"], method_name(algo, replay) + alpha, tuple(e["seeds"]) if e["seeds"] else None)
-                    )
-        if curves:
-            plotting.plot_runs(
-                [str(out / n) for n, _, _ in curves],
-                str(out / fig),
-                smooth=20,
-                labels=[c[1] for c in curves],
-                seed_ranges=[c[2] for c in curves],
-            )
-
-
 def main(argv=None):
     p = _parser()
     args = p.parse_args(argv)
@@ -394,14 +271,22 @@ def main(argv=None):
                 f"{out} holds runs made with dynamics {made_with!r}, and --dynamics asks for {args.dynamics!r}: "
                 "one folder holds one grid (use another --out)"
             )
-        if existing and existing["runs"] and (existing.get("sets", []), existing.get("seeds")) != (args.set, args.seeds):
+        if (
+            existing
+            and existing["runs"]
+            and (existing.get("sets", []), existing.get("seeds")) != (args.set, args.seeds)
+        ):
             p.error(
                 f"{out} holds runs made with --seeds {existing.get('seeds')} and --set {existing.get('sets', [])}, and "
-                f"this call asks for --seeds {args.seeds} and --set {args.set}: one folder holds one grid (use another --out)"
+                f"this call asks for --seeds {args.seeds} and --set {args.set}: one folder holds one grid (use another "
+                "--out)"
             )
         try:
-            for _ in runs(PRESETS[args.preset], ALPHAS[args.preset], changes or None, args.set):
-                pass  # every run's config with the --set items, checked before anything trains
+            # Every run's config with the --set items, and --only's words, checked before anything is written.
+            names = [
+                n for n, _, _ in runs(PRESETS[args.preset], ALPHAS[args.preset], changes or None, args.set, args.only)
+            ]
+            harness.check_only(names, args.only)
             out.mkdir(parents=True, exist_ok=True)
             with study_results.locked_results(out / "table2.json") as saved:
                 saved.update(seeds=args.seeds, sets=args.set)  # before any run: a resumed grid is checked against it
@@ -423,7 +308,7 @@ def main(argv=None):
             p.error(str(err))
     md = _markdown(args, results, changes)
     (out / "table2.md").write_text(md)
-    _figures(results, out)
+    draw_figures(results, out)
     print(md)
     study_results.exit_if_failed(results)
 

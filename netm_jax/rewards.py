@@ -14,12 +14,10 @@ dO is the signed arm-to-obstacle distance (negative inside a cube). GSR uses it 
 (``gsr_distance="signed"``; "clipped" takes max(dO, 0)); OSR's formula divides by zero at contact
 and changes sign inside, so it floors dO at ``distance_floor`` (docs/readings.md).
 
-``c2_local`` is ours, not the paper's (default 0: the paper's GSR). Our measurements found GSR's
-global term weak near contact (15 x 0.18 = 2.7 a step at 5 mm against OSR's 15 within 0.1 m)
-and OSR without an arrival bonus near 35 % accuracy: ``c2_local`` adds OSR's steep local term
-to GSR, and GSR with ``c2 = c3 = tau = 0`` and ``c2_local = 15`` is exactly OSR plus GSR's
-arrival bonus R2. With phi = 0.05 that reward reaches GSR's accuracy at OSR's safety, nearly
-(``experiments/results/ablations/local_repulsion.md``).
+``c2_local`` is ours, not the paper's (default 0: the paper's GSR). Outside a cube GSR's global
+term is weak near contact (15 x 0.18 = 2.7 a step at 5 mm against OSR's 15 within 0.1 m), and
+OSR has no arrival bonus: ``c2_local`` adds OSR's steep local term to GSR, and GSR with
+``c2 = c3 = tau = 0`` and ``c2_local = 15`` is exactly OSR plus GSR's arrival bonus R2.
 """
 
 from __future__ import annotations

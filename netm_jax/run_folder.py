@@ -63,7 +63,11 @@ def final_100(metrics: dict, tail: slice) -> dict:
     out = {}
     for k in ("reward", "accuracy", "safe_rate", "success"):
         per_seed = metrics[k][:, tail].mean(axis=1)
-        out[k] = {"mean": float(per_seed.mean()), "std_over_seeds": float(per_seed.std()), "per_seed": per_seed.tolist()}
+        out[k] = {
+            "mean": float(per_seed.mean()),
+            "std_over_seeds": float(per_seed.std()),
+            "per_seed": per_seed.tolist(),
+        }
     return out
 
 

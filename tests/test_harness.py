@@ -93,7 +93,7 @@ def test_the_runs_section_names_each_runs_agents_wall_clock_and_card():
 
 def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(tmp_path, monkeypatch):
     """experiments.merge: another machine's runs join the committed study; the table is then rewritten with --no-run."""
-    from experiments import merge, table2
+    from experiments import merge, table2, table2_report
 
     src, dst = tmp_path / "src", tmp_path / "table2"
     monkeypatch.setattr(host_loop, "train", _fake_train(set(), []))
@@ -126,7 +126,7 @@ def test_merge_brings_complete_runs_without_checkpoints_and_keeps_what_is_there(
         del results["runs"]["old"]
         results["runs"]["new"]["config"]["env"]["backend"], results["runs"]["new"]["config"]["episodes"] = "mjx", 1000
         results["runs"]["new"]["config"]["env"]["fk"] = table2.PRESETS["paper"].fk
-    monkeypatch.setattr(table2.plotting, "plot_runs", lambda *a, **k: None)
+    monkeypatch.setattr(table2_report.plotting, "plot_runs", lambda *a, **k: None)
     table2.main(["--no-run", "--out", str(dst)])
     md = (dst / "table2.md").read_text()
     assert "--preset paper" in md and "| SAC | 0 ± 0 | 50.00 ± 10.00 % |" in md and "| `new` | 2 |" in md
@@ -229,3 +229,28 @@ def test_table2_checkpoint_every_reaches_each_new_run_and_is_checked(tmp_path, m
     with pytest.raises(SystemExit):
         table2.main(["--preset", "smoke", "--out", str(tmp_path / "b"), "--checkpoint-every", "0"])
     assert "argument --checkpoint-every: must be a positive integer, got 0" in capsys.readouterr().err
+
+
+def test_a_run_a_signal_stopped_is_flagged_stops_the_study_and_is_trained_by_the_next_call(tmp_path, monkeypatch):
+    cfg = harness.PRESETS["smoke"].config()
+    named = [("a", ["a"], cfg), ("b", ["b"], cfg)]
+    calls = []
+
+    def stopped(cfg, run_dir, **kw):
+        calls.append(run_dir)
+        pathlib.Path(run_dir).mkdir(parents=True, exist_ok=True)
+        (pathlib.Path(run_dir) / "summary.json").write_text("{}")
+        return {"final_100": {}, "interrupted": "SIGTERM", "episodes": 1}
+
+    monkeypatch.setattr(host_loop, "train", stopped)
+    results = harness.run_all(named, tmp_path, "r.json", progress=False)
+    assert [c.rsplit("/", 1)[-1] for c in calls] == ["a"]  # b waits for the next call
+    assert study_results.stopped_lines(results) == [
+        "",
+        f"- `a` stopped (SIGTERM) after episode 1 of {cfg.episodes}: its figures are its last 100 episodes of "
+        "those; the study's command continues it",
+    ]
+    calls.clear()
+    monkeypatch.setattr(host_loop, "train", _fake_train(set(), calls))
+    results = harness.run_all(named, tmp_path, "r.json", progress=False)
+    assert [c.rsplit("/", 1)[-1] for c in calls] == ["a", "b"] and study_results.stopped_lines(results) == []

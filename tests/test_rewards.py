@@ -73,9 +73,7 @@ def test_gsr_clipped_distance_caps_contact_at_c2():
         assert np.isclose(rewards.reward(c, 1.0, 1.0, 0.02, z, z)[1]["repulsion"], -7.500, atol=1e-3)
 
 
-@pytest.mark.parametrize(
-    "kw", [{"name": "gsr", "gsr_distance": "clip"}, {"name": "osr", "gsr_distance": "clipped"}]
-)
+@pytest.mark.parametrize("kw", [{"name": "gsr", "gsr_distance": "clip"}, {"name": "osr", "gsr_distance": "clipped"}])
 def test_bad_gsr_distance_names_the_field(kw):
     with pytest.raises(ConfigError, match="reward.gsr_distance"):
         RewardConfig(**kw)

@@ -134,3 +134,31 @@ def test_smoke_grid_runs_writes_the_table_and_skips_finished_runs(tmp_path, caps
         table2.main(["--preset", "smoke", "--out", str(tmp_path), "--precompile", "--quiet"])
     assert err.value.code == 2
     assert (tmp_path / "sac-per-sweep-osr-both" / "summary.json").stat().st_mtime_ns == stamp
+
+
+def test_seeds_and_sets_reach_the_runs_they_name_and_a_folder_holds_one_grid(tmp_path, capsys):
+    """--set applies to the runs --only selects (a field only NTM and NETM take: replay.pool_prior), --seeds to
+    every cell; a folder made with other flags is refused before anything trains."""
+    import dataclasses
+
+    ten = dataclasses.replace(table2.PRESETS["paper"], seeds=10)
+    cfgs = {
+        n: c for n, _, c in table2.runs(ten, table2.ALPHAS["paper"], None, ["replay.pool_prior=size"], ["ntm", "netm"])
+    }
+    assert {n for n, c in cfgs.items() if c.replay.pool_prior == "size"} == {
+        "ddpg-ntm-osr-both",
+        "sac-ntm-osr-both",
+        "ddpg-netm-osr-both",
+        "sac-netm-osr-both",
+    }
+    assert cfgs["sac-uniform-osr-both"].seeds == 20 and cfgs["sac-per-sweep-osr-both"].seeds == 60
+    with pytest.raises(SystemExit):
+        table2.main(["--preset", "smoke", "--set", "replay.pool_prior=size", "--out", str(tmp_path / "a")])
+    assert "replay.pool_prior='size' sets where learned pool weights start" in capsys.readouterr().err
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "table2.json").write_text(
+        json.dumps({"runs": {"x": {}}, "sets": ["env.success_rule=hold_to_end"]})
+    )
+    with pytest.raises(SystemExit):
+        table2.main(["--preset", "smoke", "--out", str(tmp_path / "b")])
+    assert "holds runs made with --seeds None and --set ['env.success_rule=hold_to_end']" in capsys.readouterr().err

@@ -3,9 +3,10 @@
 Cubes move at constant speed in a random direction and bounce (mirror reflection) off the walls
 of their region, so they never leave it. With ``obstacle_layout="around"`` (docs/readings.md) they
 also bounce off a sphere of radius ``obstacle_clearance`` around the target that moves with it,
-so the target's neighbourhood stays free for the whole episode; a reflection keeps the speed. The static scenario's target stands still; the dynamic
-scenario's target follows a per-axis sinusoid around a random centre, which is smooth (its
-velocity is continuous) and stays inside the target box by construction.
+so the target's neighbourhood stays free for the whole episode; a reflection keeps the speed.
+The static scenario's target stands still; the dynamic scenario's target follows a per-axis
+sinusoid around a random centre, which is smooth (its velocity is continuous) and stays inside
+the target box by construction.
 """
 
 from __future__ import annotations

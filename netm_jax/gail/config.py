@@ -20,36 +20,35 @@ FALLBACKS = ("error", "ntm")
 class GailConfig:
     demos: str = ""  # .npz from `netm-jax demos`; "" = roll the scripted expert at start-up
     # Expert episodes rolled when no demos file is given (the successful ones are kept). Measured:
-    # 20 episodes (8 successes, static) clone into a policy that succeeds in 0-5 % of episodes; 200
-    # (121) into one that succeeds in 85 % (experiments/generator_warm_start.py, CPU).
+    # 20 episodes (17 successes, static) clone into a policy that succeeds in 25-35 % of episodes; 200
+    # (184) into one that succeeds in 75-85 % (experiments/generator_warm_start.py, CPU).
     demo_episodes: int = 200
     held_out: float = 0.2  # share of the demo episodes kept out of the discriminator's training (>= 1 episode)
     num_envs: int = 16  # the generator's parallel environments
-    # The generator's algorithm, whatever the learner's. SAC by default: a DDPG generator explores
-    # with the learner's Gaussian noise (0.2 of the action box, about 4x the spread SAC's clone
-    # learns), and on the GPU (Table 2, DDPG-NETM, static, 3 seeds) it succeeded in 0-6 % of its
-    # episodes even while its cloned actor was held, 0.17 % over 300 rounds, so M_e never filled;
-    # the SAC generator filled it in 35 rounds (26 %, NETM-SAC, dynamic).
+    # The generator's algorithm, whatever the learner's. SAC by default: it learns its own spread,
+    # where a DDPG generator explores with the learner's fixed Gaussian noise; in Table 2's grid
+    # (ten seeds a cell, experiments/results/table2/) the SAC generator fills M_e in 16 rounds for
+    # both algorithms, succeeding in 61 % of its episodes.
     generator_algo: str = "sac"
     generator_episodes: int = 1  # G: generator episodes per round
     generator_updates_per_step: int = 1
     # The generator's actor (and SAC's temperature) stays at its behaviour-cloned values for this
     # many updates while its critic learns D's reward: a random critic's gradient would otherwise
     # undo the warm start (experiments/generator_warm_start.py: released at the learner's
-    # step size, success falls from 25-38 % to 0 % in the first round after the release).
+    # step size, success falls from 62-75 % to 0 % in the first round after the release).
     generator_actor_delay: int = 2000
     # The generator's actor step size once released: the learner's. What keeps it from collapsing
     # is the anchor and the temperature below (experiments/generator_warm_start.py, "anchor", dynamic,
-    # 16 envs, CPU: without them success fell from 19-25 % to 0 % in the first round after the release,
-    # at this rate and at 1e-5; at 1e-6 the collapse was only slower).
+    # 16 envs, CPU: without them success falls from 44-56 % to 0 % in the first round after the release,
+    # at this rate and at 1e-5).
     generator_actor_lr: float = 1.5e-4
     # Once the actor is released, every generator update is followed by one behaviour-cloning step
     # on a batch of demonstrations at this step size (0 = off), on an Adam state of its own (sharing
     # the actor's would mix the two gradients in one moment estimate): an anchor to the
     # demonstrations, the alternating form of TD3+BC's actor loss (RL term + lambda * BC term), so
     # that a critic fitted to D's still-moving reward cannot walk the generator away from the reach
-    # it cloned. Measured (same study, 17 rounds after the release): anchor 1e-3, success 33 % (44 %
-    # over the last 10 rounds; the cloned policy, held: 19 %); 1e-4, 0 %; off, 0 %.
+    # it cloned. Measured (same study, 17 rounds after the release): anchor 1e-3, success 60 % (71 %
+    # over the last 10 rounds; the cloned policy, held: 44-56 %); 1e-4, 0.4 %; off, 0 %.
     generator_bc_lr: float = 1e-3
     # SAC generator: its starting temperature. At the learner's 1.0 the entropy bonus (alpha *
     # -log pi, about 5 a step for the cloned policy) outweighs D's reward (0 to 5) and the actor
