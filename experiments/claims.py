@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import sys
 
 import numpy as np
 
@@ -211,7 +212,11 @@ def main(argv=None):
         if not sep:
             p.error(f"--alternative {item!r} must be NAME=DIR")
         grids[name] = pathlib.Path(path)
-    md, data = ["# The paper's claims, measured", ""], {"grids": {}}
+    command = " ".join(sys.argv[1:] if argv is None else argv)
+    md, data = (
+        ["# The paper's claims, measured", "", f"Made by `python -m experiments.claims {command}`.", ""],
+        {"grids": {}},
+    )
     for name, folder in grids.items():
         results = read_results(folder, "table2.json")
         rows = table2_claims(results)

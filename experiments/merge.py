@@ -1,8 +1,8 @@
 """Bring a study's complete runs from one ``--out`` folder into another: a lent machine's
 unpacked tarball, or runs made on another machine, into the committed results.
 
-    python -m experiments.merge /tmp/table2 experiments/results/table2/kinematic
-    python -m experiments.table2 --no-run --out experiments/results/table2/kinematic   # then the table again
+    python -m experiments.merge /tmp/table2 experiments/results/table2/readings-default
+    python -m experiments.table2 --no-run --out experiments/results/table2/readings-default   # then the table again
 
 The results file is the one JSON file in SRC that holds a study's runs (``table2.json``, ``figures.json``,
 ...) unless ``--results`` names it. Runs already in DST are kept; checkpoints are not copied (see
@@ -37,7 +37,7 @@ def main(argv=None):
     p.add_argument(
         "dst",
         type=pathlib.Path,
-        help="the study's folder to merge them into, e.g. experiments/results/table2/kinematic",
+        help="the study's folder to merge them into, e.g. experiments/results/table2/readings-default",
     )
     p.add_argument("--results", help="the results file's name (default: the one in SRC)")
     args = p.parse_args(argv)

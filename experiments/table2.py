@@ -147,7 +147,7 @@ def _reward_constant(text: str):
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", choices=sorted(PRESETS), default="smoke")
-    p.add_argument("--out", default="experiments/results/table2/kinematic")
+    p.add_argument("--out", default="experiments/results/table2/readings-default")
     p.add_argument(
         "--only",
         nargs="*",

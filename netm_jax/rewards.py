@@ -44,9 +44,8 @@ class RewardConfig:
 
     ``c3`` and ``phi`` are not in the paper: c3 = 10 makes a 0.2 m/s velocity mismatch cost
     0.4 per step, comparable to c1 dT^2 at dT = eps (0.625); phi = 0.1 m is the local repulsion
-    range (two cube half-sizes); at 0.05 OSR's accuracy rose from 35 to 50 % and its safe rate
-    fell from 99.8 to 99.5 % (local_repulsion ablation), but Table 2's runs use 0.1, so it stays
-    the default. ``distance_floor`` keeps OSR's phi / dO finite at contact.
+    range (two cube half-sizes; docs/readings.md). ``distance_floor`` keeps OSR's phi / dO finite at
+    contact and inside a cube, where the formula would divide by zero or change sign.
     ``c2_local`` (GSR only, ours): the weight of OSR's local repulsion added to GSR's global one.
     """
 
