@@ -56,10 +56,8 @@ class RunLogger:
 
 def _tensorboard_writer(run_dir: pathlib.Path, suffix: str = ""):
     """``suffix``: a file name of its own (an events file is named by the second it opened in)."""
-    try:
-        from tensorboardX import SummaryWriter
-    except ImportError:  # optional: JSONL is the record, TensorBoard a convenience
-        return None
+    from tensorboardX import SummaryWriter
+
     return SummaryWriter(str(run_dir / "tensorboard"), filename_suffix=suffix)
 
 

@@ -64,6 +64,8 @@ def plot_runs(
         axes[0].legend(fontsize=8)
         fig.tight_layout()
     out = out or str(pathlib.Path(run_dirs[0]) / "curves.png")
+    if not pathlib.Path(out).suffix:  # matplotlib would write FILE.png: say so, and write that
+        out += ".png"
     try:
         pathlib.Path(out).parent.mkdir(parents=True, exist_ok=True)  # as `netm-jax demos --out` does
         fig.savefig(out, dpi=110)

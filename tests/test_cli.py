@@ -72,6 +72,18 @@ def test_plot_out_makes_its_folder_and_refuses_in_one_line(run_dir, tmp_path, ca
         assert message in err and err.count("\n") == 0, err
 
 
+def test_plot_out_without_a_suffix_writes_and_names_a_png(run_dir, tmp_path, capsys):
+    assert main(["plot", str(run_dir), "--out", str(tmp_path / "curves")]) == 0
+    assert (tmp_path / "curves.png").is_file() and f"wrote {tmp_path / 'curves.png'}" in capsys.readouterr().out
+
+
+def test_version(capsys):
+    from importlib import metadata
+
+    assert _exit_code(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"netm-jax {metadata.version('netm-jax')}"
+
+
 def test_a_resumed_run_reports_its_wall_clock_with_the_earlier_calls(run_dir, tmp_path, capsys):
     import shutil
 

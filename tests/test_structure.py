@@ -112,3 +112,27 @@ def test_the_text_speaks_in_the_present_tense():
                 if pattern.search(line):
                     found.append(f"{path.relative_to(ROOT)}:{i}")
     assert found == []
+
+
+# Import name -> distribution, for the third-party modules whose names differ from their packages'.
+DISTRIBUTIONS = {"yaml": "PyYAML", "orbax": "orbax-checkpoint"}
+
+
+def test_every_module_the_package_imports_is_a_declared_dependency():
+    import sys
+    import tomllib
+
+    declared = {
+        re.split(r"[<>=!\[ ]", d, maxsplit=1)[0].lower()
+        for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    }
+    imported = set()
+    for path in (ROOT / "netm_jax").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                imported.add(node.module.split(".")[0])
+    third_party = imported - set(sys.stdlib_module_names) - {"netm_jax", "__future__"}
+    missing = sorted(m for m in third_party if DISTRIBUTIONS.get(m, m).lower() not in declared)
+    assert missing == [], f"imported but not in pyproject.toml's dependencies: {missing}"

@@ -33,6 +33,15 @@ def _cpu_flags():
     apply_cpu_flags(host_devices=True)
 
 
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("netm-jax")
+    except metadata.PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "(not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog="netm-jax",
@@ -41,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(XDG_CACHE_HOME moves it; NETM_JAX_COMPILE_CACHE=DIR picks another folder, NETM_JAX_COMPILE_CACHE=off turns "
         "it off; JAX_COMPILATION_CACHE_DIR, if set, wins).",
     )
+    parser.add_argument("--version", action="version", version=f"netm-jax {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     train.add_parser(sub)
     tools.add_parsers(sub)
