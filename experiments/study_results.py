@@ -151,7 +151,8 @@ def stopped_lines(results: dict) -> list:
             of = r.get("config", {}).get("episodes", "?")
             lines.append(
                 f"- `{name}` stopped ({s['interrupted']}) after episode {s['episodes']} of {of}: its figures are its "
-                f"last 100 episodes of those; the study's command continues it"
+                f"last 100 episodes of those; the study's command trains it again (from its checkpoint where one "
+                "is kept)"
             )
     return [""] + lines if lines else []
 

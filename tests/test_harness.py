@@ -248,7 +248,7 @@ def test_a_run_a_signal_stopped_is_flagged_stops_the_study_and_is_trained_by_the
     assert study_results.stopped_lines(results) == [
         "",
         f"- `a` stopped (SIGTERM) after episode 1 of {cfg.episodes}: its figures are its last 100 episodes of "
-        "those; the study's command continues it",
+        "those; the study's command trains it again (from its checkpoint where one is kept)",
     ]
     calls.clear()
     monkeypatch.setattr(host_loop, "train", _fake_train(set(), calls))
