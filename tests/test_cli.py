@@ -241,3 +241,33 @@ def test_a_bad_demonstrations_file_leaves_no_run_folder(capsys, tmp_path, monkey
     assert _exit_code(["train", "--out", "X", "--backend", "cpu", "--replay", "netm", "--demos", "junk.npz"]) == 2
     assert "gail.demos 'junk.npz' is not an .npz archive" in capsys.readouterr().err
     assert not (tmp_path / "X").exists()
+
+
+def test_every_flag_explains_itself_and_train_names_the_config_defaults():
+    import argparse
+
+    from netm_jax.cli import build_parser
+    from netm_jax.train_config import TrainConfig
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    silent = [
+        f"{name} {a.option_strings or a.dest}"
+        for name, sub in commands.items()
+        for a in sub._actions
+        if not isinstance(a, argparse._HelpAction) and not a.help
+    ]
+    assert silent == []
+    helps = {a.dest: a.help for a in commands["train"]._actions}
+    d = TrainConfig()
+    for dest, value in [
+        ("algo", d.agent.algo),
+        ("replay", d.replay.name),
+        ("episodes", d.episodes),
+        ("seeds", d.seeds),
+        ("batch_size", d.batch_size),
+        ("checkpoint_every", d.checkpoint_every),
+        ("capacity", f"{d.replay.capacity:,}"),
+        ("dynamics", d.env.dynamics),
+    ]:
+        assert helps[dest].endswith(f"(default: {value})"), (dest, helps[dest])

@@ -15,12 +15,14 @@ def _env_flags(p: argparse.ArgumentParser, backend: bool = True):
     from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS
     from netm_jax.rewards import REWARDS
 
-    p.add_argument("--scenario", choices=SCENARIOS, default="static")
-    p.add_argument("--reward", choices=REWARDS, default="osr")
+    p.add_argument("--scenario", choices=SCENARIOS, default="static", help="static or moving target (default: static)")
+    p.add_argument("--reward", choices=REWARDS, default="osr", help="the reward scored (default: osr)")
     if backend:
-        p.add_argument("--backend", choices=BACKENDS, default="cpu")
-    p.add_argument("--dynamics", choices=DYNAMICS, default="physics")
-    p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS, default="all")
+        p.add_argument("--backend", choices=BACKENDS, default="cpu", help="mjx or cpu (MuJoCo C) (default: cpu)")
+    p.add_argument("--dynamics", choices=DYNAMICS, default="physics", help="physics or kinematic (default: physics)")
+    p.add_argument(
+        "--obstacle-obs", choices=OBSTACLE_OBS, default="all", help="all three cubes or the nearest (default: all)"
+    )
 
 
 def cmd_expert(args) -> int:
@@ -112,23 +114,23 @@ def add_parsers(sub) -> None:
     from netm_jax.envs.config import BACKENDS
 
     p = sub.add_parser("eval", help="evaluate a run's greedy policies")
-    p.add_argument("run_dir")
-    p.add_argument("--episodes", type=positive_int, default=100)
+    p.add_argument("run_dir", help="a finished run folder (netm-jax train --out)")
+    p.add_argument("--episodes", type=positive_int, default=100, help="greedy episodes per seed (default: 100)")
     p.add_argument("--backend", choices=BACKENDS, help="default: the run's own")
-    p.add_argument("--seed", type=seed_int, default=12345, help="seed of the evaluation episodes")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--seed", type=seed_int, default=12345, help="seed of the evaluation episodes (default: 12345)")
+    p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("plot", help="learning curves (mean and band over seeds) of one or more runs")
-    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("run_dirs", nargs="+", help="run folders, one curve each")
     p.add_argument("--out", default=None, help="PNG path (default: RUN_DIR/curves.png of the first run)")
-    p.add_argument("--smooth", type=positive_int, default=10, help="moving-average window in episodes")
+    p.add_argument("--smooth", type=positive_int, default=10, help="moving-average window in episodes (default: 10)")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("expert", help="run the scripted expert and print its metrics")
     _env_flags(p)
-    p.add_argument("--episodes", type=positive_int, default=5)
-    p.add_argument("--seed", type=seed_int, default=0)
+    p.add_argument("--episodes", type=positive_int, default=5, help="episodes rolled (default: 5)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the episodes (default: 0)")
     p.add_argument("--json", action="store_true", help="also print the summary as JSON")
     p.set_defaults(func=cmd_expert)
 
@@ -138,10 +140,13 @@ def add_parsers(sub) -> None:
     _env_flags(p, backend=False)  # always MJX: a --backend here would be accepted and ignored
     p.set_defaults(dynamics="physics")
     p.add_argument(
-        "--episodes", type=positive_int, default=200, help="episodes rolled (only the successful ones are kept)"
+        "--episodes",
+        type=positive_int,
+        default=200,
+        help="episodes rolled (only the successful ones are kept) (default: 200)",
     )
     p.add_argument("--episode-length", type=positive_int, help="steps per episode (default: the environment's, 100)")
-    p.add_argument("--seed", type=seed_int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of the episodes (default: 0)")
     p.add_argument("--out", required=True, help=".npz file to write (refused if it exists)")
     p.add_argument("--overwrite", action="store_true", help="replace the file already at --out")
     p.set_defaults(func=cmd_demos)

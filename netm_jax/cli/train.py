@@ -130,42 +130,63 @@ def add_parser(sub) -> None:
     from netm_jax.envs.config import BACKENDS, DYNAMICS, FK, OBSTACLE_OBS, SCENARIOS
     from netm_jax.replay import REPLAYS
     from netm_jax.rewards import REWARDS
-    from netm_jax.train_config import CPU_LOOPS
+    from netm_jax.train_config import CPU_LOOPS, TrainConfig
 
+    d = TrainConfig()  # the defaults a flag left out keeps (and --config may change)
     p = sub.add_parser("train", help="train agents side by side over seeds and write a run folder")
     p.add_argument("--out", required=True, help="run folder (refused if it already holds a run)")
     p.add_argument("--config", help="YAML or JSON file with any TrainConfig fields; flags override it")
-    p.add_argument("--algo", choices=ALGOS)
-    p.add_argument("--replay", choices=REPLAYS)
-    p.add_argument("--reward", choices=REWARDS)
-    p.add_argument("--scenario", choices=SCENARIOS)
-    p.add_argument("--backend", choices=BACKENDS)
-    p.add_argument("--dynamics", choices=DYNAMICS)
+    p.add_argument("--algo", choices=ALGOS, help=f"the learner (default: {d.agent.algo})")
+    p.add_argument("--replay", choices=REPLAYS, help=f"the replay mechanism (default: {d.replay.name})")
+    p.add_argument("--reward", choices=REWARDS, help=f"OSR or GSR (default: {d.env.reward.name})")
+    p.add_argument("--scenario", choices=SCENARIOS, help=f"static or moving target (default: {d.env.scenario})")
+    p.add_argument("--backend", choices=BACKENDS, help=f"mjx (any device) or cpu (MuJoCo C) (default: {d.env.backend})")
+    p.add_argument(
+        "--dynamics",
+        choices=DYNAMICS,
+        help=f"physics: servos and 10 substeps a step; kinematic: joints set from the IK (default: {d.env.dynamics})",
+    )
     p.add_argument(
         "--fk",
         choices=FK,
-        help="the MJX backend's IK kinematics (default mjx; kernel: one GPU kernel, "
-        "the fast path on a GPU, docs/environment.md)",
+        help="the MJX backend's IK kinematics (kernel: one GPU kernel, "
+        f"the fast path on a GPU, docs/environment.md) (default: {d.env.fk})",
     )
-    p.add_argument("--obstacle-obs", choices=OBSTACLE_OBS)
+    p.add_argument(
+        "--obstacle-obs",
+        choices=OBSTACLE_OBS,
+        help=f"all three cubes in the observation, or the nearest (default: {d.env.obstacle_obs})",
+    )
     p.add_argument(
         "--cpu-loop",
         choices=CPU_LOOPS,
-        help="how the cpu backend trains (default host: MuJoCo C stepped from Python; "
-        "jit: each chunk one program, MuJoCo C through a callback, docs/training.md)",
+        help="how the cpu backend trains (host: MuJoCo C stepped from Python; "
+        f"jit: each chunk one program, MuJoCo C through a callback, docs/training.md) (default: {d.cpu_loop})",
     )
-    p.add_argument("--seeds", type=positive_int)
-    p.add_argument("--seed", type=seed_int)
-    p.add_argument("--episodes", type=positive_int)
-    p.add_argument("--num-envs", type=positive_int)
-    p.add_argument("--updates-per-step", type=int)
-    p.add_argument("--batch-size", type=positive_int)
-    p.add_argument("--warmup-steps", type=int)
-    p.add_argument("--capacity", type=positive_int, help="replay capacity (transitions per agent)")
+    p.add_argument("--seeds", type=positive_int, help=f"agents trained side by side (default: {d.seeds})")
+    p.add_argument("--seed", type=seed_int, help=f"the first seed; the others follow it (default: {d.seed})")
+    p.add_argument("--episodes", type=positive_int, help=f"episodes of training (default: {d.episodes})")
+    p.add_argument(
+        "--num-envs", type=positive_int, help=f"environments each agent steps at once (default: {d.num_envs})"
+    )
+    p.add_argument(
+        "--updates-per-step", type=int, help=f"gradient updates per environment step (default: {d.updates_per_step})"
+    )
+    p.add_argument("--batch-size", type=positive_int, help=f"transitions an update (default: {d.batch_size})")
+    p.add_argument("--warmup-steps", type=int, help=f"random steps before the first update (default: {d.warmup_steps})")
+    p.add_argument(
+        "--capacity",
+        type=positive_int,
+        help=f"replay capacity (transitions per agent) (default: {d.replay.capacity:,})",
+    )
     p.add_argument(
         "--demos", help="netm: demonstrations file from `netm-jax demos` (default: roll the scripted expert at start)"
     )
-    p.add_argument("--chunk-episodes", type=positive_int, help="episodes per jitted chunk between progress lines")
+    p.add_argument(
+        "--chunk-episodes",
+        type=positive_int,
+        help=f"episodes per jitted chunk between progress lines (default: {d.chunk_episodes})",
+    )
     p.add_argument(
         "--set", action="append", metavar="SECTION.FIELD=VALUE", help="any config field, e.g. env.ik_iterations=3"
     )
@@ -190,7 +211,9 @@ def add_parser(sub) -> None:
         help="with --resume: continue from the checkpoint at this episode, not the newest intact one "
         "(the newer ones are deleted: the run writes them again)",
     )
-    p.add_argument("--checkpoint-every", type=positive_int, help="episodes between checkpoints (default 100)")
+    p.add_argument(
+        "--checkpoint-every", type=positive_int, help=f"episodes between checkpoints (default: {d.checkpoint_every})"
+    )
     p.add_argument(
         "--devices",
         type=int,
