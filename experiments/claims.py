@@ -31,24 +31,28 @@ ORDER = ("netm", "ntm", "per", "uniform")  # the paper's ranking, best first
 PAIRS = (("netm", "ntm"), ("ntm", "per"), ("per", "uniform"), ("netm", "uniform"), ("ntm", "uniform"))
 
 
+def _resampled_means(x, rng):
+    """DRAWS bootstrap means of the sample ``x`` (each draw: len(x) values with replacement)."""
+    return x[rng.integers(0, len(x), (DRAWS, len(x)))].mean(axis=1)
+
+
+def _interval(point: float, draws, level: float):
+    q = 100 * (1 - level) / 2
+    return float(point), float(np.percentile(draws, q)), float(np.percentile(draws, 100 - q))
+
+
 def mean_interval(x, seed: int = 0, level: float = 0.95):
     """(mean, lo, hi): the mean of ``x`` and its percentile-bootstrap interval."""
     x = np.asarray(x, float)
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, len(x), (DRAWS, len(x)))].mean(axis=1)
-    q = 100 * (1 - level) / 2
-    return float(x.mean()), float(np.percentile(means, q)), float(np.percentile(means, 100 - q))
+    return _interval(x.mean(), _resampled_means(x, np.random.default_rng(seed)), level)
 
 
 def diff_interval(a, b, seed: int = 0, level: float = 0.95):
     """(mean(a) - mean(b), lo, hi), each sample resampled on its own (unpaired)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     rng = np.random.default_rng(seed)
-    da = a[rng.integers(0, len(a), (DRAWS, len(a)))].mean(axis=1)
-    db = b[rng.integers(0, len(b), (DRAWS, len(b)))].mean(axis=1)
-    q = 100 * (1 - level) / 2
-    d = da - db
-    return float(a.mean() - b.mean()), float(np.percentile(d, q)), float(np.percentile(d, 100 - q))
+    da = _resampled_means(a, rng)  # a's draws first, then b's: the same stream as ever
+    return _interval(a.mean() - b.mean(), da - _resampled_means(b, rng), level)
 
 
 def verdict(lo: float, hi: float) -> str:

@@ -61,7 +61,7 @@ class NTMState:
     last_share: jax.Array  # share of that episode's slots from high-reward pools (expert + success)
 
 
-def _make_weight_update(alpha_of, opt, k: int, high, learned: bool, baseline_decay: float):
+def _make_weight_update(weights_of, opt, k: int, high, learned: bool, baseline_decay: float):
     """``weight_update(state, episode return)``: one REINFORCE step on the episode's composition counts
     (none where the weights are fixed or nothing was drawn), the running baseline, the counts reset."""
 
@@ -71,7 +71,7 @@ def _make_weight_update(alpha_of, opt, k: int, high, learned: bool, baseline_dec
         adv = jnp.where(s.episodes > 0, ret - s.baseline, 0.0)
 
         def loss(params):
-            w = pools.masked_weights(alpha_of(params, s.inputs, size), size)
+            w = weights_of(params, s.inputs, size)
             logp = jnp.sum(s.counts * jnp.log(jnp.maximum(w, 1e-30))) / jnp.maximum(total, 1.0)
             return -adv * logp
 
@@ -90,7 +90,7 @@ def _make_weight_update(alpha_of, opt, k: int, high, learned: bool, baseline_dec
             counts=jnp.zeros(k),
             baseline=baseline,
             episodes=s.episodes + 1,
-            last_weights=pools.masked_weights(alpha_of(s.params, s.inputs, size), size),
+            last_weights=weights_of(s.params, s.inputs, size),
             last_share=jnp.sum(s.counts * high) / jnp.maximum(total, 1.0),
         )
 
@@ -119,13 +119,16 @@ def make(
 
     fixed = None if fixed_weights is None else jnp.asarray(fixed_weights, jnp.float32) / sum(fixed_weights)
 
-    def alpha_of(params, inputs, size):
+    def weights_of(params, inputs, size):
+        """The sampling weights: alpha (fixed, or the network's with its prior), empty pools masked out."""
         if fixed is not None:
-            return fixed
-        logits = net.apply(params, inputs)
-        if prior == "size":
-            logits = logits + jnp.log(jnp.maximum(size.astype(jnp.float32), 1.0))
-        return jax.nn.softmax(logits)
+            alpha = fixed
+        else:
+            logits = net.apply(params, inputs)
+            if prior == "size":
+                logits = logits + jnp.log(jnp.maximum(size.astype(jnp.float32), 1.0))
+            alpha = jax.nn.softmax(logits)
+        return pools.masked_weights(alpha, size)
 
     def sizes(s: NTMState):
         return jnp.stack([p.size for p in s.pools])
@@ -152,7 +155,7 @@ def make(
         return s.replace(cache=pools.cache_add(s.cache, items))
 
     def sample(s: NTMState, key, batch_size: int):
-        w = pools.masked_weights(alpha_of(s.params, s.inputs, sizes(s)), sizes(s))
+        w = weights_of(s.params, s.inputs, sizes(s))
         batch, choice = pools.sample_pools(s.pools, w, key, batch_size)
         return s, batch, jnp.ones((batch_size,), jnp.float32), choice
 
@@ -160,7 +163,7 @@ def make(
         drawn = jnp.sum(jax.nn.one_hot(choice, k), axis=0)
         return s.replace(counts=s.counts + jnp.where(valid, drawn, 0.0))
 
-    weight_update = _make_weight_update(alpha_of, opt, k, high, fixed is None, baseline_decay)
+    weight_update = _make_weight_update(weights_of, opt, k, high, fixed is None, baseline_decay)
 
     def end_episode(s: NTMState, episode: EpisodeEnd):
         ret = jnp.mean(episode.episode_return)
