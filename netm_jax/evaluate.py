@@ -1,53 +1,40 @@
-"""Evaluate a run folder's final agents with their greedy (noise-free) policies."""
+"""Greedy (noise-free) episodes of trained actors, in their own scene or a changed one, with the
+scripted expert beside them in the same episodes.
+
+The actors come from a run folder or a policy file (netm_jax/trained.py); ``sets`` change the scene
+(``env.FIELD=VALUE``, as ``--set`` reads them). Seed i of a run meets the episodes of every other
+seed (the same keys), each in the scenario and reward it was trained on unless ``sets`` change them.
+"""
 
 from __future__ import annotations
 
-import functools
-import pathlib
-from typing import Optional
+from typing import Optional, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import serialization
 
-from netm_jax import agents, checkpoint, config_io, envs
+from netm_jax import config_io, envs, expert, policy, trained
 from netm_jax.envs.rollout import rollout
-from netm_jax.learner import make_learner
 from netm_jax.train import reset_kwargs_of
+from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
+METRICS = ("accuracy", "safe_rate", "episode_reward", "success")
 
-def load_run(run_dir: str, backend: Optional[str] = None):
-    """(TrainConfig, agent states stacked over seeds) from a run folder."""
-    d = pathlib.Path(run_dir)
-    for name in ("config.json", "agent.msgpack"):
-        if not (d / name).is_file():
-            hint = ""
-            if name == "agent.msgpack" and checkpoint.steps(d):
-                hint = f" (a run stopped early: `netm-jax train --resume --out {run_dir}` finishes it)"
-            elif name == "agent.msgpack":
-                hint = (
-                    " and it holds no checkpoint (a committed or merged run keeps its metrics only): "
-                    f"`netm-jax train --config {run_dir}/config.json --out NEW_FOLDER` trains its config again"
-                )
-            raise ConfigError(f"{run_dir!r} is not a finished run folder: {name} is missing{hint}")
-    config = config_io.read_run_config(d)
+
+def scene_config(config: TrainConfig, sets: Sequence[str] = (), backend: Optional[str] = None) -> TrainConfig:
+    """``config`` with its scene changed by ``sets`` (``env.FIELD=VALUE`` only: the actors are fixed).
+    Setting ``env.scenario`` puts every seed in that scenario (a run over both loses its split)."""
+    data = config_io.to_dict(config)
+    for item in sets:
+        if not item.startswith("env."):
+            raise ConfigError(f"--set {item!r}: evaluation changes the scene only (env.FIELD=VALUE)")
+        if item.split("=", 1)[0] == "env.scenario":
+            data["scenario_sweep"] = []
     if backend is not None:
-        config = config.replace(env=config.env.replace(backend=backend))
-    env = envs.from_config(config.env)
-    learner = make_learner(config, env.observation_size)
-    template = jax.eval_shape(jax.vmap(learner.init), jnp.zeros((config.seeds, 2), jnp.uint32)).agent
-    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
-    try:
-        agent_states = serialization.from_bytes(template, (d / "agent.msgpack").read_bytes())
-    except Exception as err:
-        raise ConfigError(f"{run_dir}/agent.msgpack does not match its config.json: {err}") from None
-    return config, env, agent_states
-
-
-def _greedy(agent, agent_state):
-    return lambda obs: agent.act(agent_state, obs, jax.random.PRNGKey(0), False)
+        sets = [*sets, f"env.backend={backend}"]
+    return config_io.from_dict(config_io.apply_sets(data, sets))
 
 
 def _cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_kwargs=None):
@@ -65,7 +52,7 @@ def _cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_kwargs=None
                 traj["ee_pos"].append(np.asarray(t.ee_pos))
                 traj["target_pos"].append(np.asarray(t.motion.target_pos))
                 traj["obstacle_pos"].append(np.asarray(t.motion.obstacle_pos))
-        finals.append({m: float(st.metrics[m]) for m in ("accuracy", "safe_rate", "episode_reward", "success")})
+        finals.append({m: float(st.metrics[m]) for m in METRICS})
         trajs.append({k: np.asarray(v) for k, v in traj.items() if v})
 
     def stack(rows):
@@ -74,38 +61,89 @@ def _cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_kwargs=None
     return stack(finals), stack(trajs)
 
 
-def rollouts(run_dir: str, episodes: int, backend: Optional[str] = None, seed: int = 12345, keep_path: bool = False):
-    """Greedy episodes of every seed's final agent: (config, final metrics, trajectories), each
-    array with leading axes (seed, episode); ``keep_path`` adds end-effector, target and obstacle
-    positions per step. Every seed's agent meets the same episodes (the same keys)."""
-    config, env, states = load_run(run_dir, backend)
-    agent = agents.get(config.agent.algo)
+def _roll_mjx(env, config, act_of_seed, seeds, key, episodes, keep_path):
+    reset_kwargs = reset_kwargs_of(config)
+
+    def one(i):
+        return rollout(env, act_of_seed(i), key, episodes, keep_path, **reset_kwargs(i))
+
+    final, traj = jax.jit(jax.vmap(one))(jnp.arange(seeds))
+    return jax.tree.map(np.asarray, (final, traj))
+
+
+def _roll_cpu(env, config, act_of_seed, seeds, key, episodes, keep_path):
+    reset_kwargs = reset_kwargs_of(config)
+    keys = jax.random.split(key, episodes)
+    per_seed = [
+        _cpu_rollout(env, act_of_seed(i), keys, config.env.episode_length, keep_path, reset_kwargs(i))
+        for i in range(seeds)
+    ]
+    return jax.tree.map(lambda *xs: np.stack(xs), *per_seed)
+
+
+def rollouts(
+    source: str,
+    episodes: int,
+    backend: Optional[str] = None,
+    seed: int = 12345,
+    keep_path: bool = False,
+    sets: Sequence[str] = (),
+    with_expert: bool = False,
+):
+    """Greedy episodes of every seed's actor: (config, final metrics, trajectories[, the expert's
+    (final metrics, trajectories)]), each array with leading axes (seed, episode); ``keep_path`` adds
+    end-effector, target and obstacle positions per step. ``with_expert`` rolls the scripted expert
+    in the very same episodes (same keys and scenario per seed)."""
+    p = trained.policy_of(source)
+    config = scene_config(trained.config_of(p), sets, backend)
+    if config.env.observation_size != p.observation_size:
+        raise ConfigError(
+            f"--set changes the observation to {config.env.observation_size} numbers; the actors read "
+            f"{p.observation_size}"
+        )
+    env = envs.from_config(config.env)
     key = jax.random.PRNGKey(seed)
-    reset_kwargs = reset_kwargs_of(config)  # a sweep's agents meet their own scenario and reward
+    scripted = expert.make_policy(config.env)
     if config.env.backend == "mjx":
+        roll = _roll_mjx
+        ks, bs = [jnp.asarray(k) for k in p.kernels], [jnp.asarray(b) for b in p.biases]
+        centre, half = jnp.asarray(p.action_centre), jnp.asarray(p.action_half)
 
-        def one(s, i):
-            return rollout(env, _greedy(agent, s), key, episodes, keep_path, **reset_kwargs(i))
+        def act_of_seed(i):
+            layers = ([k[i] for k in ks], [b[i] for b in bs])
+            return lambda obs: policy.forward(*layers, centre, half, obs, xp=jnp)
 
-        final, traj = jax.jit(jax.vmap(one))(states, jnp.arange(config.seeds))
-        final, traj = jax.tree.map(np.asarray, (final, traj))
+        expert_of_seed = lambda i: scripted  # noqa: E731
     else:
-        act_of = jax.jit(lambda s, obs: _greedy(agent, s)(obs))  # compiled once for every seed
-        per_seed = []
-        for i in range(config.seeds):
-            act = functools.partial(act_of, jax.tree.map(lambda x: x[i], states))
-            per_seed.append(
-                _cpu_rollout(
-                    env, act, jax.random.split(key, episodes), config.env.episode_length, keep_path, reset_kwargs(i)
-                )
-            )
-        final, traj = jax.tree.map(lambda *xs: np.stack(xs), *per_seed)
-    final = {k: final[k] for k in ("accuracy", "safe_rate", "episode_reward", "success")}
-    return config, final, traj
+        roll = _roll_cpu
+        act_of_seed = lambda i: lambda obs: p(np.asarray(obs), seed=i)  # noqa: E731 (NumPy, no JAX)
+        jitted = jax.jit(scripted)
+        expert_of_seed = lambda i: jitted  # noqa: E731
+    final, traj = roll(env, config, act_of_seed, p.seeds, key, episodes, keep_path)
+    final = {k: final[k] for k in METRICS}
+    if not with_expert:
+        return config, final, traj
+    e_final, e_traj = roll(env, config, expert_of_seed, p.seeds, key, episodes, keep_path)
+    return config, final, traj, ({k: e_final[k] for k in METRICS}, e_traj)
 
 
-def evaluate_run(run_dir: str, episodes: int, backend: Optional[str] = None, seed: int = 12345) -> dict:
-    _, final, _ = rollouts(run_dir, episodes, backend, seed)
+def _summary(final: dict) -> dict:
     per_seed = {k: np.asarray(v).mean(axis=1) for k, v in final.items()}
     per_seed["reward"] = per_seed.pop("episode_reward")
     return {k: {"mean": float(v.mean()), "std": float(v.std()), "per_seed": v.tolist()} for k, v in per_seed.items()}
+
+
+def evaluate(
+    source: str, episodes: int, backend: Optional[str] = None, seed: int = 12345, sets: Sequence[str] = ()
+) -> dict:
+    """Per-seed means (and over seeds) of the actors' greedy episodes, the expert's in the same
+    episodes under "expert", and each seed's scenario under "scenarios"."""
+    config, final, _, (e_final, _) = rollouts(source, episodes, backend, seed, sets=sets, with_expert=True)
+    groups, n = config.group_labels(), config.per_group()
+    return {
+        **_summary(final),
+        "expert": _summary(e_final),
+        "scenarios": [groups[i // n]["scenario"] for i in range(config.seeds)],
+        "sets": list(sets),
+        "episodes": episodes,
+    }

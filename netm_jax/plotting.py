@@ -63,7 +63,13 @@ def plot_runs(
     else:
         axes[0].legend(fontsize=8)
         fig.tight_layout()
-    out = out or str(pathlib.Path(run_dirs[0]) / "curves.png")
+    return _save(fig, out or str(pathlib.Path(run_dirs[0]) / "curves.png"))
+
+
+def _save(fig, out: str) -> str:
+    """Write ``fig`` as ``out`` (a PNG where the name has no suffix) and close it; the path written."""
+    import matplotlib.pyplot as plt
+
     if not pathlib.Path(out).suffix:  # matplotlib would write FILE.png: say so, and write that
         out += ".png"
     try:
@@ -76,3 +82,53 @@ def plot_runs(
     finally:
         plt.close(fig)
     return out
+
+
+def path_panel(ax, ee: np.ndarray, target: np.ndarray, cubes: np.ndarray, title: str, legend: bool = False) -> None:
+    """One episode in 3D on ``ax`` (a 3D axis): the end-effector's path (its start marked), the
+    target's (dashed) and each cube's (dotted); ``cubes`` is (steps, cubes, 3)."""
+    ax.plot(*ee.T, label="end-effector")
+    ax.plot(*target.T, "--", label="target")
+    ax.scatter(*ee[0], marker="o", s=20)
+    for c in range(cubes.shape[1]):
+        ax.plot(*cubes[:, c].T, ":", color="gray", label="cubes" if c == 0 else None)
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (m)", fontsize=7)
+    ax.set_ylabel("y (m)", fontsize=7)
+    ax.set_zlabel("z (m)", fontsize=7)
+    if legend:
+        ax.legend(fontsize=7)
+
+
+def plot_run_paths(sources: Sequence[str], out: Optional[str] = None, episodes: int = 2, seed: int = 12345) -> str:
+    """Greedy episodes of runs (or policy files) in 3D, like the paper's Figure 10: a row for each
+    run and scenario (the scenario's first seed), a panel for each episode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from netm_jax import evaluate
+
+    rows = []
+    for source in sources:
+        config, final, traj = evaluate.rollouts(source, episodes, seed=seed, keep_path=True)
+        groups, n = config.group_labels(), config.per_group()
+        firsts = {}
+        for i in range(config.seeds):
+            firsts.setdefault(groups[i // n]["scenario"], i)
+        rows += [(pathlib.Path(source).name, sc, i, final, traj) for sc, i in firsts.items()]
+    fig = plt.figure(figsize=(4.5 * episodes, 4.2 * len(rows)))
+    for r, (name, scenario, s, final, traj) in enumerate(rows):
+        for e in range(episodes):
+            ax = fig.add_subplot(len(rows), episodes, r * episodes + e + 1, projection="3d")
+            title = (
+                f"{name}, {scenario}, seed {s}, episode {e}\naccuracy {100 * final['accuracy'][s, e]:.0f} %, "
+                f"safe {100 * final['safe_rate'][s, e]:.0f} %"
+            )
+            path_panel(
+                ax, traj["ee_pos"][s, e], traj["target_pos"][s, e], traj["obstacle_pos"][s, e], title, r == e == 0
+            )
+    fig.tight_layout()
+    out = out or str(pathlib.Path(sources[0]) / "paths.png" if pathlib.Path(sources[0]).is_dir() else "paths.png")
+    return _save(fig, out)

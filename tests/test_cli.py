@@ -58,6 +58,45 @@ def test_eval_and_plot(run_dir, capsys):
     assert (run_dir / "curves.png").stat().st_size > 10_000
 
 
+def test_export_eval_and_paths_of_a_policy_file(run_dir, tmp_path, capsys):
+    """The exported file evaluates as its run folder does (the same episodes), in a changed scene too,
+    with the expert beside it; an existing file is refused and kept; --paths draws its episodes."""
+    out = tmp_path / "policy"
+    assert main(["export", str(run_dir), "--out", str(out)]) == 0
+    assert (tmp_path / "policy.npz").is_file() and "netm_jax.policy.load reads it" in capsys.readouterr().out
+    before = (tmp_path / "policy.npz").read_bytes()
+    assert _exit_code(["export", str(run_dir), "--out", str(tmp_path / "policy.npz")]) == 2
+    assert "exists; pass --overwrite" in capsys.readouterr().err
+    assert (tmp_path / "policy.npz").read_bytes() == before
+
+    results = []
+    for source in (run_dir, tmp_path / "policy.npz"):
+        args = ["eval", str(source), "--episodes", "1", "--set", "env.obstacle_speed=[0.2,0.3]", "--json"]
+        assert main(args) == 0
+        printed = capsys.readouterr().out.strip().splitlines()
+        assert "scene env.obstacle_speed=[0.2,0.3]" in printed[0] and "| expert" in printed[1]
+        results.append(json.loads(printed[-1]))
+    assert results[0] == results[1]
+    assert results[0]["scenarios"] == ["static", "static"] and results[0]["sets"] == ["env.obstacle_speed=[0.2,0.3]"]
+    assert len(results[0]["expert"]["accuracy"]["per_seed"]) == 2
+
+    assert (
+        main(["eval", str(tmp_path / "policy.npz"), "--episodes", "1", "--set", "env.scenario=dynamic", "--json"]) == 0
+    )
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["scenarios"] == ["dynamic", "dynamic"]
+    for argv, message in [
+        (["--set", "agent.hidden=[8]"], "evaluation changes the scene only (env.FIELD=VALUE)"),
+        (["--set", "env.obstacle_obs=nearest"], "changes the observation to 18 numbers; the actors read 30"),
+        (["--set", "env.episode_length=0"], "episode_length=0 is out of range"),
+    ]:
+        assert _exit_code(["eval", str(tmp_path / "policy.npz"), *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and err.count("\n") == 0, err
+
+    assert main(["plot", str(tmp_path / "policy.npz"), "--paths", "--episodes", "1", "--out", str(tmp_path / "p")]) == 0
+    assert (tmp_path / "p.png").stat().st_size > 20_000
+
+
 def test_plot_out_makes_its_folder_and_refuses_in_one_line(run_dir, tmp_path, capsys):
     assert main(["plot", str(run_dir), "--out", str(tmp_path / "new" / "c.png")]) == 0
     assert (tmp_path / "new" / "c.png").is_file()
@@ -202,7 +241,9 @@ def _exit_code(argv) -> int:
             ["train", "--out", "X", "--stop-accuracy", "62.69"],
             "stop_accuracy=62.69 is out of range: allowed in (0.0, 1.0] (a fraction of episodes: 0.6269 for 62.69 %)",
         ),
-        (["eval", "X"], "is not a finished run folder: config.json is missing"),
+        (["eval", "X"], "'X' is neither a run folder nor a policy file"),
+        (["eval", "X", "--set", "agent.hidden=[8]"], "'X' is neither a run folder nor a policy file"),
+        (["export", "X", "--out", "p.npz"], "is not a finished run folder: config.json is missing"),
         (["expert", "--seed", "-1"], "--seed: must be an integer in [0, 2147483647], got -1"),
         (["plot", "X"], "has no metrics.jsonl"),
         # demos always roll in MJX: a --backend would be accepted and ignored.

@@ -1,4 +1,4 @@
-"""The commands around a run: ``eval``, ``plot``, ``expert`` and ``demos``."""
+"""The commands around a run: ``eval``, ``export``, ``plot``, ``expert`` and ``demos``."""
 
 from __future__ import annotations
 
@@ -88,43 +88,107 @@ def cmd_demos(args) -> int:
     return 0
 
 
+def _eval_table(result: dict) -> list:
+    """The per-seed table of ``netm-jax eval``: the actors' greedy figures beside the expert's."""
+    cols = ("accuracy", "safe_rate", "success")
+    head = "  ".join(f"{c.replace('_', ' '):>10s}" for c in cols)
+    lines = [f"{'seed':>4s}  {'scenario':8s}  {head}   | expert {head}"]
+
+    def cells(r, i):
+        return "  ".join(f"{100 * r[c]['per_seed'][i]:9.1f}%" for c in cols)
+
+    for i, scenario in enumerate(result["scenarios"]):
+        lines.append(f"{i:4d}  {scenario:8s}  {cells(result, i)}   |        {cells(result['expert'], i)}")
+
+    def mean(r):
+        return "  ".join(f"{100 * r[c]['mean']:9.1f}%" for c in cols)
+
+    def std(r):
+        return "  ".join(f"{'±' + format(100 * r[c]['std'], '.1f'):>9s}%" for c in cols)
+
+    lines.append(f"{'mean':>4s}  {'':8s}  {mean(result)}   |        {mean(result['expert'])}")
+    lines.append(f"{'std':>4s}  {'':8s}  {std(result)}   |        {std(result['expert'])}")
+    return lines
+
+
 def cmd_eval(args) -> int:
     from netm_jax import evaluate
 
-    result = evaluate.evaluate_run(args.run_dir, args.episodes, backend=args.backend, seed=args.seed)
-    for k in ("accuracy", "safe_rate", "reward", "success"):
-        r = result[k]
-        scale, unit = (100, "%") if k != "reward" else (1, "")
-        print(f"{k:10s} {scale * r['mean']:9.2f}{unit}  std over seeds {scale * r['std']:.2f}{unit}")
+    result = evaluate.evaluate(args.source, args.episodes, backend=args.backend, seed=args.seed, sets=args.set)
+    scene = ", ".join(args.set) if args.set else "as trained"
+    print(f"{args.source}: {args.episodes} greedy episodes a seed, scene {scene}; the scripted expert in the same ones")
+    print("\n".join(_eval_table(result)))
     if args.json:
         print(json.dumps(result))
+    return 0
+
+
+def cmd_export(args) -> int:
+    from netm_jax import policy, trained
+
+    out = pathlib.Path(args.out)
+    if out.is_dir():
+        raise UsageError(f"--out {args.out!r} is a folder; name the .npz file to write")
+    if out.with_suffix(".npz").exists() and not args.overwrite:
+        raise UsageError(f"--out {args.out!r} exists; pass --overwrite to replace it (nothing was changed)")
+    path = trained.export(args.run_dir, args.out)
+    p = policy.load(path)
+    print(
+        f"{path}: {p.algo} greedy actors of {p.seeds} seeds, obs {p.observation_size} -> action {p.action_size} "
+        f"({path.stat().st_size / 1024:.0f} KiB); netm_jax.policy.load reads it with NumPy alone"
+    )
     return 0
 
 
 def cmd_plot(args) -> int:
     from netm_jax import plotting
 
-    out = plotting.plot_runs(args.run_dirs, args.out, smooth=args.smooth)
+    if args.paths:
+        out = plotting.plot_run_paths(args.run_dirs, args.out, episodes=args.episodes, seed=args.seed)
+    else:
+        out = plotting.plot_runs(args.run_dirs, args.out, smooth=args.smooth)
     print(f"wrote {out}")
     return 0
 
 
 def add_parsers(sub) -> None:
-    """The commands around a run: eval, plot, expert, demos."""
+    """The commands around a run: eval, export, plot, expert, demos."""
     from netm_jax.envs.config import BACKENDS
 
-    p = sub.add_parser("eval", help="evaluate a run's greedy policies")
-    p.add_argument("run_dir", help="a finished run folder (netm-jax train --out)")
+    p = sub.add_parser(
+        "eval", help="greedy episodes of a run's or a policy file's actors, the scripted expert beside them"
+    )
+    p.add_argument("source", help="a finished run folder (netm-jax train --out) or a policy file (netm-jax export)")
     p.add_argument("--episodes", type=positive_int, default=100, help="greedy episodes per seed (default: 100)")
     p.add_argument("--backend", choices=BACKENDS, help="default: the run's own")
     p.add_argument("--seed", type=seed_int, default=12345, help="seed of the evaluation episodes (default: 12345)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="env.FIELD=VALUE",
+        help="change the scene, e.g. env.obstacle_speed=[0.1,0.2] or env.scenario=dynamic (repeatable)",
+    )
     p.add_argument("--json", action="store_true", help="also print the result as JSON")
     p.set_defaults(func=cmd_eval)
 
-    p = sub.add_parser("plot", help="learning curves (mean and band over seeds) of one or more runs")
-    p.add_argument("run_dirs", nargs="+", help="run folders, one curve each")
-    p.add_argument("--out", default=None, help="PNG path (default: RUN_DIR/curves.png of the first run)")
+    p = sub.add_parser("export", help="write a run's greedy actors as a NumPy policy file (netm_jax.policy.load)")
+    p.add_argument("run_dir", help="a finished run folder (netm-jax train --out)")
+    p.add_argument("--out", required=True, help=".npz file to write (refused if it exists)")
+    p.add_argument("--overwrite", action="store_true", help="replace the file already at --out")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("plot", help="learning curves (mean and band over seeds) of one or more runs, or their paths")
+    p.add_argument("run_dirs", nargs="+", help="run folders, one curve each (with --paths: policy files too)")
+    p.add_argument("--out", default=None, help="PNG path (default: RUN_DIR/curves.png, or paths.png, of the first)")
     p.add_argument("--smooth", type=positive_int, default=10, help="moving-average window in episodes (default: 10)")
+    p.add_argument(
+        "--paths",
+        action="store_true",
+        help="the greedy policy's end-effector, target and cube paths in 3D, one panel an episode (Figure 10)",
+    )
+    p.add_argument("--episodes", type=positive_int, default=2, help="with --paths: episodes drawn a run (default: 2)")
+    p.add_argument("--seed", type=seed_int, default=12345, help="with --paths: seed of the episodes (default: 12345)")
     p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("expert", help="run the scripted expert and print its metrics")

@@ -110,6 +110,15 @@ class EnvConfig:
     def observation_size(self) -> int:
         return 12 + 6 * (3 if self.obstacle_obs == "all" else 1)
 
+    @property
+    def observation_layout(self) -> Tuple[Tuple[str, int, int], ...]:
+        """(name, first index, size) of each part of the observation (envs/task.py's ``observe``), in metres
+        and metres per second, robot base frame; cube i is the i-th nearest to the arm at that step."""
+        cubes = 3 if self.obstacle_obs == "all" else 1
+        names = ["ee_pos", "ee_vel", "target_minus_ee_pos", "target_minus_ee_vel"]
+        names += [f"cube{i}_minus_ee_pos" for i in range(cubes)] + [f"cube{i}_minus_ee_vel" for i in range(cubes)]
+        return tuple((name, 3 * i, 3) for i, name in enumerate(names))
+
     def replace(self, **changes) -> "EnvConfig":
         return dataclasses.replace(self, **changes)
 
