@@ -17,7 +17,7 @@ from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import EnvConfig
 from netm_jax.gail.config import GailConfig
 from netm_jax.replay import ReplayConfig
-from netm_jax.rewards import RewardConfig
+from netm_jax.reward_config import RewardConfig
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 

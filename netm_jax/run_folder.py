@@ -131,8 +131,9 @@ class RunFolder:
         self.config, self.run_dir, self.mesh, self.pipeline, self.done, self.ts, self.earlier = opened
         self.stop_accuracy, self.stop_after = stop_accuracy, stop_after
         self.log = RunLogger(self.run_dir, self.config.seeds)
-        self.bar = Progress(self.config.episodes, enabled=progress)
-        self.bar.last_steps = self.done * self._steps_per_episode()
+        self.bar = Progress(
+            self.config.episodes, enabled=progress, done=self.done, env_steps=self.done * self._steps_per_episode()
+        )
         # interrupted: the signal (SIGINT, SIGTERM) that asked the run to stop at its next chunk boundary, 0 if none.
         self.last_ckpt, self.interrupted, self.nonfinite = self.done, 0, None
         self.t0 = time.perf_counter()

@@ -5,12 +5,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Tuple
 
-from netm_jax import rewards, validation
+from netm_jax import reward_config, validation
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import SCENARIOS, EnvConfig
 from netm_jax.gail.config import GailConfig
 from netm_jax.replay import ReplayConfig
-from netm_jax.replay.ring_buffer import nbytes
 
 # Bytes of device memory a run may plan for its replay buffers before we refuse up front.
 DEFAULT_MEMORY_LIMIT = 16 * 2**30
@@ -55,7 +54,7 @@ class TrainConfig:
     # generator (rolled at start-up: no gail.demos file, which holds one scenario's).
     scenario_sweep: Tuple[str, ...] = ()
     # Reward constants per group (innermost of the sweeps): each entry sets some of
-    # rewards.SWEEPABLE over env.reward's, e.g. ({}, {"c3": 0.0}) for GSR whole and without its
+    # reward_config.SWEEPABLE over env.reward's, e.g. ({}, {"c3": 0.0}) for GSR whole and without its
     # velocity term. The groups share one program; each env carries its group's constants.
     reward_sweep: Tuple[dict, ...] = ()
 
@@ -88,7 +87,8 @@ class TrainConfig:
             self,
             "reward_sweep",
             tuple(
-                rewards.check_values(self.env.reward, v, f"reward_sweep[{i}]") for i, v in enumerate(self.reward_sweep)
+                reward_config.check_values(self.env.reward, v, f"reward_sweep[{i}]")
+                for i, v in enumerate(self.reward_sweep)
             ),
         )
         if self.reward_sweep and self.replay.name == "netm":
@@ -122,14 +122,13 @@ class TrainConfig:
             )
 
     def replay_bytes(self) -> int:
-        import numpy as np
-
-        obs = np.zeros(self.env.observation_size, np.float32)
-        example = (obs, np.zeros(3, np.float32), np.float32(0), obs, np.float32(0))
+        """Bytes of every replay structure's transitions (float32 obs, action, reward, next obs, terminal), as
+        ``replay.ring_buffer.nbytes`` counts them (a test checks), without JAX: every config checks it."""
+        per_transition = 4 * (2 * self.env.observation_size + self.env.action_size + 2)
         n = self.replay.n_transitions(self.num_envs, self.env.episode_length)
         if self.replay.name == "netm":
             n += self.gail.n_transitions(self.env.episode_length)
-        return self.seeds * nbytes(n, example)
+        return self.seeds * n * per_transition
 
     def groups(self) -> int:
         """Groups of seeds that differ in the scenario, PER's alpha or reward constants (the sweeps); 1 otherwise."""

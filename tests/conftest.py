@@ -22,7 +22,11 @@ os.environ.setdefault("NETM_JAX_COMPILE_CACHE", "off")
 import jax
 import pytest
 
-_CACHE = pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"
+# NETM_JAX_TEST_CACHE moves it out of the checkout: .ci/run keeps it across clean clones of the repository,
+# so that CI compiles only the programs a change touched (a cold cache costs the suite about 8 more minutes).
+_CACHE = pathlib.Path(
+    os.environ.get("NETM_JAX_TEST_CACHE") or pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"
+)
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
 # Every program, however quick its compile: the suite's tiny programs repeat across files and processes.
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

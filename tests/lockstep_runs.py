@@ -43,7 +43,8 @@ from netm_jax.train import initial_state, make_episodes
 
 
 def main(out: str):
-    jax.config.update("jax_compilation_cache_dir", str(pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"))
+    cache = os.environ.get("NETM_JAX_TEST_CACHE") or pathlib.Path(__file__).resolve().parents[1] / ".jax_cache"
+    jax.config.update("jax_compilation_cache_dir", str(cache))  # conftest.py's
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     tmp = pathlib.Path(out)
     cfgs = [c.replace(chunk_episodes=1, checkpoint_every=1) for c in (A, B, C)]

@@ -37,7 +37,9 @@ def main(out: str, backend: str):
         "jit" if backend == "cpu-jit" else "host"
     )  # cpu-jit: the cpu backend's jitted loop (its callback on each device)
     backend = "cpu" if backend == "cpu-jit" else backend
-    cache = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".jax_cache")
+    cache = os.environ.get("NETM_JAX_TEST_CACHE") or os.path.join(
+        os.path.dirname(os.path.abspath(__file__)), "..", ".jax_cache"
+    )
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     assert len(jax.devices()) == 4, jax.devices()

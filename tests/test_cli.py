@@ -312,3 +312,41 @@ def test_every_flag_explains_itself_and_train_names_the_config_defaults():
         ("dynamics", d.env.dynamics),
     ]:
         assert helps[dest].endswith(f"(default: {value})"), (dest, helps[dest])
+
+
+def test_config_prints_the_yaml_that_config_reads_back(tmp_path, capsys):
+    from netm_jax.cli import build_parser, train_config
+
+    flags = ["--algo", "ddpg", "--replay", "netm", "--seeds", "4", "--set", "env.obstacle_layout=through"]
+    assert main(["config", *flags]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("env:\n  scenario: static\n") and "obstacle_layout: through" in text
+    (tmp_path / "c.yaml").write_text(text)
+    want = train_config(build_parser().parse_args(["train", "--out", "x", *flags]))
+    read_back = build_parser().parse_args(["train", "--out", "x", "--config", str(tmp_path / "c.yaml")])
+    assert train_config(read_back) == want
+    assert main(["config", *flags, "--out", str(tmp_path / "d.yaml")]) == 0
+    assert (tmp_path / "d.yaml").read_text() == text
+    assert _exit_code(["config", "--set", "env.obstacle_layout=sideways"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "obstacle_layout" in err and "'around', 'through'" in err and err.count("\n") == 0, err
+
+
+def test_progress_lines_name_the_time_in_and_left():
+    import io
+
+    import numpy as np
+
+    from netm_jax import progress
+
+    assert [progress.clock(s) for s in (4.4, 65, 3725)] == ["4s", "1m05s", "1h02m"]
+    out = io.StringIO()
+    bar = progress.Progress(100, stream=out, done=20, env_steps=2000)  # a run resumed at episode 20
+    metrics = {"accuracy": np.full((2, 1), 0.5), "safe_rate": np.ones((2, 1)), "reward": np.zeros((2, 1))}
+    for done in (30, 40, 100):
+        bar.last_t -= 10.0  # each chunk of 10 episodes took 10 s
+        bar.update(done, done * 100, metrics)
+    lines = out.getvalue().splitlines()
+    assert " in |" in lines[0] and "left" not in lines[0]  # the first chunk compiles: no estimate
+    assert ", 1m00s left | 100 steps/s | acc 50.0% | safe 100.0%" in lines[1]
+    assert "episode 100/100" in lines[2] and "left" not in lines[2]

@@ -203,3 +203,9 @@ def test_memory_is_estimated_before_allocating():
     uni = TrainConfig(replay=ReplayConfig(name="uniform")).replay_bytes()
     netm = TrainConfig(replay=ReplayConfig(name="netm")).replay_bytes()
     assert np.isclose(netm / uni, (2e6 + 100 + 10_000 + 151_600 + 20_000) / 1e6)
+    # The count made without JAX is the ring buffer's own of a Transition's leaves.
+    from netm_jax.replay.ring_buffer import nbytes
+
+    obs = np.zeros(30, np.float32)
+    example = (obs, np.zeros(3, np.float32), np.float32(0), obs, np.float32(0))
+    assert uni == 3 * nbytes(1_000_000, example)

@@ -136,3 +136,20 @@ def test_every_module_the_package_imports_is_a_declared_dependency():
     third_party = imported - set(sys.stdlib_module_names) - {"netm_jax", "__future__"}
     missing = sorted(m for m in third_party if DISTRIBUTIONS.get(m, m).lower() not in declared)
     assert missing == [], f"imported but not in pyproject.toml's dependencies: {missing}"
+
+
+def test_the_command_line_and_its_configs_read_without_jax():
+    """`netm-jax --help`, every command's parser and the config dataclasses import no JAX, MuJoCo or NumPy,
+    so that help answers at once; policy files read with NumPy alone."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from netm_jax.cli import build_parser; build_parser(); "
+        "from netm_jax import config_io, train_config; train_config.TrainConfig(); "
+        "heavy = [m for m in ('jax', 'jaxlib', 'mujoco', 'flax', 'optax', 'brax', 'numpy') if m in sys.modules]; "
+        "import netm_jax.policy; "
+        "heavy += [m for m in ('jax', 'mujoco') if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

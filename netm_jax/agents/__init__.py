@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from netm_jax.agents import ddpg, sac
-from netm_jax.agents.base import Transition
+import importlib
+
 from netm_jax.agents.config import ALGOS, AgentConfig
 from netm_jax.validation import choice
 
@@ -20,4 +20,15 @@ __all__ = ["get", "AgentConfig", "ALGOS", "Transition", "ddpg", "sac"]
 
 def get(algo: str) -> ModuleType:
     choice("algo", algo, ALGOS)
-    return {"ddpg": ddpg, "sac": sac}[algo]
+    return importlib.import_module(f"netm_jax.agents.{algo}")
+
+
+def __getattr__(name):
+    # The agents need JAX; AgentConfig does not, so a command line can read it without JAX.
+    if name in ALGOS:
+        return importlib.import_module(f"netm_jax.agents.{name}")
+    if name == "Transition":
+        from netm_jax.agents.base import Transition
+
+        return Transition
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

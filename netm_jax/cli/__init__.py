@@ -2,8 +2,12 @@
 
     netm-jax train --algo sac --replay uniform --reward osr --scenario static --seeds 3 \
                    --episodes 1000 --backend mjx --out runs/sac-static
-    netm-jax eval runs/sac-static --episodes 100       # greedy policy, mean and std over seeds
+    netm-jax eval runs/sac-static --episodes 100       # greedy policies per seed, the expert beside them
+    netm-jax eval runs/sac-static --set env.obstacle_speed=[0.1,0.2]   # ... in a changed scene
+    netm-jax export runs/sac-static --out sac.npz      # the actors as a NumPy policy file
     netm-jax plot runs/sac-static [runs/other ...]     # learning curves to PNG
+    netm-jax plot runs/sac-static --paths              # greedy episodes in 3D (Figure 10)
+    netm-jax config --algo ddpg --replay netm          # the whole config as YAML, for --config
     netm-jax expert --scenario dynamic --episodes 5    # the scripted expert's metrics
     netm-jax demos --scenario dynamic --episodes 200 --out demos/dynamic.npz   # NETM's demonstrations
 
@@ -53,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"netm-jax {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     train.add_parser(sub)
+    train.add_config_parser(sub)
     tools.add_parsers(sub)
     return parser
 

@@ -13,7 +13,7 @@ from netm_jax.cli.args import UsageError, positive_int, seed_int
 def _env_flags(p: argparse.ArgumentParser, backend: bool = True):
     """The environment's flags; ``backend=False`` where the command has one backend only (demos roll in MJX)."""
     from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS
-    from netm_jax.rewards import REWARDS
+    from netm_jax.reward_config import REWARDS
 
     p.add_argument("--scenario", choices=SCENARIOS, default="static", help="static or moving target (default: static)")
     p.add_argument("--reward", choices=REWARDS, default="osr", help="the reward scored (default: osr)")

@@ -125,16 +125,15 @@ def cmd_train(args) -> int:
     return 0
 
 
-def add_parser(sub) -> None:
+def add_config_flags(p) -> None:
+    """The flags that set config fields (``train`` and ``config`` share them), each naming its default."""
     from netm_jax.agents.config import ALGOS
     from netm_jax.envs.config import BACKENDS, DYNAMICS, FK, OBSTACLE_OBS, SCENARIOS
     from netm_jax.replay import REPLAYS
-    from netm_jax.rewards import REWARDS
+    from netm_jax.reward_config import REWARDS
     from netm_jax.train_config import CPU_LOOPS, TrainConfig
 
     d = TrainConfig()  # the defaults a flag left out keeps (and --config may change)
-    p = sub.add_parser("train", help="train agents side by side over seeds and write a run folder")
-    p.add_argument("--out", required=True, help="run folder (refused if it already holds a run)")
     p.add_argument("--config", help="YAML or JSON file with any TrainConfig fields; flags override it")
     p.add_argument("--algo", choices=ALGOS, help=f"the learner (default: {d.agent.algo})")
     p.add_argument("--replay", choices=REPLAYS, help=f"the replay mechanism (default: {d.replay.name})")
@@ -191,6 +190,15 @@ def add_parser(sub) -> None:
         "--set", action="append", metavar="SECTION.FIELD=VALUE", help="any config field, e.g. env.ik_iterations=3"
     )
     p.add_argument(
+        "--checkpoint-every", type=positive_int, help=f"episodes between checkpoints (default: {d.checkpoint_every})"
+    )
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train", help="train agents side by side over seeds and write a run folder")
+    p.add_argument("--out", required=True, help="run folder (refused if it already holds a run)")
+    add_config_flags(p)
+    p.add_argument(
         "--stop-accuracy",
         type=float,
         help="stop when the last-100-episode mean accuracy, a fraction in (0, 1], reaches this",
@@ -212,9 +220,6 @@ def add_parser(sub) -> None:
         "(the newer ones are deleted: the run writes them again)",
     )
     p.add_argument(
-        "--checkpoint-every", type=positive_int, help=f"episodes between checkpoints (default: {d.checkpoint_every})"
-    )
-    p.add_argument(
         "--devices",
         type=int,
         default=0,
@@ -223,3 +228,35 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_train)
+
+
+def cmd_config(args) -> int:
+    import json
+
+    import yaml
+
+    from netm_jax import config_io
+
+    class Dumper(yaml.SafeDumper):  # sections as blocks, lists of numbers on one line
+        pass
+
+    Dumper.add_representer(list, lambda d, v: d.represent_sequence("tag:yaml.org,2002:seq", v, flow_style=True))
+    data = json.loads(json.dumps(config_io.to_dict(train_config(args))))  # tuples as lists, as YAML holds them
+    text = yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False, width=120)
+    if args.out:
+        from netm_jax.files import write_atomic
+
+        write_atomic(args.out, text.encode())
+        print(f"wrote {args.out}; `netm-jax train --config {args.out} --out RUN` trains it")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def add_config_parser(sub) -> None:
+    p = sub.add_parser(
+        "config", help="print the whole config that train's flags make, as the YAML that --config reads back"
+    )
+    add_config_flags(p)
+    p.add_argument("--out", help="write the YAML to this file instead of printing it")
+    p.set_defaults(func=cmd_config)

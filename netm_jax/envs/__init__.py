@@ -8,18 +8,10 @@ state = jax.jit(env.step)(state, jnp.zeros(3))
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import importlib
-import io
-
-# mujoco.mjx prints "Failed to import warp" to stdout when the optional MJX-Warp backend is
-# absent (it is: its wheel is too large for the GPU machine). Import it once here, quietly.
-with contextlib.redirect_stdout(io.StringIO()):
-    importlib.import_module("mujoco.mjx")
 
 from netm_jax.envs.config import BACKENDS, DYNAMICS, OBSTACLE_OBS, SCENARIOS, EnvConfig
-from netm_jax.rewards import RewardConfig
+from netm_jax.reward_config import RewardConfig
 from netm_jax.validation import ConfigError
 
 __all__ = ["make", "make_config", "EnvConfig", "RewardConfig", "SCENARIOS", "BACKENDS", "DYNAMICS", "OBSTACLE_OBS"]

@@ -31,6 +31,8 @@ thread state only for the callback, and the local's ``MjData`` went with it.)
 
 from __future__ import annotations
 
+import netm_jax.envs.quiet_mjx  # noqa: F401, I001 (before brax and mujoco.mjx)
+
 import threading
 
 import jax

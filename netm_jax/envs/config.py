@@ -10,7 +10,7 @@ import dataclasses
 from typing import Optional, Tuple
 
 from netm_jax import validation
-from netm_jax.rewards import RewardConfig
+from netm_jax.reward_config import RewardConfig
 
 SCENARIOS = ("static", "dynamic")
 BACKENDS = ("mjx", "cpu")

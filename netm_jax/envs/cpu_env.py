@@ -10,6 +10,8 @@ drives.
 
 from __future__ import annotations
 
+import netm_jax.envs.quiet_mjx  # noqa: F401, I001 (before brax and mujoco.mjx)
+
 import functools
 
 import jax

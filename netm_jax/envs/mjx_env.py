@@ -8,6 +8,7 @@ included, not only the physics.
 
 from __future__ import annotations
 
+import netm_jax.envs.quiet_mjx  # noqa: F401, I001 (before brax and mujoco.mjx)
 import jax
 import jax.numpy as jnp
 import mujoco

@@ -11,9 +11,23 @@ from typing import Tuple
 
 from netm_jax import validation
 from netm_jax.agents.config import ALGOS
-from netm_jax.gail.discriminator import DiscConfig
 
 FALLBACKS = ("error", "ntm")
+
+
+@dataclasses.dataclass(frozen=True)
+class DiscConfig:
+    hidden: Tuple[int, ...] = (256, 256)
+    lr: float = 3e-4
+    grad_penalty: float = 0.0  # lambda of the optional gradient penalty; 0 = off (the paper has none)
+
+    def __post_init__(self):
+        if len(self.hidden) != 2 or not all(isinstance(h, int) and h > 0 for h in self.hidden):
+            raise validation.ConfigError(
+                f"gail.disc_hidden={self.hidden!r} must be two positive integers (a three-layer network)"
+            )
+        validation.number("gail.disc_lr", self.lr, 0.0, None, lo_open=True)
+        validation.number("gail.grad_penalty", self.grad_penalty, 0.0, None)
 
 
 @dataclasses.dataclass(frozen=True)

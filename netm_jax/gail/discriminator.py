@@ -25,7 +25,6 @@ metres per step, of comparable scale.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Tuple
 
 import flax.linen as nn
@@ -34,22 +33,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from netm_jax import validation
-
-
-@dataclasses.dataclass(frozen=True)
-class DiscConfig:
-    hidden: Tuple[int, ...] = (256, 256)
-    lr: float = 3e-4
-    grad_penalty: float = 0.0  # lambda of the optional gradient penalty; 0 = off (the paper has none)
-
-    def __post_init__(self):
-        if len(self.hidden) != 2 or not all(isinstance(h, int) and h > 0 for h in self.hidden):
-            raise validation.ConfigError(
-                f"gail.disc_hidden={self.hidden!r} must be two positive integers (a three-layer network)"
-            )
-        validation.number("gail.disc_lr", self.lr, 0.0, None, lo_open=True)
-        validation.number("gail.grad_penalty", self.grad_penalty, 0.0, None)
+from netm_jax.gail.config import DiscConfig
 
 
 class Discriminator(nn.Module):

@@ -10,11 +10,12 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Tuple
+from typing import TYPE_CHECKING, Tuple
 
 from netm_jax import validation
-from netm_jax.replay import ntm, per, uniform
-from netm_jax.replay.base import EpisodeEnd, ReplayMechanism
+
+if TYPE_CHECKING:
+    from netm_jax.replay.base import ReplayMechanism
 
 REPLAYS = ("uniform", "per", "ntm", "netm")
 # Where NTM's and NETM's learned pool weights start (docs/readings.md): "uniform", alpha = softmax(f_w(x))
@@ -23,6 +24,15 @@ REPLAYS = ("uniform", "per", "ntm", "netm")
 POOL_PRIORS = ("uniform", "size")
 
 __all__ = ["ReplayConfig", "make", "REPLAYS", "EpisodeEnd", "ReplayMechanism"]
+
+
+def __getattr__(name):
+    # The mechanisms need JAX; ReplayConfig does not, so a command line can read it without JAX.
+    if name in ("EpisodeEnd", "ReplayMechanism"):
+        from netm_jax.replay import base
+
+        return getattr(base, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,9 +108,11 @@ def make(
     total_samples: int = 1,
     group_size: int = 1,
     group_alphas=(),
-) -> ReplayMechanism:
+) -> "ReplayMechanism":
     """``group_alphas``: under a sweep, each group's PER alpha in seed order (TrainConfig.group_labels),
     groups of ``group_size`` agents; () = ``cfg.alpha_per`` for every agent."""
+    from netm_jax.replay import ntm, per, uniform
+
     if cfg.name == "uniform":
         return uniform.make(cfg.capacity)
     if cfg.name == "per":
