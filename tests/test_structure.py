@@ -115,16 +115,18 @@ def test_the_text_speaks_in_the_present_tense():
 
 
 # Import name -> distribution, for the third-party modules whose names differ from their packages'.
-DISTRIBUTIONS = {"yaml": "PyYAML", "orbax": "orbax-checkpoint"}
+DISTRIBUTIONS = {"yaml": "PyYAML", "orbax": "orbax-checkpoint", "PIL": "pillow"}
 
 
 def test_every_module_the_package_imports_is_a_declared_dependency():
     import sys
     import tomllib
 
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    # The video extra: netm_jax/render.py imports it only to write MP4, a GIF where it is missing.
     declared = {
         re.split(r"[<>=!\[ ]", d, maxsplit=1)[0].lower()
-        for d in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+        for d in project["dependencies"] + project["optional-dependencies"]["video"]
     }
     imported = set()
     for path in (ROOT / "netm_jax").rglob("*.py"):

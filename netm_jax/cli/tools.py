@@ -1,4 +1,4 @@
-"""The commands around a run: ``eval``, ``export``, ``plot``, ``expert`` and ``demos``."""
+"""The commands around a run: ``eval``, ``export``, ``render``, ``plot``, ``expert`` and ``demos``."""
 
 from __future__ import annotations
 
@@ -140,6 +140,29 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    import netm_jax.gl_backend  # noqa: F401, I001 (MUJOCO_GL chosen before MuJoCo is imported)
+    from netm_jax import render
+
+    path, finals = render.render(
+        args.source,
+        args.out,
+        args.episodes,
+        args.seed,
+        args.agent_seed,
+        sets=args.set,
+        width=args.width,
+        height=args.height,
+    )
+    rows = "; ".join(
+        f"episode {i + 1}: accuracy {100 * f['accuracy']:.0f} %, safe {100 * f['safe_rate']:.0f} %"
+        for i, f in enumerate(finals)
+    )
+    note = "" if path.suffix == pathlib.Path(args.out).suffix else " (no video encoder: pip install 'netm-jax[video]')"
+    print(f"wrote {path}{note}: seed {args.agent_seed}'s greedy policy; {rows}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from netm_jax import plotting
 
@@ -152,7 +175,7 @@ def cmd_plot(args) -> int:
 
 
 def add_parsers(sub) -> None:
-    """The commands around a run: eval, export, plot, expert, demos."""
+    """The commands around a run: eval, export, render, plot, expert, demos."""
     from netm_jax.envs.config import BACKENDS
 
     p = sub.add_parser(
@@ -177,6 +200,19 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", required=True, help=".npz file to write (refused if it exists)")
     p.add_argument("--overwrite", action="store_true", help="replace the file already at --out")
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("render", help="a video of greedy episodes: arm, cubes, target, the end-effector's trail")
+    p.add_argument("source", help="a finished run folder or a policy file")
+    p.add_argument("--out", default="episodes.mp4", help="video to write, .mp4 or .gif (default: episodes.mp4)")
+    p.add_argument("--episodes", type=positive_int, default=1, help="episodes, one after the other (default: 1)")
+    p.add_argument("--agent-seed", type=int, default=0, help="which of the run's seeds acts (default: 0)")
+    p.add_argument("--seed", type=seed_int, default=12345, help="seed of the episodes (default: 12345)")
+    p.add_argument("--width", type=positive_int, default=480, help="frame width in pixels (default: 480)")
+    p.add_argument("--height", type=positive_int, default=360, help="frame height in pixels (default: 360)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="env.FIELD=VALUE", help="change the scene, as eval's --set"
+    )
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("plot", help="learning curves (mean and band over seeds) of one or more runs, or their paths")
     p.add_argument("run_dirs", nargs="+", help="run folders, one curve each (with --paths: policy files too)")
