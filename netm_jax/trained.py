@@ -69,10 +69,19 @@ def seed_groups(config: TrainConfig) -> list:
     return out
 
 
-def policy_of_run(run_dir: str) -> policy.Policy:
+def policy_of_run(run_dir: str, per_group: Optional[int] = None) -> policy.Policy:
+    """``per_group``: keep the first that many seeds of each group (scenario, PER alpha, reward constants) of
+    a sweep, or of the run; None keeps every seed."""
     config, _, states = load_run(run_dir)
     kernels, biases = _dense_layers(jax.device_get(states.actor_params))
     scale = jax.device_get(states.scale)
+    if per_group is not None:
+        n = config.per_group()
+        if not 1 <= per_group <= n:
+            raise ConfigError(f"--seeds-per-group must be in [1, {n}] ({run_dir} has {n} seeds a group)")
+        keep = np.concatenate([np.arange(g * n, g * n + per_group) for g in range(config.groups())])
+        kernels, biases = [k[keep] for k in kernels], [b[keep] for b in biases]
+        config = config.replace(seeds=per_group * config.groups())
     meta = {
         "algo": config.agent.algo,
         "source": str(pathlib.Path(run_dir)),
@@ -100,6 +109,6 @@ def config_of(p: policy.Policy) -> TrainConfig:
     return config_io.from_dict(p.config)
 
 
-def export(run_dir: str, out: str) -> pathlib.Path:
-    p = policy_of_run(run_dir)
+def export(run_dir: str, out: str, per_group: Optional[int] = None) -> pathlib.Path:
+    p = policy_of_run(run_dir, per_group)
     return policy.save(out, p.kernels, p.biases, p.action_centre, p.action_half, p.meta)

@@ -79,6 +79,12 @@ def test_export_eval_and_paths_of_a_policy_file(run_dir, tmp_path, capsys):
     assert results[0] == results[1]
     assert results[0]["scenarios"] == ["static", "static"] and results[0]["sets"] == ["env.obstacle_speed=[0.2,0.3]"]
     assert len(results[0]["expert"]["accuracy"]["per_seed"]) == 2
+    # A file of the first seed alone: that seed's figures in the same episodes.
+    assert main(["export", str(run_dir), "--out", str(tmp_path / "one.npz"), "--seeds-per-group", "1"]) == 0
+    args = ["eval", str(tmp_path / "one.npz"), "--episodes", "1", "--set", "env.obstacle_speed=[0.2,0.3]", "--json"]
+    assert main(args) == 0
+    one = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert one["accuracy"]["per_seed"] == results[0]["accuracy"]["per_seed"][:1]
 
     assert (
         main(["eval", str(tmp_path / "policy.npz"), "--episodes", "1", "--set", "env.scenario=dynamic", "--json"]) == 0

@@ -131,7 +131,7 @@ def cmd_export(args) -> int:
         raise UsageError(f"--out {args.out!r} is a folder; name the .npz file to write")
     if out.with_suffix(".npz").exists() and not args.overwrite:
         raise UsageError(f"--out {args.out!r} exists; pass --overwrite to replace it (nothing was changed)")
-    path = trained.export(args.run_dir, args.out)
+    path = trained.export(args.run_dir, args.out, args.seeds_per_group)
     p = policy.load(path)
     print(
         f"{path}: {p.algo} greedy actors of {p.seeds} seeds, obs {p.observation_size} -> action {p.action_size} "
@@ -198,6 +198,11 @@ def add_parsers(sub) -> None:
     p = sub.add_parser("export", help="write a run's greedy actors as a NumPy policy file (netm_jax.policy.load)")
     p.add_argument("run_dir", help="a finished run folder (netm-jax train --out)")
     p.add_argument("--out", required=True, help=".npz file to write (refused if it exists)")
+    p.add_argument(
+        "--seeds-per-group",
+        type=positive_int,
+        help="keep the first N seeds of each scenario (of each group of a sweep) (default: every seed)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace the file already at --out")
     p.set_defaults(func=cmd_export)
 
