@@ -1,5 +1,8 @@
 """Rendering: a few frames of greedy episodes drawn headless (OSMesa on a CPU), the arm and the cubes in them."""
 
+import ctypes.util
+import os
+
 import jax
 import numpy as np
 import pytest
@@ -7,6 +10,13 @@ import pytest
 from netm_jax import agents, policy, trained
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import EnvConfig
+
+
+# CI installs Debian's libosmesa6 (.ci/run) and runs these; a machine without it and without another GL skips them.
+pytestmark = pytest.mark.skipif(
+    os.environ.get("MUJOCO_GL") == "osmesa" and ctypes.util.find_library("OSMesa") is None,
+    reason="headless rendering needs OSMesa: apt-get install libosmesa6",
+)
 
 
 @pytest.fixture(scope="module")
