@@ -90,6 +90,7 @@ def train(
     devices: Optional[int] = None,
     episodes: Optional[int] = None,
     resume_at: Optional[int] = None,
+    tracker=None,
 ) -> dict:
     """Train ``config.seeds`` agents side by side and write the run folder. Returns the summary.
 
@@ -102,9 +103,20 @@ def train(
     finished run continues to it as if it had been started with that length (PER's beta anneal,
     the one schedule that depends on the length, then follows the new length from there).
     ``resume_at``: the checkpoint a resume continues from (default: the newest intact one).
+    ``tracker``: (run_dir, config dict) -> a tracker that gets every metrics row too (netm_jax/tracking.py).
     """
     folder = RunFolder(
-        config, out, overwrite, resume, devices, episodes, progress, stop_accuracy, stop_after, resume_at
+        config,
+        out,
+        overwrite,
+        resume,
+        devices,
+        episodes,
+        progress,
+        stop_accuracy,
+        stop_after,
+        resume_at,
+        tracker=tracker,
     )
     config, pipeline = folder.config, folder.pipeline
     try:

@@ -22,11 +22,13 @@ ARCHIVED = METRICS + ".gz"
 
 
 class RunLogger:
-    def __init__(self, run_dir: pathlib.Path, seeds: int, tensorboard: bool = True):
+    def __init__(self, run_dir: pathlib.Path, seeds: int, tensorboard: bool = True, tracker=None):
+        """``tracker``: another destination of each row (netm_jax/tracking.py), or None."""
         self.path = run_dir / METRICS
         self._file = self.path.open("a")
         self.seeds = seeds
         self._tb = _tensorboard_writer(run_dir) if tensorboard else None
+        self._tracker = tracker
 
     def write(self, first_episode: int, metrics: dict):
         """``metrics``: name -> array (seeds, n_episodes). One write, flushed to the disk before it returns:
@@ -44,6 +46,8 @@ class RunLogger:
         os.fsync(self._file.fileno())
         if self._tb is not None:
             _tensorboard_means(self._tb, first_episode, arrays)
+        if self._tracker is not None:
+            self._tracker.log(first_episode, arrays)
 
     def close(self):
         try:
@@ -52,6 +56,8 @@ class RunLogger:
             pass
         if self._tb is not None:
             self._tb.close()
+        if self._tracker is not None:
+            self._tracker.close()
 
 
 def _tensorboard_writer(run_dir: pathlib.Path, suffix: str = ""):

@@ -108,6 +108,7 @@ class RunFolder:
         stop_after: Optional[int] = None,
         resume_at: Optional[int] = None,
         wrap_init=None,
+        tracker=None,
     ):
         self.t_call = time.perf_counter()
         self.mngr, self.lock, self._started, self._made = None, None, None, None
@@ -130,7 +131,9 @@ class RunFolder:
             raise
         self.config, self.run_dir, self.mesh, self.pipeline, self.done, self.ts, self.earlier = opened
         self.stop_accuracy, self.stop_after = stop_accuracy, stop_after
-        self.log = RunLogger(self.run_dir, self.config.seeds)
+        # ``tracker``: (run_dir, config dict) -> a tracker of the metrics rows (netm_jax/tracking.py), or None.
+        track = tracker(self.run_dir, config_io.to_dict(self.config)) if tracker is not None else None
+        self.log = RunLogger(self.run_dir, self.config.seeds, tracker=track)
         self.bar = Progress(
             self.config.episodes, enabled=progress, done=self.done, env_steps=self.done * self._steps_per_episode()
         )

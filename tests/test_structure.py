@@ -123,10 +123,11 @@ def test_every_module_the_package_imports_is_a_declared_dependency():
     import tomllib
 
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    # The video extra: netm_jax/render.py imports it only to write MP4, a GIF where it is missing.
+    # The extras the package imports where a command asks for them: video (MP4, else a GIF), wandb (--wandb).
+    extras = project["optional-dependencies"]
     declared = {
         re.split(r"[<>=!\[ ]", d, maxsplit=1)[0].lower()
-        for d in project["dependencies"] + project["optional-dependencies"]["video"]
+        for d in project["dependencies"] + extras["video"] + extras["wandb"]
     }
     imported = set()
     for path in (ROOT / "netm_jax").rglob("*.py"):

@@ -58,6 +58,7 @@ RUN_CONTROL = (
     "stop_after",
     "devices",
     "resume_at",
+    "wandb",
 )
 
 
@@ -84,6 +85,11 @@ def cmd_train(args) -> int:
                 f"--resume continues the run under its saved config; {', '.join(given)} cannot change it "
                 "(only --episodes may, to extend the run)"
             )
+    tracker = None
+    if args.wandb:
+        from netm_jax.tracking import wandb_factory
+
+        tracker = wandb_factory(args.wandb)  # refused here, before the run folder, where wandb is missing
     config = None if args.resume else train_config(args)
     try:
         summary = host_loop.train(
@@ -97,6 +103,7 @@ def cmd_train(args) -> int:
             devices=args.devices,
             episodes=args.episodes if args.resume else None,
             resume_at=args.resume_at,
+            tracker=tracker,
         )
     except NonFiniteError as err:
         print(f"netm-jax train: stopped: {err} ({args.out}/diagnostic.json)", file=sys.stderr)
@@ -225,6 +232,13 @@ def add_parser(sub) -> None:
         default=0,
         help="local devices the seeds are split over (default 0: all that divide --seeds evenly; on a CPU, one "
         "device per core; 1: the one-device program)",
+    )
+    p.add_argument(
+        "--wandb",
+        nargs="?",
+        const="online",
+        choices=("online", "offline"),
+        help="also log to Weights & Biases, if installed (offline: under the run folder, no account needed)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_train)
