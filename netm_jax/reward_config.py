@@ -9,6 +9,13 @@ import types
 from netm_jax import validation
 
 REWARDS = ("osr", "gsr")
+# Rewards registered from outside the package (netm_jax.rewards.register): their names, which the config accepts.
+REGISTERED: list = []
+
+
+def reward_names() -> tuple:
+    return REWARDS + tuple(REGISTERED)
+
 GSR_DISTANCES = ("signed", "clipped")
 # The constants a sweep may set per group of seeds (TrainConfig.reward_sweep). They enter the
 # reward and nothing else, so groups that differ only in them can share one program, their values
@@ -42,7 +49,7 @@ class RewardConfig:
     gsr_distance: str = "signed"
 
     def __post_init__(self):
-        validation.choice("reward", self.name, REWARDS)
+        validation.choice("reward", self.name, reward_names())
         validation.choice("reward.gsr_distance", self.gsr_distance, GSR_DISTANCES)
         for field in ("c1", "c2", "c3", "tau", "delta", "c2_local"):
             validation.number(f"reward.{field}", getattr(self, field), 0.0, None)

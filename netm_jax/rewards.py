@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from netm_jax.reward_config import (
     GSR_DISTANCES,
+    REGISTERED,
     REWARDS,
     SWEEPABLE,
     RewardConfig,
@@ -50,7 +51,24 @@ __all__ = [
     "gsr",
     "reward",
     "local_repulsion",
+    "register",
+    "TERMS",
 ]
+
+# Every reward's term dict holds these keys (zeros where a reward has no such term).
+TERMS = ("attraction", "velocity", "repulsion", "progress", "arrival")
+_EXTRA = {}  # name -> fn(cfg, d_target, d_target_prev, d_obstacle, ee_vel, target_vel) -> (reward, terms)
+
+
+def register(name: str, fn) -> None:
+    """A reward of your own under ``name`` (``RewardConfig(name=...)``, ``--reward`` in Python configs):
+    ``fn(cfg, d_target, d_target_prev, d_obstacle, ee_vel, target_vel) -> (reward, terms)``, pure JAX, the
+    ``terms`` a dict over some of :data:`TERMS` (docs/extending.md). Both backends then score it."""
+    if name in REWARDS:
+        raise ValueError(f"reward {name!r} is built in; register another name")
+    _EXTRA[name] = fn
+    if name not in REGISTERED:
+        REGISTERED.append(name)
 
 
 def local_repulsion(cfg: RewardConfig, weight, d_obstacle):
@@ -95,8 +113,13 @@ def reward(cfg: RewardConfig, d_target, d_target_prev, d_obstacle, ee_vel, targe
     so both rewards give the same pytree structure and can be vmapped or logged together."""
     if cfg.name == "osr":
         r, terms = osr(cfg, d_target, d_obstacle)
-    else:
+    elif cfg.name == "gsr":
         r, terms = gsr(cfg, d_target, d_target_prev, d_obstacle, ee_vel, target_vel)
+    else:
+        r, terms = _EXTRA[cfg.name](cfg, d_target, d_target_prev, d_obstacle, ee_vel, target_vel)
+        unknown = sorted(set(terms) - set(TERMS))
+        if unknown:
+            raise ValueError(f"reward {cfg.name!r} returns terms {unknown}; a reward's terms are some of {TERMS}")
     zero = jnp.zeros_like(r)
-    full = {k: terms.get(k, zero) for k in ("attraction", "velocity", "repulsion", "progress", "arrival")}
+    full = {k: jnp.asarray(terms.get(k, zero), r.dtype) for k in TERMS}
     return r, full

@@ -18,12 +18,26 @@ if TYPE_CHECKING:
     from netm_jax.replay.base import ReplayMechanism
 
 REPLAYS = ("uniform", "per", "ntm", "netm")
+# Mechanisms registered from outside the package (register below): name -> make(cfg, num_envs, episode_length).
+_EXTRA = {}
 # Where NTM's and NETM's learned pool weights start (docs/readings.md): "uniform", alpha = softmax(f_w(x))
 # (equal weights at the start, the paper's formula); "size", alpha proportional to pool size x exp(f_w(x))
 # (uniform replay over every stored transition at the start).
 POOL_PRIORS = ("uniform", "size")
 
 __all__ = ["ReplayConfig", "make", "REPLAYS", "EpisodeEnd", "ReplayMechanism"]
+
+
+def register(name: str, make_fn) -> None:
+    """A replay mechanism of your own under ``name`` (``ReplayConfig(name=...)``): ``make_fn(cfg, num_envs,
+    episode_length) -> ReplayMechanism`` (replay/base.py's five pure functions; docs/extending.md)."""
+    if name in REPLAYS:
+        raise ValueError(f"replay {name!r} is built in; register another name")
+    _EXTRA[name] = make_fn
+
+
+def replay_names() -> tuple:
+    return REPLAYS + tuple(_EXTRA)
 
 
 def __getattr__(name):
@@ -55,7 +69,7 @@ class ReplayConfig:
     pool_prior: str = "uniform"
 
     def __post_init__(self):
-        validation.choice("replay", self.name, REPLAYS)
+        validation.choice("replay", self.name, replay_names())
         validation.choice("replay.pool_prior", self.pool_prior, POOL_PRIORS)
         if self.pool_prior != "uniform" and (self.name not in ("ntm", "netm") or self.pool_weights):
             raise validation.ConfigError(
@@ -113,6 +127,8 @@ def make(
     groups of ``group_size`` agents; () = ``cfg.alpha_per`` for every agent."""
     from netm_jax.replay import ntm, per, uniform
 
+    if cfg.name in _EXTRA:
+        return _EXTRA[cfg.name](cfg, num_envs, episode_length)
     if cfg.name == "uniform":
         return uniform.make(cfg.capacity)
     if cfg.name == "per":
