@@ -182,6 +182,8 @@ def saved_evaluation(out: pathlib.Path, results: dict):
 def plot_fig10(traj: dict, pairs: list, path: pathlib.Path):
     import matplotlib
 
+    from netm_jax.plotting import path_panel
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -190,18 +192,9 @@ def plot_fig10(traj: dict, pairs: list, path: pathlib.Path):
         for col, pair in enumerate(pairs):
             s, e = pair[reward]["seed"], pair[reward]["episode"]
             ax = fig.add_subplot(2, max(1, len(pairs)), row * max(1, len(pairs)) + col + 1, projection="3d")
-            ee, tg = traj[reward]["ee_pos"][s, e], traj[reward]["target_pos"][s, e]
-            ax.plot(*ee.T, label="end-effector")
-            ax.plot(*tg.T, "--", label="target")
-            ax.scatter(*ee[0], marker="o", s=20)
-            obs = traj[reward]["obstacle_pos"][s, e]  # (T, 3 cubes, 3)
-            for c in range(obs.shape[1]):
-                ax.plot(*obs[:, c].T, ":", color="gray", label="obstacles" if c == 0 else None)
-            ax.set_title(
-                f"{reward.upper()}-SAC: accuracy {100 * pair[reward]['accuracy']:.0f} %, safe 100 %", fontsize=9
-            )
-            if col == 0 and row == 0:
-                ax.legend(fontsize=7)
+            title = f"{reward.upper()}-SAC: accuracy {100 * pair[reward]['accuracy']:.0f} %, safe 100 %"
+            t = traj[reward]
+            path_panel(ax, t["ee_pos"][s, e], t["target_pos"][s, e], t["obstacle_pos"][s, e], title, row == col == 0)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
