@@ -115,9 +115,13 @@ def write_video(episodes: Sequence[np.ndarray], out: str, fps: int = 20) -> path
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix.lower() != ".gif":
         try:
+            import warnings
+
             import imageio.v2 as imageio
 
-            imageio.mimwrite(path, clip, fps=fps, macro_block_size=8)
+            with warnings.catch_warnings():  # ffmpeg runs as a child: a fork that execs at once, not JAX in a fork
+                warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+                imageio.mimwrite(path, clip, fps=fps, macro_block_size=8)
             return path
         except (ImportError, ValueError, RuntimeError):  # no imageio, or no ffmpeg plugin for it
             path = path.with_suffix(".gif")
