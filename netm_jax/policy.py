@@ -80,6 +80,10 @@ class Policy:
             raise ValueError(f"seed must be in [0, {self.seeds - 1}], got {seed}")
         return [k[seed] for k in self.kernels], [b[seed] for b in self.biases]
 
+    def save(self, path) -> pathlib.Path:
+        """Write this policy as a file :func:`load` reads; returns the path written (``.npz`` added if missing)."""
+        return save(path, self.kernels, self.biases, self.action_centre, self.action_half, self.meta)
+
     def __call__(self, obs, seed: int = 0) -> np.ndarray:
         obs = np.asarray(obs, np.float32)
         if obs.shape[-1:] != (self.observation_size,):

@@ -69,28 +69,33 @@ def seed_groups(config: TrainConfig) -> list:
     return out
 
 
-def policy_of_run(run_dir: str, per_group: Optional[int] = None) -> policy.Policy:
-    """``per_group``: keep the first that many seeds of each group (scenario, PER alpha, reward constants) of
-    a sweep, or of the run; None keeps every seed."""
-    config, _, states = load_run(run_dir)
+def policy_of_states(config: TrainConfig, states, source: str = "") -> policy.Policy:
+    """The greedy policies of agent states stacked over ``config.seeds`` (a run's, or fresh ones from init)."""
     kernels, biases = _dense_layers(jax.device_get(states.actor_params))
     scale = jax.device_get(states.scale)
-    if per_group is not None:
-        n = config.per_group()
-        if not 1 <= per_group <= n:
-            raise ConfigError(f"--seeds-per-group must be in [1, {n}] ({run_dir} has {n} seeds a group)")
-        keep = np.concatenate([np.arange(g * n, g * n + per_group) for g in range(config.groups())])
-        kernels, biases = [k[keep] for k in kernels], [b[keep] for b in biases]
-        config = config.replace(seeds=per_group * config.groups())
     meta = {
         "algo": config.agent.algo,
-        "source": str(pathlib.Path(run_dir)),
+        "source": source,
         "observation_layout": [list(row) for row in config.env.observation_layout],
         "seed_groups": seed_groups(config),
         "config": config_io.to_dict(config),
     }
     # The action box is the env's, the same for every seed: one copy.
     return policy.Policy(kernels, biases, np.asarray(scale.centre)[0], np.asarray(scale.half)[0], meta)
+
+
+def policy_of_run(run_dir: str, per_group: Optional[int] = None) -> policy.Policy:
+    """``per_group``: keep the first that many seeds of each group (scenario, PER alpha, reward constants) of
+    a sweep, or of the run; None keeps every seed."""
+    config, _, states = load_run(run_dir)
+    if per_group is not None:
+        n = config.per_group()
+        if not 1 <= per_group <= n:
+            raise ConfigError(f"--seeds-per-group must be in [1, {n}] ({run_dir} has {n} seeds a group)")
+        keep = np.concatenate([np.arange(g * n, g * n + per_group) for g in range(config.groups())])
+        states = jax.tree.map(lambda x: x[keep], jax.device_get(states))
+        config = config.replace(seeds=per_group * config.groups())
+    return policy_of_states(config, states, str(pathlib.Path(run_dir)))
 
 
 def policy_of(source: str) -> policy.Policy:
@@ -110,5 +115,4 @@ def config_of(p: policy.Policy) -> TrainConfig:
 
 
 def export(run_dir: str, out: str, per_group: Optional[int] = None) -> pathlib.Path:
-    p = policy_of_run(run_dir, per_group)
-    return policy.save(out, p.kernels, p.biases, p.action_centre, p.action_half, p.meta)
+    return policy_of_run(run_dir, per_group).save(out)

@@ -1,6 +1,7 @@
 """Exported policies: the NumPy actor gives the JAX actor's greedy actions, reads without JAX, and the
 documented Gymnasium example runs."""
 
+import functools
 import pathlib
 import re
 import subprocess
@@ -14,21 +15,32 @@ import pytest
 from netm_jax import agents, policy, trained
 from netm_jax.agents.config import AgentConfig
 from netm_jax.envs.config import EnvConfig
+from netm_jax.train_config import TrainConfig
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "after_training.md"
 
 
+def fresh_policy(algo: str, seeds: int, hidden=(16,), **env):
+    """(agent module, agent states, their policy): ``seeds`` agents fresh from init, untrained."""
+    config = TrainConfig(env=EnvConfig(**env), agent=AgentConfig(algo=algo, hidden=hidden), seeds=seeds)
+    agent, e = agents.get(algo), config.env
+    init = functools.partial(
+        agent.init,
+        obs_size=e.observation_size,
+        action_size=e.action_size,
+        config=config.agent,
+        action_low=e.action_low,
+        action_high=e.action_high,
+    )
+    states = jax.vmap(lambda k: init(k))(jax.random.split(jax.random.PRNGKey(0), seeds))
+    return agent, states, trained.policy_of_states(config, states)
+
+
 @pytest.mark.parametrize("algo", ["ddpg", "sac"])
 def test_numpy_actor_equals_the_jax_actors_greedy_action(algo, tmp_path):
-    cfg, env = AgentConfig(algo=algo, hidden=(32, 16)), EnvConfig()
-    agent = agents.get(algo)
-    keys = jax.random.split(jax.random.PRNGKey(0), 3)
-    states = jax.vmap(
-        lambda k: agent.init(k, env.observation_size, env.action_size, cfg, env.action_low, env.action_high)
-    )(keys)
-    kernels, biases = trained._dense_layers(jax.device_get(states.actor_params))
-    meta = {"algo": algo, "observation_layout": env.observation_layout, "seed_groups": [], "config": {}}
-    path = policy.save(tmp_path / "p", kernels, biases, np.asarray(states.scale.centre[0]), states.scale.half[0], meta)
+    agent, states, exported = fresh_policy(algo, 3, hidden=(32, 16))
+    env = EnvConfig()
+    path = exported.save(tmp_path / "p")
     assert path.name == "p.npz"
     pi = policy.load(path)
     obs = np.random.default_rng(1).normal(0.0, 0.3, (64, env.observation_size)).astype(np.float32)
@@ -79,13 +91,8 @@ def test_policy_module_reads_a_file_without_jax(tmp_path):
 
 
 def test_the_documented_gymnasium_example_runs(tmp_path, monkeypatch):
-    """docs/after_training.md's example, as written, on a policy file of random actors."""
-    cfg, env = AgentConfig(algo="sac", hidden=(16,)), EnvConfig()
-    state = agents.sac.init(jax.random.PRNGKey(0), 30, 3, cfg, env.action_low, env.action_high)
-    state = jax.tree.map(lambda x: x[None], state)
-    kernels, biases = trained._dense_layers(jax.device_get(state.actor_params))
-    meta = {"algo": "sac", "observation_layout": env.observation_layout, "seed_groups": [], "config": {}}
-    policy.save(tmp_path / "policy.npz", kernels, biases, np.asarray(state.scale.centre[0]), state.scale.half[0], meta)
+    """docs/after_training.md's example, as written, on a policy file of untrained actors."""
+    fresh_policy("sac", 1)[2].save(tmp_path / "policy.npz")
     block = re.search(r"<!-- example: gymnasium -->\n```python\n(.*?)```", DOC.read_text(), re.S).group(1)
     monkeypatch.chdir(tmp_path)
     namespace = {}

@@ -3,13 +3,8 @@
 import ctypes.util
 import os
 
-import jax
 import numpy as np
 import pytest
-
-from netm_jax import agents, policy, trained
-from netm_jax.agents.config import AgentConfig
-from netm_jax.envs.config import EnvConfig
 
 
 # CI installs Debian's libosmesa6 (.ci/run) and runs these; a machine without it and without another GL skips them.
@@ -21,16 +16,10 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def policy_file(tmp_path_factory):
-    env = EnvConfig()
-    state = agents.sac.init(
-        jax.random.PRNGKey(0), 30, 3, AgentConfig(algo="sac", hidden=(16,)), env.action_low, env.action_high
-    )
-    state = jax.tree.map(lambda x: x[None], state)
-    kernels, biases = trained._dense_layers(jax.device_get(state.actor_params))
-    config = {"env": {"backend": "cpu", "dynamics": "kinematic", "episode_length": 6, "success_window": 2}}
-    meta = {"algo": "sac", "observation_layout": env.observation_layout, "seed_groups": [], "config": config}
-    path = tmp_path_factory.mktemp("policy") / "p.npz"
-    return policy.save(path, kernels, biases, np.asarray(state.scale.centre[0]), state.scale.half[0], meta)
+    from test_policy import fresh_policy
+
+    _, _, p = fresh_policy("sac", 1, backend="cpu", dynamics="kinematic", episode_length=6, success_window=2)
+    return p.save(tmp_path_factory.mktemp("policy") / "p.npz")
 
 
 def _grey(frame):
