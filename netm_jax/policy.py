@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import zipfile
 from typing import Any, Sequence
 
 import numpy as np
@@ -123,6 +124,8 @@ def load(path) -> Policy:
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{str(path)!r} is not a file (netm-jax export RUN_DIR --out {path} writes one)")
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{str(path)!r} is not a netm-jax policy file (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as f:
             meta = json.loads(bytes(f["meta"]).decode())
