@@ -15,9 +15,11 @@ from netm_jax.xla_flags import apply_cpu_flags
 # Subprocesses the tests start inherit the flags.
 apply_cpu_flags(fast_compile=True)
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# Rendering tests draw headless through OSMesa (Debian's libosmesa6, which .ci/run installs); MuJoCo reads this
-# once, when it is imported.
-os.environ.setdefault("MUJOCO_GL", "osmesa")
+# Rendering tests draw headless through OSMesa (Debian's libosmesa6, which .ci/run installs; without it they skip);
+# MuJoCo reads this once, when it is imported.
+from netm_jax.gl_backend import choose_gl  # noqa: E402
+
+choose_gl()
 # The commands' own compile cache (netm_jax/compile_cache.py) stays off in the processes the tests start,
 # so the suite writes nothing under the user's home; this process uses _CACHE below.
 os.environ.setdefault("NETM_JAX_COMPILE_CACHE", "off")

@@ -9,8 +9,9 @@ import pytest
 
 # CI installs Debian's libosmesa6 (.ci/run) and runs these; a machine without it and without another GL skips them.
 pytestmark = pytest.mark.skipif(
-    os.environ.get("MUJOCO_GL") == "osmesa" and ctypes.util.find_library("OSMesa") is None,
-    reason="headless rendering needs OSMesa: apt-get install libosmesa6",
+    os.environ.get("MUJOCO_GL") not in ("osmesa", "egl")
+    or ctypes.util.find_library("OSMesa" if os.environ.get("MUJOCO_GL") == "osmesa" else "EGL") is None,
+    reason="headless rendering needs OSMesa (apt-get install libosmesa6) or EGL",
 )
 
 
