@@ -77,7 +77,9 @@ def test_timing_takes_at_least_the_repeats_and_the_min_time():
 
     runs = []
     compile_s, median_s, out = common.time_calls(slow, jnp.zeros(()), repeats=3, min_time=0.05, runs=runs)
-    assert len(runs) >= 3 and sum(runs) >= 0.05 and float(out) == 1.0
+    # The calls fill min_time of wall-clock, the loop's own moments between them included: their sum falls
+    # short of it by those moments (a few microseconds a call), never by a whole call.
+    assert len(runs) >= 3 and sum(runs) + max(runs) >= 0.05 and float(out) == 1.0
     assert len(calls) > len(runs) + 1  # the first call and the 0.1 s warm-up are not timed
     assert min(runs) <= median_s <= max(runs) and median_s >= 0.002
     few = []
