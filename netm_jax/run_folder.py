@@ -121,6 +121,9 @@ class RunFolder:
                 opened = self._open_resumed(out, devices, episodes, resume_at, wrap_init)
             else:
                 opened = self._open_fresh(config, out, overwrite, devices, wrap_init)
+            # ``tracker``: (run_dir, config dict) -> a tracker of the metrics rows (netm_jax/tracking.py). Made
+            # here, so that one that fails to start (no network, no login) leaves the folder as a refusal does.
+            track = tracker(opened[1], config_io.to_dict(opened[0])) if tracker is not None else None
         except BaseException:  # a refused resume or a full disk: what was opened is closed, nothing else changes
             if self.mngr is not None:
                 self.mngr.close()
@@ -131,8 +134,6 @@ class RunFolder:
             raise
         self.config, self.run_dir, self.mesh, self.pipeline, self.done, self.ts, self.earlier = opened
         self.stop_accuracy, self.stop_after = stop_accuracy, stop_after
-        # ``tracker``: (run_dir, config dict) -> a tracker of the metrics rows (netm_jax/tracking.py), or None.
-        track = tracker(self.run_dir, config_io.to_dict(self.config)) if tracker is not None else None
         self.log = RunLogger(self.run_dir, self.config.seeds, tracker=track)
         self.bar = Progress(
             self.config.episodes, enabled=progress, done=self.done, env_steps=self.done * self._steps_per_episode()

@@ -387,6 +387,16 @@ def test_wandb_gets_every_row_and_the_config_and_is_refused_in_one_line_when_mis
     assert {"mean/accuracy", "seed0/accuracy", "seed1/accuracy"} <= set(row)
     assert row["mean/accuracy"] == (row["seed0/accuracy"] + row["seed1/accuracy"]) / 2
 
+    # A tracker that fails to start (no network, no login) leaves the folder as a refusal does: no run in it.
+    def refuse(**kw):
+        raise RuntimeError("no network")
+
+    fake.init = refuse
+    with pytest.raises(RuntimeError, match="no network"):
+        main(["train", "--out", str(tmp_path / "offline"), *SMALL, "--wandb"])
+    assert not (tmp_path / "offline" / "config.json").exists()
+    assert main(["train", "--out", str(tmp_path / "offline"), *SMALL]) == 0  # no --overwrite needed, lock released
+
     monkeypatch.delitem(sys.modules, "wandb")
     find = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else find(name, *a))
