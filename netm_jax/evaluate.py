@@ -37,15 +37,18 @@ def scene_config(config: TrainConfig, sets: Sequence[str] = (), backend: Optiona
     return config_io.from_dict(config_io.apply_sets(data, sets))
 
 
-def _cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_kwargs=None):
+def cpu_rollout(env, act, keys, length: int, keep_path: bool, reset_kwargs=None, on_step=None):
     """The CPU backend's counterpart of :func:`netm_jax.envs.rollout.rollout`: a host loop, one
-    episode per key; returns (final metrics, trajectory) as NumPy arrays, leading axis = episode."""
+    episode per key; returns (final metrics, trajectory) as NumPy arrays, leading axis = episode.
+    ``on_step(episode, state)``, where given, sees every step's new state (``netm-jax render`` draws it)."""
     finals, trajs = [], []
-    for k in keys:
+    for e, k in enumerate(keys):
         st = env.reset(k, **(reset_kwargs or {}))
         traj = {"reward": [], "ee_pos": [], "target_pos": [], "obstacle_pos": []}
         for _ in range(length):
             st = env.step(st, np.asarray(act(st.obs), np.float64))
+            if on_step is not None:
+                on_step(e, st)
             traj["reward"].append(float(st.reward))
             if keep_path:
                 t = st.pipeline_state.task
@@ -75,7 +78,7 @@ def _roll_cpu(env, config, act_of_seed, seeds, key, episodes, keep_path):
     reset_kwargs = reset_kwargs_of(config)
     keys = jax.random.split(key, episodes)
     per_seed = [
-        _cpu_rollout(env, act_of_seed(i), keys, config.env.episode_length, keep_path, reset_kwargs(i))
+        cpu_rollout(env, act_of_seed(i), keys, config.env.episode_length, keep_path, reset_kwargs(i))
         for i in range(seeds)
     ]
     return jax.tree.map(lambda *xs: np.stack(xs), *per_seed)
@@ -139,11 +142,10 @@ def evaluate(
     """Per-seed means (and over seeds) of the actors' greedy episodes, the expert's in the same
     episodes under "expert", and each seed's scenario under "scenarios"."""
     config, final, _, (e_final, _) = rollouts(source, episodes, backend, seed, sets=sets, with_expert=True)
-    groups, n = config.group_labels(), config.per_group()
     return {
         **_summary(final),
         "expert": _summary(e_final),
-        "scenarios": [groups[i // n]["scenario"] for i in range(config.seeds)],
+        "scenarios": [g["scenario"] for g in trained.seed_groups(config)],
         "sets": list(sets),
         "episodes": episodes,
     }

@@ -108,15 +108,14 @@ def plot_run_paths(sources: Sequence[str], out: Optional[str] = None, episodes: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from netm_jax import evaluate
+    from netm_jax import evaluate, trained
 
     rows = []
     for source in sources:
         config, final, traj = evaluate.rollouts(source, episodes, seed=seed, keep_path=True)
-        groups, n = config.group_labels(), config.per_group()
         firsts = {}
-        for i in range(config.seeds):
-            firsts.setdefault(groups[i // n]["scenario"], i)
+        for i, group in enumerate(trained.seed_groups(config)):
+            firsts.setdefault(group["scenario"], i)
         rows += [(pathlib.Path(source).name, sc, i, final, traj) for sc, i in firsts.items()]
     fig = plt.figure(figsize=(4.5 * episodes, 4.2 * len(rows)))
     for r, (name, scenario, s, final, traj) in enumerate(rows):

@@ -78,30 +78,35 @@ def frames(
     from netm_jax import evaluate, trained
     from netm_jax.envs.cpu_env import PandaCpuEnv
     from netm_jax.train import reset_kwargs_of
+    from netm_jax.validation import ConfigError
 
     p = trained.policy_of(source)
     if not 0 <= agent_seed < p.seeds:
-        raise evaluate.ConfigError(f"--agent-seed must be in [0, {p.seeds - 1}] ({source} holds {p.seeds} seeds)")
+        raise ConfigError(f"--agent-seed must be in [0, {p.seeds - 1}] ({source} holds {p.seeds} seeds)")
     config = evaluate.scene_config(trained.config_of(p), sets, backend="cpu")
-    env = PandaCpuEnv(config.env)
-    painter, out, finals = Painter(env, width, height), [], []
+    env, length = PandaCpuEnv(config.env), config.env.episode_length
+    painter = Painter(env, width, height)
+    trails, shots = [[] for _ in range(episodes)], [[] for _ in range(episodes)]
+
+    def draw(e, st):
+        t = st.pipeline_state.task
+        trails[e].append(np.asarray(t.ee_pos, np.float64))
+        step = int(t.step)
+        text = (
+            f"episode {e + 1}/{episodes}  step {step}/{length}  accuracy "
+            f"{100 * int(t.within_steps) / step:.0f} %  collisions {int(t.collision_steps)}"
+        )
+        shots[e].append(_caption(painter.draw(st, trails[e]), text))
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     try:
-        for e, key in enumerate(jax.random.split(jax.random.PRNGKey(seed), episodes)):
-            st, trail, shots = env.reset(key, **reset_kwargs_of(config)(agent_seed)), [], []
-            for _ in range(config.env.episode_length):
-                st = env.step(st, np.asarray(p(st.obs, seed=agent_seed), np.float64))
-                t = st.pipeline_state.task
-                trail.append(np.asarray(t.ee_pos, np.float64))
-                step = int(t.step)
-                text = (
-                    f"episode {e + 1}/{episodes}  step {step}/{config.env.episode_length}  accuracy "
-                    f"{100 * int(t.within_steps) / step:.0f} %  collisions {int(t.collision_steps)}"
-                )
-                shots.append(_caption(painter.draw(st, trail), text))
-            out.append(np.stack(shots))
-            finals.append({k: float(st.metrics[k]) for k in ("accuracy", "safe_rate", "success")})
+        final, _ = evaluate.cpu_rollout(
+            env, lambda obs: p(obs, seed=agent_seed), keys, length, False, reset_kwargs_of(config)(agent_seed), draw
+        )
     finally:
         painter.close()
+    out = [np.stack(s) for s in shots]
+    finals = [{k: float(final[k][e]) for k in ("accuracy", "safe_rate", "success")} for e in range(episodes)]
     return out, finals
 
 
