@@ -187,6 +187,10 @@ def test_kills_and_signals_at_random_moments_then_resume_equals_an_uninterrupted
         assert proc.returncode in (0, 128 + sig, -sig), (sig.name, proc.returncode, err[-3000:])
         if proc.returncode == 128 + sig:  # it says how to go on
             assert f"--resume --out {run}" in err or "the same command starts it" in err, err[-2000:]
+        if proc.returncode == 0:  # a resumed run with little left can finish first: the signal goes to the next
+            faults.insert(0, sig)
+            finished.append(run)
+            run = tmp_path / f"run-{len(finished)}"
     _finish(config, run)
     finished.append(run)
     print(
