@@ -53,7 +53,7 @@ def measure(layout: str, scenario: str, policy_name: str, episodes: int, seed: i
             state = env.step(state, policy(state.obs))
             info = state.info
             near = info["min_distance"] <= cfg.reward.phi
-            cube_contact = (info["min_distance"] <= 0.0) & (info["closest_obstacle"] < 3)
+            cube_contact = (info["min_distance"] <= 0.0) & (info["closest_obstacle"] < cfg.n_obstacles)
             return state, (state.metrics["within"], state.metrics["collision"], near, cube_contact)
 
         return jax.lax.scan(body, env.reset(key), None, length=cfg.episode_length)[1]

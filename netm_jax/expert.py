@@ -32,7 +32,7 @@ class ExpertConfig:
 
 
 def make_policy(env_cfg: EnvConfig, cfg: ExpertConfig = ExpertConfig()):
-    n_obs = 3 if env_cfg.obstacle_obs == "all" else 1
+    n_obs = env_cfg.n_observed
     low, high = jnp.asarray(env_cfg.action_low), jnp.asarray(env_cfg.action_high)
 
     def policy(obs):

@@ -167,7 +167,8 @@ class RunFolder:
         mesh = sharding.seed_mesh(config.seeds, devices)
         run_dir = check_run_dir(out, overwrite)
         self._take_lock(run_dir, out)
-        load_scene(config.env.scene_path, config.env.contacts)  # MuJoCo's compile of the MJCF: milliseconds
+        # MuJoCo's compile of the MJCF (milliseconds): a bad scene refused before anything is written.
+        load_scene(config.env.scene_path, config.env.contacts, config.env.n_obstacles)
         pipeline = timed("demonstrations", gail_pipeline.for_run, config)
         ts = timed("initial_state", initial_state, config, pipeline, mesh, wrap_init)
         check_room_for_run(out, overwrite, state_bytes(ts), config.keep_checkpoints)
@@ -186,7 +187,8 @@ class RunFolder:
         self._take_lock(run_dir, out)
         config = config_io.read_run_config(run_dir)
         mesh = sharding.seed_mesh(config.seeds, devices)
-        load_scene(config.env.scene_path, config.env.contacts)  # a scene moved since: refused before the folder changes
+        # A scene moved since: refused before the folder changes.
+        load_scene(config.env.scene_path, config.env.contacts, config.env.n_obstacles)
         pipeline = timed("demonstrations", gail_pipeline.for_run, config)
         self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
         fresh = timed("initial_state", initial_state, config, pipeline, mesh, wrap_init)

@@ -78,7 +78,7 @@ class PandaCallbackEnv(SizesFromConfig):
         c = self.consts
         m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand, dynamic)
         ee, _, cx, cm = self._rest_frames
-        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm, reward_values)
+        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm, reward_values, rng)
         q = jnp.asarray(c.q_rest, jnp.float32)
         zero = jnp.zeros(())
         return State(CpuPandaState(q, jnp.zeros_like(q), q, t), obs, zero, zero, task.zero_metrics(), info)
@@ -87,7 +87,7 @@ class PandaCallbackEnv(SizesFromConfig):
         cfg, c = self.cfg, self.consts
         ps = state.pipeline_state
         t = ps.task
-        action, invalid = task.clean_action(cfg, action)
+        t, action, invalid = task.begin_step(cfg, t, action)
         target = task.ik_target(cfg, t.ee_pos, action)
         m_new = motion.advance(t.motion, cfg, cfg.ctrl_dt)
 

@@ -23,6 +23,7 @@ OBSTACLE_LAYOUTS = ("around", "through")
 # Which episode succeeds (docs/readings.md): "hold", success_window consecutive steps within eps at any
 # point; "hold_to_end", the episode's last success_window steps. Both need no collision step.
 SUCCESS_RULES = ("hold", "hold_to_end")
+MAX_OBSTACLES = 5
 
 Vec3 = Tuple[float, float, float]
 
@@ -55,6 +56,21 @@ class EnvConfig:
     obstacle_speed: Tuple[float, float] = (0.02, 0.08)  # m/s
     obstacle_clearance: float = 0.25  # initial cubes keep this far from the target and the arm's ready pose (m)
     obstacle_layout: str = "around"
+    n_obstacles: int = 3  # cubes in the scene (1 to 5; the paper's three)
+    # The nearest cubes the observation holds; None: obstacle_obs's ("all": every cube, "nearest": one).
+    # A policy trained on three cubes meets four or five with observed_obstacles=3 (the same layout).
+    observed_obstacles: Optional[int] = None
+    # Perturbations of a real arm (docs/environment.md, envs/perturbation.py), all off by default.
+    # Gaussian sensor noise, (position std m, velocity std m/s), on the arm's, the target's and the cubes'
+    # measured state; white, drawn again every step.
+    noise_arm: Tuple[float, float] = (0.0, 0.0)
+    noise_target: Tuple[float, float] = (0.0, 0.0)
+    noise_cubes: Tuple[float, float] = (0.0, 0.0)
+    action_noise: float = 0.0  # std (m) of the executed displacement's error, per axis
+    action_delay: int = 0  # control steps between an action and its execution
+    # Domain randomisation: each episode draws every perturbation's size uniformly from 0 to its value
+    # above (the delay from 0 to action_delay steps); off: every episode has the sizes above.
+    randomise_perturbations: bool = False
     # Damped-least-squares IK.
     ik_iterations: int = 4
     ik_damping: float = 0.03
@@ -91,6 +107,26 @@ class EnvConfig:
             validation.number(f"{name}[0]", lo, 0.0, None)
             validation.number(f"{name}[1]", hi, lo, None)
         validation.number("obstacle_clearance", self.obstacle_clearance, 0.0, 1.0)
+        validation.number("n_obstacles", self.n_obstacles, 1, MAX_OBSTACLES, integer=True)
+        if self.observed_obstacles is not None:
+            validation.number("observed_obstacles", self.observed_obstacles, 1, self.n_obstacles, integer=True)
+            if self.obstacle_obs == "nearest" and self.observed_obstacles != 1:
+                raise validation.ConfigError(
+                    f"observed_obstacles={self.observed_obstacles} contradicts obstacle_obs='nearest' (one cube); "
+                    "use obstacle_obs='all' with it"
+                )
+        for name in ("noise_arm", "noise_target", "noise_cubes"):
+            value = getattr(self, name)
+            if not isinstance(value, (tuple, list)) or len(value) != 2:
+                raise validation.ConfigError(f"{name}={value!r} must be two numbers (position std, velocity std)")
+            validation.number(f"{name}[0]", value[0], 0.0, 1.0)
+            validation.number(f"{name}[1]", value[1], 0.0, 10.0)
+        validation.number("action_noise", self.action_noise, 0.0, 1.0)
+        validation.number("action_delay", self.action_delay, 0, 50, integer=True)
+        if not isinstance(self.randomise_perturbations, bool):
+            raise validation.ConfigError(
+                f"randomise_perturbations={self.randomise_perturbations!r} must be true or false"
+            )
         validation.number("ik_iterations", self.ik_iterations, 1, 100, integer=True)
         validation.number("ik_damping", self.ik_damping, 0.0, None, lo_open=True)
         validation.number("ik_rest_gain", self.ik_rest_gain, 0.0, 1.0)
@@ -107,14 +143,29 @@ class EnvConfig:
         return 3
 
     @property
+    def n_observed(self) -> int:
+        """The number of cubes in the observation (the nearest first)."""
+        if self.observed_obstacles is not None:
+            return self.observed_obstacles
+        return self.n_obstacles if self.obstacle_obs == "all" else 1
+
+    @property
+    def perturbed(self) -> bool:
+        """Whether any perturbation is on (envs/perturbation.py); off, the step is the unperturbed one."""
+        return (
+            bool(any(self.noise_arm) or any(self.noise_target) or any(self.noise_cubes) or self.action_noise)
+            or self.action_delay > 0
+        )
+
+    @property
     def observation_size(self) -> int:
-        return 12 + 6 * (3 if self.obstacle_obs == "all" else 1)
+        return 12 + 6 * self.n_observed
 
     @property
     def observation_layout(self) -> Tuple[Tuple[str, int, int], ...]:
         """(name, first index, size) of each part of the observation (envs/task.py's ``observe``), in metres
         and metres per second, robot base frame; cube i is the i-th nearest to the arm at that step."""
-        cubes = 3 if self.obstacle_obs == "all" else 1
+        cubes = self.n_observed
         names = ["ee_pos", "ee_vel", "target_minus_ee_pos", "target_minus_ee_vel"]
         names += [f"cube{i}_minus_ee_pos" for i in range(cubes)] + [f"cube{i}_minus_ee_vel" for i in range(cubes)]
         return tuple((name, 3 * i, 3) for i, name in enumerate(names))

@@ -40,7 +40,7 @@ class PandaCpuEnv(SizesFromConfig):
 
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg
-        self.scene = load_scene(cfg.scene_path, cfg.contacts)
+        self.scene = load_scene(cfg.scene_path, cfg.contacts, cfg.n_obstacles)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.n_substeps = substeps(cfg, self.model.opt.timestep)
@@ -74,11 +74,11 @@ class PandaCpuEnv(SizesFromConfig):
         self._finish = jax.jit(jax.vmap(functools.partial(task.finish_step, cfg, c)))
 
     def _prepare_impl(self, t: task.TaskState, action):
-        action, invalid = task.clean_action(self.cfg, action)
+        t, action, invalid = task.begin_step(self.cfg, t, action)
         m_new = motion.advance(t.motion, self.cfg, self.cfg.ctrl_dt)
         # The target's position inside the jitted part: as an eager property outside it, it cost
         # about 0.5 ms a step (four dispatched jax ops) on a 2-core CPU, a fifth of the step.
-        return task.ik_target(self.cfg, t.ee_pos, action), m_new, m_new.target_pos, invalid
+        return t, task.ik_target(self.cfg, t.ee_pos, action), m_new, m_new.target_pos, invalid
 
     def reset(self, rng, dynamic=None, reward_values=None) -> State:
         """``dynamic``: None = the config's scenario; a bool chooses this episode's.
@@ -89,7 +89,7 @@ class PandaCpuEnv(SizesFromConfig):
         self._load(q, np.zeros_like(q), q, m.obstacle_pos, m.target_pos)
         mujoco.mj_kinematics(self.model, self.data)
         ee, _, cx, cm = self._frames()
-        t, obs, info = self._initial(m, c.q_rest, ee, cx, cm, reward_values)
+        t, obs, info = self._initial(m, c.q_rest, ee, cx, cm, reward_values, rng if self.cfg.perturbed else None)
         zero = jnp.zeros(())
         return State(CpuPandaState(q.copy(), np.zeros_like(q), q.copy(), t), obs, zero, zero, task.zero_metrics(), info)
 
@@ -111,7 +111,7 @@ class PandaCpuEnv(SizesFromConfig):
         n = ps.qpos.shape[0]
         if actions.shape != (n, self.action_size):
             raise ValueError(f"actions must have shape ({n}, {self.action_size}), got {actions.shape}")
-        target, m_new, target_pos, invalid = self._prepare(ps.task, actions)
+        t, target, m_new, target_pos, invalid = self._prepare(ps.task, actions)
         q = np.array(ps.qpos, np.float64)
         for _ in range(self.cfg.ik_iterations):
             kin = [np.stack(x) for x in zip(*(self._joint_frames(q_i) for q_i in q))]
@@ -124,7 +124,8 @@ class PandaCpuEnv(SizesFromConfig):
             frames.append(self._frames())
             joints.append((self.data.qpos.copy(), self.data.qvel.copy(), self.data.ctrl.copy()))
         ee, _, cx, cm = (np.stack(x) for x in zip(*frames))
-        out = self._finish(ps.task, m_new, q, ee, cx, cm, invalid)
+        # The perturbation's state (its queue, its key) advanced in _prepare; unperturbed, the task is the same.
+        out = self._finish(t if self.cfg.perturbed else ps.task, m_new, q, ee, cx, cm, invalid)
         t, obs, reward, done, metrics, info = jax.tree.map(np.asarray, out)
         new = CpuPandaState(*(np.stack(x) for x in zip(*joints)), t)
         return states.replace(

@@ -40,7 +40,7 @@ class PandaState:
 class PandaMjxEnv(SizesFromConfig, Env):
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg
-        self.scene = load_scene(cfg.scene_path, cfg.contacts)
+        self.scene = load_scene(cfg.scene_path, cfg.contacts, cfg.n_obstacles)
         self.n_substeps = substeps(cfg, self.scene.model.opt.timestep)
         self.consts = task.constants(self.scene)
         self.mx = mjx.put_model(self.scene.model)
@@ -86,7 +86,7 @@ class PandaMjxEnv(SizesFromConfig, Env):
         m = motion.init_motion(rng, self.cfg, c.shoulder, c.hand, dynamic)
         d = self._rest_data.replace(mocap_pos=self._mocap(self._rest_data, m))
         ee, _, cx, cm = self._rest_frames
-        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm, reward_values)
+        t, obs, info = task.initial_task(self.cfg, c, m, c.q_rest, ee, cx, cm, reward_values, rng)
         zero = jnp.zeros(())
         return State(PandaState(d, t), obs, zero, zero, task.zero_metrics(), info)
 
@@ -95,7 +95,7 @@ class PandaMjxEnv(SizesFromConfig, Env):
         # and first states in it); ours are overwritten each step.
         cfg, c = self.cfg, self.consts
         d, t = state.pipeline_state.data, state.pipeline_state.task
-        action, invalid = task.clean_action(cfg, action)
+        t, action, invalid = task.begin_step(cfg, t, action)
         target = task.ik_target(cfg, t.ee_pos, action)
         q = d.qpos
         # Named scopes label the compiled kernels by part (benchmarks/step_profile.py); they cost nothing.

@@ -16,7 +16,6 @@ import jax.numpy as jnp
 from flax import struct
 
 from netm_jax.envs.config import EnvConfig
-from netm_jax.envs.scene import N_OBSTACLES
 
 SPAWN_CANDIDATES = 16  # fixed-shape rejection sampling for cube spawn positions
 
@@ -24,8 +23,8 @@ SPAWN_CANDIDATES = 16  # fixed-shape rejection sampling for cube spawn positions
 @struct.dataclass
 class Motion:
     time: jax.Array  # seconds since reset
-    obstacle_pos: jax.Array  # (3, 3) cube centres
-    obstacle_vel: jax.Array  # (3, 3)
+    obstacle_pos: jax.Array  # (n_obstacles, 3) cube centres
+    obstacle_vel: jax.Array  # (n_obstacles, 3)
     target_centre: jax.Array  # (3,)
     target_amp: jax.Array  # (3,) zero in the static scenario
     target_omega: jax.Array  # (3,) rad/s
@@ -81,15 +80,16 @@ def init_motion(key, cfg: EnvConfig, shoulder, hand, dynamic=None) -> Motion:
     target0 = centre + amp * jnp.sin(phase)
 
     o_lo, o_hi = jnp.asarray(cfg.obstacle_low), jnp.asarray(cfg.obstacle_high)
-    cand = jax.random.uniform(k_obs, (N_OBSTACLES, SPAWN_CANDIDATES, 3), minval=o_lo, maxval=o_hi)
+    n = cfg.n_obstacles
+    cand = jax.random.uniform(k_obs, (n, SPAWN_CANDIDATES, 3), minval=o_lo, maxval=o_hi)
     clear = jnp.minimum(jnp.linalg.norm(cand - target0, axis=-1), _segment_distance(cand, shoulder, hand))
     ok = clear > cfg.obstacle_clearance
     # First candidate that keeps clear; if none does, the last one (rare with these regions).
     pick = jnp.where(jnp.any(ok, axis=1), jnp.argmax(ok, axis=1), SPAWN_CANDIDATES - 1)
-    pos = cand[jnp.arange(N_OBSTACLES), pick]
-    direction = jax.random.normal(k_dir, (N_OBSTACLES, 3))
+    pos = cand[jnp.arange(n), pick]
+    direction = jax.random.normal(k_dir, (n, 3))
     direction = direction / jnp.linalg.norm(direction, axis=-1, keepdims=True)
-    speed = jax.random.uniform(k_speed, (N_OBSTACLES, 1), minval=cfg.obstacle_speed[0], maxval=cfg.obstacle_speed[1])
+    speed = jax.random.uniform(k_speed, (n, 1), minval=cfg.obstacle_speed[0], maxval=cfg.obstacle_speed[1])
     return Motion(
         time=jnp.zeros(()),
         obstacle_pos=pos,

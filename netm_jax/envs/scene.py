@@ -17,7 +17,7 @@ import numpy as np
 from netm_jax.validation import ConfigError
 
 DEFAULT_SCENE = pathlib.Path(__file__).resolve().parents[2] / "mjcf" / "panda_scene.xml"
-N_OBSTACLES = 3
+N_OBSTACLES = 3  # the scene file's cubes: obstacle0-2
 N_JOINTS = 7
 
 
@@ -29,10 +29,10 @@ class Scene:
     capsule_geoms: np.ndarray  # (n_capsules,) arm capsule geom ids
     capsule_radius: np.ndarray
     capsule_half_length: np.ndarray
-    box_geoms: np.ndarray  # (4,) the three cubes then the table
-    box_half: np.ndarray  # (4, 3)
-    pair_mask: np.ndarray  # (n_capsules, 4) which capsule-box pairs count
-    obstacle_mocap: np.ndarray  # (3,) mocap ids of the cubes
+    box_geoms: np.ndarray  # (n + 1,) the n cubes then the table
+    box_half: np.ndarray  # (n + 1, 3)
+    pair_mask: np.ndarray  # (n_capsules, n + 1) which capsule-box pairs count
+    obstacle_mocap: np.ndarray  # (n,) mocap ids of the cubes
     target_mocap: int
     joint_low: np.ndarray
     joint_high: np.ndarray
@@ -56,12 +56,34 @@ def _id(model, kind, name, path) -> int:
     return i
 
 
-def load_scene(path: Optional[str] = None, contacts: bool = False) -> Scene:
+def _with_cubes(path: pathlib.Path, n: int) -> mujoco.MjModel:
+    """The scene file's model with ``n`` cubes: the last of its own removed, or copies of its last added
+    (the same size and look)."""
+    spec = mujoco.MjSpec.from_file(str(path))
+    last = spec.body(f"obstacle{N_OBSTACLES - 1}")
+    if last is None:
+        raise ConfigError(f"scene file {path} has no body named 'obstacle{N_OBSTACLES - 1}'")
+    for i in range(n, N_OBSTACLES):
+        spec.delete(spec.body(f"obstacle{i}"))
+    g = last.geoms[0]
+    for i in range(N_OBSTACLES, n):
+        pos = [last.pos[0] + 0.15, -0.15 + 0.3 * (i - N_OBSTACLES), last.pos[2]]  # each episode sets its own
+        body = spec.worldbody.add_body(name=f"obstacle{i}", mocap=True, pos=pos)
+        body.add_geom(
+            name=f"obstacle{i}", type=g.type, size=g.size, rgba=g.rgba, contype=g.contype, conaffinity=g.conaffinity
+        )
+    return spec.compile()
+
+
+def load_scene(path: Optional[str] = None, contacts: bool = False, n_obstacles: int = N_OBSTACLES) -> Scene:
     path = pathlib.Path(path) if path is not None else DEFAULT_SCENE
     if not path.is_file():
         raise ConfigError(f"scene_path={str(path)!r}: no such file (default: {DEFAULT_SCENE})")
     try:
-        model = mujoco.MjModel.from_xml_path(str(path))
+        # The file as it is for its own three cubes, so that the paper's scene is exactly the committed one.
+        model = (
+            mujoco.MjModel.from_xml_path(str(path)) if n_obstacles == N_OBSTACLES else _with_cubes(path, n_obstacles)
+        )
     except ValueError as err:
         message = " ".join(str(err).split())  # MuJoCo's parse error spans lines: one line
         raise ConfigError(f"scene_path={str(path)!r} is not a valid MJCF file: {message}") from None
@@ -78,7 +100,7 @@ def load_scene(path: Optional[str] = None, contacts: bool = False) -> Scene:
         ]
     )
     boxes = np.array(
-        [_id(model, geom, f"obstacle{i}", path) for i in range(N_OBSTACLES)] + [_id(model, geom, "table", path)]
+        [_id(model, geom, f"obstacle{i}", path) for i in range(n_obstacles)] + [_id(model, geom, "table", path)]
     )
     table_names = set(_text(model, "table_geoms").split()) - {"none"}
     names = [mujoco.mj_id2name(model, geom, int(g)) for g in capsules]
@@ -88,7 +110,7 @@ def load_scene(path: Optional[str] = None, contacts: bool = False) -> Scene:
     mask = np.ones((len(capsules), len(boxes)), bool)
     mask[:, -1] = [n in table_names for n in names]
     obstacle_mocap = np.array(
-        [model.body_mocapid[_id(model, mujoco.mjtObj.mjOBJ_BODY, f"obstacle{i}", path)] for i in range(N_OBSTACLES)]
+        [model.body_mocapid[_id(model, mujoco.mjtObj.mjOBJ_BODY, f"obstacle{i}", path)] for i in range(n_obstacles)]
     )
     target_mocap = int(model.body_mocapid[_id(model, mujoco.mjtObj.mjOBJ_BODY, "target", path)])
     ee_site = _id(model, mujoco.mjtObj.mjOBJ_SITE, "ee", path)

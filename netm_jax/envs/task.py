@@ -18,6 +18,7 @@ from flax import struct
 from netm_jax import metrics as metrics_lib
 from netm_jax import rewards
 from netm_jax.envs import distance, motion
+from netm_jax.envs import perturbation as perturbation_lib
 from netm_jax.envs.config import EnvConfig
 from netm_jax.envs.scene import Scene
 
@@ -38,6 +39,8 @@ class TaskState:
     # This env's reward constants where its group of a reward sweep sets them (a dict of a few
     # scalars, rewards.SWEEPABLE); None otherwise: the config's, compiled in.
     reward_values: Optional[dict] = None
+    # Sensor noise and actuation delay where the config has them (envs/perturbation.py); None otherwise.
+    perturbation: Optional[perturbation_lib.Perturbation] = None
 
 
 class Constants(NamedTuple):
@@ -94,34 +97,60 @@ def clean_action(cfg: EnvConfig, action):
     return action, invalid
 
 
+def begin_step(cfg: EnvConfig, task: TaskState, action):
+    """The chosen action cleaned (:func:`clean_action`), then delayed and perturbed where the config says
+    (envs/perturbation.py): (task, the displacement executed this step, invalid flag)."""
+    action, invalid = clean_action(cfg, action)
+    executed, p = perturbation_lib.execute(cfg, task.perturbation, action)
+    return task.replace(perturbation=p), executed, invalid
+
+
 def ik_target(cfg: EnvConfig, ee_pos, action):
     return jnp.clip(ee_pos + action, jnp.asarray(cfg.workspace_low), jnp.asarray(cfg.workspace_high))
 
 
 def arm_distances(c: Constants, m: motion.Motion, capsule_xpos, capsule_xmat):
-    """All (capsule, box) signed distances; boxes are the three cubes then the table."""
+    """All (capsule, box) signed distances; boxes are the cubes then the table."""
     p0, p1 = distance.capsule_endpoints(capsule_xpos, capsule_xmat, c.capsule_half_length)
     centres = jnp.concatenate([m.obstacle_pos, c.table_centre[None]], axis=0)
-    rots = jnp.concatenate([jnp.broadcast_to(jnp.eye(3), (3, 3, 3)), c.table_rot[None]], axis=0)
+    n = m.obstacle_pos.shape[-2]
+    rots = jnp.concatenate([jnp.broadcast_to(jnp.eye(3), (n, 3, 3)), c.table_rot[None]], axis=0)
     return distance.arm_obstacle_distances(p0, p1, c.capsule_radius, centres, rots, c.box_half, c.pair_mask)
 
 
-def observe(cfg: EnvConfig, m: motion.Motion, ee_pos, ee_vel, per_obstacle):
+def observe(cfg: EnvConfig, m: motion.Motion, ee_pos, ee_vel, per_obstacle, noise=None):
     """[p_e, v_e, p_t - p_e, v_t - v_e, cube positions rel. p_e, cube velocities rel. v_e].
 
-    Cubes are ordered nearest-to-the-arm first; ``obstacle_obs="nearest"`` keeps the first only.
+    Cubes are ordered nearest-to-the-arm first (by their true distances); the first ``cfg.n_observed``
+    are kept. ``noise`` (envs/perturbation.py's ``sensor_noise``), where given, is added to each
+    sensor's measurement before the differences are formed.
     """
-    order = jnp.argsort(per_obstacle)
-    if cfg.obstacle_obs == "nearest":
-        order = order[:1]
-    rel_pos = (m.obstacle_pos[order] - ee_pos).reshape(-1)
-    rel_vel = (m.obstacle_vel[order] - ee_vel).reshape(-1)
-    return jnp.concatenate([ee_pos, ee_vel, m.target_pos - ee_pos, m.target_vel - ee_vel, rel_pos, rel_vel])
+    order = jnp.argsort(per_obstacle)[: cfg.n_observed]
+    p_e, v_e, p_t, v_t = ee_pos, ee_vel, m.target_pos, m.target_vel
+    p_c, v_c = m.obstacle_pos, m.obstacle_vel
+    if noise is not None:
+        p_e, v_e = p_e + noise["arm_pos"], v_e + noise["arm_vel"]
+        p_t, v_t = p_t + noise["target_pos"], v_t + noise["target_vel"]
+        p_c, v_c = p_c + noise["cube_pos"], v_c + noise["cube_vel"]
+    rel_pos = (p_c[order] - p_e).reshape(-1)
+    rel_vel = (v_c[order] - v_e).reshape(-1)
+    return jnp.concatenate([p_e, v_e, p_t - p_e, v_t - v_e, rel_pos, rel_vel])
 
 
 def initial_task(
-    cfg: EnvConfig, c: Constants, m: motion.Motion, q, ee_pos, capsule_xpos, capsule_xmat, reward_values=None
+    cfg: EnvConfig,
+    c: Constants,
+    m: motion.Motion,
+    q,
+    ee_pos,
+    capsule_xpos,
+    capsule_xmat,
+    reward_values=None,
+    reset_key=None,
 ):
+    """``reset_key``: the reset's key, from which a perturbed config's noise stream is folded (envs/perturbation.py)."""
+    if cfg.perturbed and reset_key is None:
+        raise ValueError("a perturbed environment's initial_task needs the reset key")
     pair = arm_distances(c, m, capsule_xpos, capsule_xmat)
     zero_i = jnp.zeros((), jnp.int32)
     task = TaskState(
@@ -137,8 +166,11 @@ def initial_task(
         best_streak=zero_i,
         reward_sum=jnp.zeros(()),
         reward_values=None if not reward_values else {k: jnp.asarray(v, jnp.float32) for k, v in reward_values.items()},
+        perturbation=perturbation_lib.init(cfg, reset_key),
     )
-    obs = observe(cfg, m, task.ee_pos, task.ee_vel, jnp.min(pair[:, :3], axis=0))
+    p, noise = perturbation_lib.sensor_noise(cfg, task.perturbation)
+    task = task.replace(perturbation=p)
+    obs = observe(cfg, m, task.ee_pos, task.ee_vel, jnp.min(pair[:, : cfg.n_obstacles], axis=0), noise)
     reward_cfg = rewards.with_values(cfg.reward, task.reward_values)
     return (
         task,
@@ -147,19 +179,23 @@ def initial_task(
             pair,
             rewards.reward(reward_cfg, task.d_target, task.d_target, jnp.min(pair), task.ee_vel, m.target_vel)[1],
             False,
+            task.perturbation,
         ),
     )
 
 
-def _info(pair, terms, invalid):
+def _info(pair, terms, invalid, p=None):
     d_min, cap, box = distance.closest(pair)
-    return {
+    info = {
         "reward_terms": terms,
         "min_distance": d_min,
         "closest_capsule": cap,
-        "closest_obstacle": box,  # 0-2 cubes, 3 the table
+        "closest_obstacle": box,  # 0 to n_obstacles - 1 the cubes, n_obstacles the table
         "invalid_action": jnp.asarray(invalid),
     }
+    if p is not None:
+        info["executed_action"] = p.executed
+    return info
 
 
 def finish_step(
@@ -205,8 +241,11 @@ def finish_step(
         best_streak=jnp.maximum(task.best_streak, streak),
         reward_sum=task.reward_sum + r,
         reward_values=task.reward_values,
+        perturbation=task.perturbation,
     )
-    obs = observe(cfg, m_new, ee_pos, ee_vel, jnp.min(pair[:, :3], axis=0))
+    p, noise = perturbation_lib.sensor_noise(cfg, task.perturbation)
+    task = task.replace(perturbation=p)
+    obs = observe(cfg, m_new, ee_pos, ee_vel, jnp.min(pair[:, : cfg.n_obstacles], axis=0), noise)
     done = (task.step >= cfg.episode_length).astype(jnp.float32)
     steps = task.step.astype(jnp.float32)
     step_metrics = {
@@ -223,7 +262,7 @@ def finish_step(
             cfg.success_window,
         ).astype(jnp.float32),
     }
-    return task, obs, r, done, step_metrics, _info(pair, terms, invalid)
+    return task, obs, r, done, step_metrics, _info(pair, terms, invalid, task.perturbation)
 
 
 def zero_metrics():

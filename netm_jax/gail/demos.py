@@ -167,7 +167,8 @@ def save(path: str, demos: Demos) -> pathlib.Path:
 
 # Fields of the environment that change what a demonstration means; the rest (backend, dynamics
 # details) may differ between the demos and the run that uses them.
-_MUST_MATCH = ("scenario", "obstacle_obs", "episode_length")
+_MUST_MATCH = ("scenario", "obstacle_obs", "episode_length", "n_obstacles", "observed_obstacles")
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(EnvConfig)}  # files written before a field existed
 
 
 def load(path: str, env_cfg: EnvConfig) -> Demos:
@@ -189,9 +190,10 @@ def load(path: str, env_cfg: EnvConfig) -> Demos:
     except (OSError, ValueError, zipfile.BadZipFile) as err:
         raise ConfigError(f"gail.demos {path!r} does not read as an .npz file: {err}") from None
     for k in _MUST_MATCH:
-        if stored.get(k) != getattr(env_cfg, k):
+        if stored.get(k, _DEFAULTS[k]) != getattr(env_cfg, k):
             raise ConfigError(
-                f"gail.demos {path!r} was made with {k}={stored.get(k)!r}, this run has {k}={getattr(env_cfg, k)!r}"
+                f"gail.demos {path!r} was made with {k}={stored.get(k, _DEFAULTS[k])!r}, "
+                f"this run has {k}={getattr(env_cfg, k)!r}"
             )
     n, t = arrays["obs"].shape[:2] if arrays["obs"].ndim == 3 else (0, 0)
     want = {
