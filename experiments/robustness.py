@@ -4,8 +4,10 @@
 
 Each NAME=SOURCE is a run folder or a policy file (``netm-jax export``). At every level of every axis each
 policy's seeds roll greedy episodes with the same keys (``netm_jax.evaluate.rollouts``: each seed in the
-scenario it was trained in), and the scripted expert rolls the same episodes beside the first policy. An
-axis's levels change the scene with ``env.`` fields (``--set`` adds changes to every level). Writes
+scenario it was trained in), and the scripted expert rolls the same episodes beside the first policy. Every
+level starts from the policy's own scene with the perturbations off (``NOMINAL``: a policy trained with
+randomised perturbations is measured in the same task as one trained without), then changes it with the
+axis's ``env.`` fields (``--set`` adds changes to every level). Writes
 ``robustness.json`` (every seed's means), ``robustness.md`` (means over seeds with a 95 % bootstrap interval)
 and ``axis_NAME.png`` per axis (accuracy and safe rate against the perturbation's size).
 """
@@ -13,6 +15,7 @@ and ``axis_NAME.png`` per axis (accuracy and safe rate against the perturbation'
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import time
@@ -26,6 +29,7 @@ import numpy as np
 
 from experiments.claims import mean_interval
 from netm_jax import evaluate, trained
+from netm_jax.envs.config import EnvConfig
 from netm_jax.validation import ConfigError
 
 METRICS = ("accuracy", "safe_rate", "success")
@@ -100,6 +104,15 @@ def _per_seed(final: dict) -> dict:
     return {m: np.asarray(final[m]).mean(axis=1).tolist() for m in METRICS}
 
 
+# Every level starts from the unperturbed task, whatever a policy was trained with (randomised perturbations,
+# say): the perturbation fields at their defaults, then the level's and --set's changes.
+NOMINAL = [
+    f"env.{f.name}={json.dumps(f.default)}"
+    for f in dataclasses.fields(EnvConfig)
+    if f.name.startswith("noise_") or f.name in ("action_noise", "action_delay", "randomise_perturbations")
+]
+
+
 def measure(sources: dict, axes: dict, episodes: int, backend=None, seed: int = 12345, sets=()) -> dict:
     """Every policy's and the expert's per-seed means at every level of every axis."""
     first = next(iter(sources.values()))
@@ -109,7 +122,7 @@ def measure(sources: dict, axes: dict, episodes: int, backend=None, seed: int = 
         label, _, sets_of = AXES[axis]
         results = {name: {m: [] for m in METRICS} for name in [*sources, EXPERT]}
         for v in levels:
-            level_sets = [*sets, *sets_of(v, env)]
+            level_sets = [*NOMINAL, *sets, *sets_of(v, env)]
             for i, (name, source) in enumerate(sources.items()):
                 rolled = evaluate.rollouts(source, episodes, backend, seed, sets=level_sets, with_expert=i == 0)
                 for m, values in _per_seed(rolled[1]).items():

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from experiments import robustness
+from netm_jax import evaluate, trained
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 POLICY = ROOT / "experiments" / "results" / "after_training" / "sac-dynamic-cpu.npz"
+RANDOMISED = ROOT / "experiments" / "results" / "robustness" / "sac-dr-dynamic-cpu.npz"  # trained with perturbations
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +49,17 @@ def test_the_same_episodes_for_every_policy_and_levels_that_change_them(study):
     nominal = s["axes"]["cube_count"]["results"]["expert"]
     assert delay["accuracy"][0] == nominal["accuracy"][0]
     assert delay["accuracy"][1] != delay["accuracy"][0]
+
+
+def test_a_policy_trained_with_perturbations_is_measured_without_them():
+    short = ["env.episode_length=12"]
+    measured = robustness.measure({"D": str(RANDOMISED)}, {"action_delay": (0,)}, 1, "cpu", sets=short)
+    nominal = evaluate.rollouts(str(RANDOMISED), 1, "cpu", sets=[*robustness.NOMINAL, *short])[1]
+    as_trained = evaluate.rollouts(str(RANDOMISED), 1, "cpu", sets=short)[1]
+    got = measured["action_delay"]["results"]["D"]["accuracy"][0]
+    assert got == np.asarray(nominal["accuracy"]).mean(axis=1).tolist()
+    assert trained.config_of(trained.policy_of(str(RANDOMISED))).env.randomise_perturbations
+    assert not np.array_equal(nominal["episode_reward"], as_trained["episode_reward"])
 
 
 @pytest.mark.parametrize(
