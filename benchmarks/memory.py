@@ -1,10 +1,11 @@
-"""Device memory of the training state, per agent, for every method: do 48 agents with 1e6
-transitions each fit one 80 GB card?
+"""Device memory of the training state, per agent, for every method: does the ten-seed Table 2 grid
+(240 agents, replay.capacity 1e6, 1000 episodes) fit one 80 GB card?
 
     python benchmarks/memory.py          # benchmarks/results/memory/eval_shape.{md,json}
 
 Exact bytes of everything a run keeps on the device between steps (agent networks and optimiser
-states, target networks, the replay structures at their full capacity, NETM's generator,
+states, target networks, the replay structures as allocated (what the run stores, at most the
+capacity; ``TrainConfig.replay_allocated``) and at their full capacity, NETM's generator,
 discriminator and their buffers, keys, counters), from ``jax.eval_shape`` of the learner's
 ``init``: nothing is allocated, so it runs anywhere. Not included: XLA's temporaries inside a
 step (batches, activations; megabytes at batch 64). NETM's demonstrations are counted at 100 episodes.
@@ -56,8 +57,9 @@ def state_bytes(cfg: TrainConfig) -> int:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--capacity", type=int, default=1_000_000)
-    p.add_argument("--agents", type=int, default=48)
+    p.add_argument("--capacity", type=int, default=1_000_000, help="replay.capacity, the paper's 1e6")
+    p.add_argument("--episodes", type=int, default=1000, help="the run's length: what its buffers store")
+    p.add_argument("--seeds", type=int, default=10, help="seeds a cell of the Table 2 grid")
     p.add_argument("--card-gib", type=float, default=80.0)
     add_results_arg(p)
     args = p.parse_args(argv)
@@ -69,34 +71,48 @@ def main(argv=None):
                 env=env,
                 agent=AgentConfig(algo=algo),
                 replay=ReplayConfig(name=replay, capacity=args.capacity),
+                episodes=args.episodes,
                 seeds=1,
                 memory_limit_bytes=1 << 50,
             )
+            # The whole configured capacity: a run long enough to fill it.
+            full = cfg.replace(episodes=-(-args.capacity // (cfg.env.episode_length * cfg.num_envs)))
+            # The grid's agents of this method: two scenarios, PER's three alphas.
+            agents = args.seeds * 2 * (3 if replay == "per" else 1)
             b = state_bytes(cfg)
             rows.append(
                 {
                     "algo": algo,
                     "replay": replay,
                     "bytes_per_agent": b,
-                    "gib_agents": b * args.agents / GIB,
-                    "fits": b * args.agents / GIB <= args.card_gib,
+                    "bytes_per_agent_full": state_bytes(full),
+                    "grid_agents": agents,
+                    "grid_bytes": b * agents,
                 }
             )
+    grid = sum(r["grid_bytes"] for r in rows) / GIB
+    agents = sum(r["grid_agents"] for r in rows)
     # Exact bytes from eval_shape: the same on any machine, so one file.
     out = Results("memory", args.results, name="eval_shape")
-    out.save({"capacity": args.capacity, "agents": args.agents, "card_gib": args.card_gib, "rows": rows})
+    out.save({**vars(args), "results": None, "rows": rows, "grid_gib": grid, "grid_agents": agents})
+    stored = args.episodes * env.episode_length
     lines = [
-        f"Training state on the device, replay capacity {args.capacity:,} per pool (exact, from `jax.eval_shape`).",
+        f"Training state on the device (exact, from `jax.eval_shape`): replay.capacity {args.capacity:,} a pool, "
+        f"allocated as a {args.episodes}-episode run stores it ({min(stored, args.capacity):,} transitions a pool, "
+        "`TrainConfig.replay_allocated`), and at the full capacity.",
         "",
-        f"| method | per agent | {args.agents} agents | fits {args.card_gib:.0f} GiB |",
-        "|---|---|---|---|",
+        f"| method | per agent | at the full {args.capacity:,} | agents in the grid | their state |",
+        "|---|---|---|---|---|",
     ]
     for r in rows:
         name = {"uniform": "", "per": "PER-", "ntm": "NTM-", "netm": "NETM-"}[r["replay"]] + r["algo"].upper()
         lines.append(
-            f"| {name} | {r['bytes_per_agent'] / 2**20:,.0f} MiB | {r['gib_agents']:.1f} GiB | "
-            f"{'yes' if r['fits'] else 'no'} |"
+            f"| {name} | {r['bytes_per_agent'] / 2**20:,.0f} MiB | {r['bytes_per_agent_full'] / 2**20:,.0f} MiB | "
+            f"{r['grid_agents']} | {r['grid_bytes'] / GIB:.1f} GiB |"
         )
+    fits = "fits" if grid <= args.card_gib else "does not fit"
+    grid_line = f"The Table 2 grid at {args.seeds} seeds a cell: {agents} agents, {grid:.1f} GiB"
+    lines += ["", f"{grid_line}: {fits} {args.card_gib:.0f} GiB."]
     out.write_md("\n".join(lines))
 
 

@@ -25,6 +25,7 @@ import orbax.checkpoint as ocp
 
 from netm_jax import logger
 from netm_jax.files import write_atomic
+from netm_jax.replay import resize as replay_resize
 from netm_jax.validation import ConfigError
 
 DIGEST = "netm_jax_digest"  # the key of a step's content digest in its orbax metadata
@@ -143,16 +144,17 @@ def _restore_step(mngr: ocp.CheckpointManager, step: int, abstract):
         expected = (mngr.metadata(step).custom_metadata or {}).get(DIGEST)
     except Exception as err:  # junk or missing metadata files
         raise _Damaged(f"its metadata does not read ({type(err).__name__}: {str(err).splitlines()[0][:120]})")
-    check_matches(mngr, step, abstract, meta)
+    read_as = check_matches(mngr, step, abstract, meta)
     if expected is None:
         raise _Damaged("it carries no content digest")
     try:
-        state = mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+        state = mngr.restore(step, args=ocp.args.StandardRestore(read_as))
     except Exception as err:  # a file cut short or missing
         raise _Damaged(f"it does not read ({type(err).__name__}: {str(err).splitlines()[0][:120]})")
     if content_digest(state) != expected:
         raise _Damaged("its content differs from the digest written with it")
-    return state
+    # Buffers of another capacity (a run resumed with more episodes, or written with a full allocation).
+    return state if read_as is abstract else replay_resize.resize(state, abstract)
 
 
 def set_aside(mngr: ocp.CheckpointManager, steps) -> pathlib.Path:
@@ -213,26 +215,35 @@ def restore(mngr: ocp.CheckpointManager, template, at: Optional[int] = None, rep
     raise ConfigError(f"{mngr.directory} holds no intact checkpoint to resume from ({failed})")
 
 
-def check_matches(mngr: ocp.CheckpointManager, step: int, abstract, meta=None) -> None:
+def check_matches(mngr: ocp.CheckpointManager, step: int, abstract, meta=None):
     """Refuse a checkpoint whose arrays differ from the run's (``abstract``: shapes and dtypes) by
     name, before reading any: a restore that fails midway leaves orbax's read coroutines
-    unawaited, and its error names a TensorStore spec rather than the field."""
+    unawaited, and its error names a TensorStore spec rather than the field. Returns the shapes to
+    read it as: ``abstract`` itself, or with the checkpoint's capacity where only a ring buffer's or
+    a sum-tree's differs (netm_jax/replay/resize.py resizes them after the read)."""
     meta = mngr.item_metadata(step) if meta is None else meta
     if meta is None:  # no metadata on disk to compare: the restore's own error stands
-        return
+        return abstract
     held = ocp.tree.to_flat_dict(getattr(meta, "tree", meta))
     want = ocp.tree.to_flat_dict(abstract)
+    may_resize = ocp.tree.to_flat_dict(replay_resize.resizable(abstract))
     where = f"checkpoint {mngr.directory}/{step} does not match this run's config"
     for name in sorted(set(held) ^ set(want)):
         side = "only the checkpoint" if name in held else "only this run's config"
         raise ConfigError(f"{where}: {'.'.join(name)} is in {side} (another replay, algo or config structure)")
+    read_as = {}
     for name in sorted(want):
         h, w = held[name], want[name]
-        if tuple(h.shape) != tuple(w.shape) or h.dtype != w.dtype:
-            raise ConfigError(
-                f"{where}: {'.'.join(name)} is {h.dtype}{list(h.shape)} in the checkpoint, "
-                f"{w.dtype}{list(w.shape)} for this config (a capacity, seed count or size differs)"
-            )
+        if tuple(h.shape) == tuple(w.shape) and h.dtype == w.dtype:
+            continue
+        if may_resize.get(name) and h.dtype == w.dtype and len(h.shape) == len(w.shape):
+            read_as[name] = jax.ShapeDtypeStruct(tuple(h.shape), w.dtype, sharding=getattr(w, "sharding", None))
+            continue
+        raise ConfigError(
+            f"{where}: {'.'.join(name)} is {h.dtype}{list(h.shape)} in the checkpoint, "
+            f"{w.dtype}{list(w.shape)} for this config (a capacity, seed count or size differs)"
+        )
+    return ocp.tree.from_flat_dict({**want, **read_as}, target=abstract) if read_as else abstract
 
 
 def steps(run_dir: pathlib.Path) -> list:

@@ -300,7 +300,7 @@ def make_learner(config: TrainConfig, obs_size: int, pipeline=None) -> Learner:
     agent = agents.get(config.agent.algo)
     total_samples = config.episodes * length * config.updates_per_step
     alphas = tuple(g["alpha_per"] for g in config.group_labels()) if config.replay.alpha_per_sweep else ()
-    mech = replay.make(config.replay, n_envs, length, total_samples, config.per_group(), alphas)
+    mech = replay.make(config.replay_allocated(), n_envs, length, total_samples, config.per_group(), alphas)
 
     def replay_size(ts: TrainState):
         """Transitions a batch can draw from (the replay's "replay_size" stat)."""

@@ -41,7 +41,8 @@ from netm_jax.logger import RunLogger, read_metrics
 from netm_jax.progress import Progress
 from netm_jax.run_folder_checks import check_room_for_run, check_run_dir, check_stops, prepare_run_dir
 from netm_jax.run_lock import RunLock
-from netm_jax.train import initial_state
+from netm_jax.replay import resize as replay_resize
+from netm_jax.train import initial_state, jit_init
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
@@ -191,7 +192,10 @@ class RunFolder:
         load_scene(config.env.scene_path, config.env.contacts, config.env.n_obstacles)
         pipeline = timed("demonstrations", gail_pipeline.for_run, config)
         self.mngr = checkpoint.manager(run_dir, config.keep_checkpoints)
-        fresh = timed("initial_state", initial_state, config, pipeline, mesh, wrap_init)
+        # A longer run's template: its buffers hold what that many episodes store (TrainConfig.replay_allocated),
+        # and the restore resizes the checkpoint's to them. A shorter one's are cut after the checks below.
+        longer = config if episodes is None else config.replace(episodes=max(episodes, config.episodes))
+        fresh = timed("initial_state", initial_state, longer, pipeline, mesh, wrap_init)
         done, ts = checkpoint.restore(self.mngr, fresh, resume_at, report=lambda line: print(line, file=sys.stderr))
         if ts is None:
             _refuse_without_checkpoint(run_dir, out)
@@ -210,6 +214,9 @@ class RunFolder:
                     f"episodes={episodes} is below the {done} episodes {out!r} has done: allowed >= {done}"
                 )
             config = config.replace(episodes=episodes)
+            if config.replay_allocated() != longer.replay_allocated():
+                jitted, args = jit_init(config, pipeline, mesh)
+                ts = sharding.place(replay_resize.resize(ts, jax.eval_shape(jitted, args)), mesh)
             write_atomic(run_dir / "config.json", json.dumps(config_io.to_dict(config), indent=2))
             print(f"{out}: run length now {episodes} episodes", file=sys.stderr)
         newer = checkpoint.discard_newer(self.mngr, done)

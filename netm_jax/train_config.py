@@ -121,11 +121,21 @@ class TrainConfig:
                 "lower the capacity or the seeds, or raise the limit"
             )
 
+    def replay_allocated(self) -> ReplayConfig:
+        """The replay as allocated: each buffer (uniform's and PER's, NTM's success and failure pools) holds at
+        most the transitions the run stores, ``episodes x episode_length x num_envs``, since slots past that
+        would only ever hold zeros. The results are bitwise those of the configured capacity: a ring buffer
+        that never fills writes the same slots, and a sum-tree over fewer leaves is the left subtree of the
+        larger one, whose other nodes are zero (tests/test_replay_cap.py). A resumed run's buffers are
+        resized to its new length (netm_jax/replay/resize.py)."""
+        storable = self.episodes * self.env.episode_length * self.num_envs
+        return dataclasses.replace(self.replay, capacity=min(self.replay.capacity, storable))
+
     def replay_bytes(self) -> int:
         """Bytes of every replay structure's transitions (float32 obs, action, reward, next obs, terminal), as
         ``replay.ring_buffer.nbytes`` counts them (a test checks), without JAX: every config checks it."""
         per_transition = 4 * (2 * self.env.observation_size + self.env.action_size + 2)
-        n = self.replay.n_transitions(self.num_envs, self.env.episode_length)
+        n = self.replay_allocated().n_transitions(self.num_envs, self.env.episode_length)
         if self.replay.name == "netm":
             n += self.gail.n_transitions(self.env.episode_length)
         return self.seeds * n * per_transition

@@ -54,6 +54,7 @@ HEAVIEST_FIRST = (
     "test_env_mjx.py",
     "test_run_safety.py",
     "test_compile_cache.py",
+    "test_replay_cap.py",
     "test_ik_kernel.py",
     "test_gail_schedule.py",
     "test_sharding.py",

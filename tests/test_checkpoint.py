@@ -71,15 +71,22 @@ def test_straight_equals_stop_and_resume(tmp_path, replay, loop):
 def test_resume_refuses_a_mismatched_checkpoint(tmp_path):
     host_loop.train(_cfg(2), str(tmp_path / "r"), progress=False)
     saved = json.loads((tmp_path / "r" / "config.json").read_text())
-    saved["replay"]["capacity"] = 50  # other shapes than the checkpoint holds
+    # Buffers smaller than what the checkpoint holds (2 episodes of 5 steps a seed): refused, not cut.
+    saved["replay"]["capacity"] = 8
+    (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
+    with pytest.raises(
+        ConfigError, match=r"the checkpoint's replay holds 10 transitions, more than this config's buffers of 8"
+    ):
+        host_loop.train(None, str(tmp_path / "r"), progress=False, resume=True)
+    saved["replay"]["capacity"], saved["agent"]["hidden"] = 100, [8]  # other shapes than the checkpoint holds
     (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
     with pytest.raises(
         ConfigError,
-        match=r"does not match this run's config: replay\.\S+ is float32\[2, 100, .*\] in the checkpoint, "
-        r"float32\[2, 50, .*\] for this config",
+        match=r"does not match this run's config: agent\.\S+ is float32\[2, 16.*\] in the checkpoint, "
+        r"float32\[2, 8.*\] for this config",
     ):
         host_loop.train(None, str(tmp_path / "r"), progress=False, resume=True)
-    saved["replay"]["capacity"], saved["replay"]["name"] = 100, "uniform"  # PER's sum-tree is not in a uniform buffer
+    saved["agent"]["hidden"], saved["replay"]["name"] = [16], "uniform"  # PER's sum-tree is not in a uniform buffer
     (tmp_path / "r" / "config.json").write_text(json.dumps(saved))
     with pytest.raises(ConfigError, match=r"does not match this run's config: replay\.\S+ is in only the checkpoint"):
         host_loop.train(None, str(tmp_path / "r"), progress=False, resume=True)

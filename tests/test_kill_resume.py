@@ -29,12 +29,12 @@ pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
 def _config_file(tmp_path) -> pathlib.Path:
     env = envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2)
-    # A replay of 20,000 transitions per seed makes the state about 20 MB, so that a good share of the
-    # random kills land while a checkpoint is being written.
+    # Networks of 512 x 512 make the state about 25 MB (the replay allocates only the 20 transitions a seed
+    # the run stores), so that a good share of the random kills land while a checkpoint is being written.
     cfg = TrainConfig(
         env=env,
-        agent=AgentConfig(hidden=(16,)),
-        replay=ReplayConfig(name="ntm", capacity=20_000),
+        agent=AgentConfig(hidden=(512, 512)),
+        replay=ReplayConfig(name="ntm"),
         episodes=4,
         seeds=2,
         batch_size=8,

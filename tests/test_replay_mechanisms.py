@@ -197,11 +197,11 @@ def test_memory_is_estimated_before_allocating():
     # (2 pools x 5e7 + cache 100 + M_e 1e4 + GAIL's generator buffer 1e5, positives 5e4, generator
     # cache 1,600 and padded demonstrations 2e4) transitions x 65 float32 x 3 seeds = 78.2e9 bytes = 72.8 GiB.
     with pytest.raises(ConfigError, match=r"replay.capacity=50000000 needs 72.8 GiB for 3 seeds"):
-        TrainConfig(replay=ReplayConfig(name="netm", capacity=50_000_000))
+        TrainConfig(replay=ReplayConfig(name="netm", capacity=50_000_000), episodes=500_000)  # a run that fills it
     # NETM holds two pools, the expert pool, the cache and GAIL's buffers (151,600 transitions) and
     # its demonstrations, padded to gail.demo_episodes = 200 episodes of 100 steps.
-    uni = TrainConfig(replay=ReplayConfig(name="uniform")).replay_bytes()
-    netm = TrainConfig(replay=ReplayConfig(name="netm")).replay_bytes()
+    uni = TrainConfig(replay=ReplayConfig(name="uniform"), episodes=10_000).replay_bytes()  # 1e6 transitions stored
+    netm = TrainConfig(replay=ReplayConfig(name="netm"), episodes=10_000).replay_bytes()
     assert np.isclose(netm / uni, (2e6 + 100 + 10_000 + 151_600 + 20_000) / 1e6)
     # The count made without JAX is the ring buffer's own of a Transition's leaves.
     from netm_jax.replay.ring_buffer import nbytes

@@ -96,7 +96,8 @@ def test_the_one_seed_learner_writes_the_replay_in_place(replay, keep):
     # At one seed a one-item add used to become a dynamic-update-slice that XLA's CPU fusion copied into
     # the sample's gather: six copies of capacity-sized fields a call (ring_buffer.add's note). 777 is
     # a capacity no other array shares.
-    cfg = tiny("cpu", seeds=1, replay=ReplayConfig(name=replay, capacity=777))
+    cfg = tiny("cpu", seeds=1, episodes=200, replay=ReplayConfig(name=replay, capacity=777))
+    assert cfg.replay_allocated().capacity == 777  # the run stores 1,200 transitions: the whole capacity
     learner = make_learner(cfg, cfg.env.observation_size, None)
     ts = train.initial_state(cfg, None)
     obs = jnp.zeros((1, 1, cfg.env.observation_size))
@@ -123,8 +124,9 @@ def test_bad_training_configs():
     with pytest.raises(ConfigError, match="cpu backend's host loop runs one environment per agent"):
         tiny("cpu", num_envs=4)
     assert tiny("cpu", num_envs=4, cpu_loop="jit").num_envs == 4  # the jitted loop vmaps the callback env over them
-    with pytest.raises(ConfigError, match=r"needs .* GiB"):
-        tiny(replay=ReplayConfig(capacity=10**9), seeds=48)
+    with pytest.raises(ConfigError, match=r"needs .* GiB"):  # a run long enough to fill its buffers
+        tiny(replay=ReplayConfig(capacity=10**9), seeds=48, episodes=2 * 10**8)
+    assert tiny(replay=ReplayConfig(capacity=10**9), seeds=48).replay_allocated().capacity == 18  # 3 episodes of 6
 
 
 @pytest.mark.parametrize(
