@@ -11,9 +11,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from netm_jax import envs, expert
+from netm_jax import config_io, envs, evaluate, expert, host_loop
+from netm_jax.agents.config import AgentConfig
 from netm_jax.envs import perturbation, task
 from netm_jax.envs.config import EnvConfig
+from netm_jax.replay import ReplayConfig
+from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
 
 GOLDEN = pathlib.Path(__file__).parent / "data" / "default_env_rollouts.json"
@@ -231,3 +234,40 @@ def test_bad_perturbations_are_refused_in_one_line(kw, message):
     with pytest.raises(ConfigError) as err:
         EnvConfig(**kw)
     assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_run_trains_and_evaluates_with_randomised_perturbations_and_five_cubes(tmp_path):
+    """Domain randomisation end to end: the CPU backend's jitted loop (the callback env, as MJX's lockstep step
+    runs the same task functions), its config written and read back, its actors evaluated in another scene."""
+    env = envs.make_config(
+        "dynamic",
+        "osr",
+        "cpu",
+        dynamics="kinematic",
+        episode_length=6,
+        success_window=2,
+        n_obstacles=5,
+        observed_obstacles=3,
+        action_delay=2,
+        noise_arm=(0.01, 0.05),
+        noise_cubes=(0.02, 0.0),
+        action_noise=0.01,
+        randomise_perturbations=True,
+    )
+    cfg = TrainConfig(
+        env=env,
+        agent=AgentConfig(hidden=(16,)),
+        replay=ReplayConfig(name="ntm"),
+        episodes=2,
+        seeds=2,
+        batch_size=8,
+        warmup_steps=6,
+        chunk_episodes=1,
+        cpu_loop="jit",
+    )
+    host_loop.train(cfg, str(tmp_path / "run"), progress=False)
+    assert config_io.read_run_config(tmp_path / "run") == cfg
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 4 and all(np.isfinite(r["reward"]) and r["nonfinite_obs"] == 0 for r in rows)
+    out = evaluate.evaluate(str(tmp_path / "run"), 1, sets=["env.n_obstacles=4", "env.action_delay=0"])
+    assert len(out["accuracy"]["per_seed"]) == 2 and 0 <= out["expert"]["safe_rate"]["mean"] <= 1
