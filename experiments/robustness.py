@@ -29,7 +29,7 @@ import numpy as np
 
 from experiments.claims import mean_interval
 from netm_jax import evaluate, trained
-from netm_jax.envs.config import EnvConfig
+from netm_jax.envs.config import PERTURBATIONS, EnvConfig
 from netm_jax.validation import ConfigError
 
 METRICS = ("accuracy", "safe_rate", "success")
@@ -106,11 +106,7 @@ def _per_seed(final: dict) -> dict:
 
 # Every level starts from the unperturbed task, whatever a policy was trained with (randomised perturbations,
 # say): the perturbation fields at their defaults, then the level's and --set's changes.
-NOMINAL = [
-    f"env.{f.name}={json.dumps(f.default)}"
-    for f in dataclasses.fields(EnvConfig)
-    if f.name.startswith("noise_") or f.name in ("action_noise", "action_delay", "randomise_perturbations")
-]
+NOMINAL = [f"env.{f.name}={json.dumps(f.default)}" for f in dataclasses.fields(EnvConfig) if f.name in PERTURBATIONS]
 
 
 def measure(sources: dict, axes: dict, episodes: int, backend=None, seed: int = 12345, sets=()) -> dict:

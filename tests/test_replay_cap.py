@@ -9,28 +9,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from netm_jax import envs, host_loop
-from netm_jax.agents.config import AgentConfig
-from netm_jax.replay import ReplayConfig, resize, ring_buffer, sum_tree
+from netm_jax import host_loop
+from netm_jax.replay import resize, ring_buffer, sum_tree
 from netm_jax.train_config import TrainConfig
 from netm_jax.validation import ConfigError
+from test_checkpoint import _cfg  # its tiny runs: replay capacity 100, episodes of 5 steps, 2 seeds
 
 pytestmark = pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
-
-
-def _cfg(episodes, replay):
-    env = envs.make_config("static", "osr", "cpu", dynamics="kinematic", episode_length=5, success_window=2)
-    return TrainConfig(
-        env=env,
-        agent=AgentConfig(hidden=(16,)),
-        replay=ReplayConfig(name=replay, capacity=100),
-        episodes=episodes,
-        seeds=2,
-        batch_size=8,
-        warmup_steps=6,
-        chunk_episodes=1,
-        checkpoint_every=2,
-    )
 
 
 def _same(a: pathlib.Path, b: pathlib.Path):

@@ -24,6 +24,8 @@ OBSTACLE_LAYOUTS = ("around", "through")
 # point; "hold_to_end", the episode's last success_window steps. Both need no collision step.
 SUCCESS_RULES = ("hold", "hold_to_end")
 MAX_OBSTACLES = 5
+# The fields of the perturbations (envs/perturbation.py): off at their defaults.
+PERTURBATIONS = ("noise_arm", "noise_target", "noise_cubes", "action_noise", "action_delay", "randomise_perturbations")
 
 Vec3 = Tuple[float, float, float]
 
@@ -150,12 +152,13 @@ class EnvConfig:
         return self.n_obstacles if self.obstacle_obs == "all" else 1
 
     @property
+    def noisy_sensors(self) -> bool:
+        return bool(any(self.noise_arm) or any(self.noise_target) or any(self.noise_cubes))
+
+    @property
     def perturbed(self) -> bool:
         """Whether any perturbation is on (envs/perturbation.py); off, the step is the unperturbed one."""
-        return (
-            bool(any(self.noise_arm) or any(self.noise_target) or any(self.noise_cubes) or self.action_noise)
-            or self.action_delay > 0
-        )
+        return self.noisy_sensors or bool(self.action_noise) or self.action_delay > 0
 
     @property
     def observation_size(self) -> int:

@@ -124,8 +124,7 @@ class PandaCpuEnv(SizesFromConfig):
             frames.append(self._frames())
             joints.append((self.data.qpos.copy(), self.data.qvel.copy(), self.data.ctrl.copy()))
         ee, _, cx, cm = (np.stack(x) for x in zip(*frames))
-        # The perturbation's state (its queue, its key) advanced in _prepare; unperturbed, the task is the same.
-        out = self._finish(t if self.cfg.perturbed else ps.task, m_new, q, ee, cx, cm, invalid)
+        out = self._finish(t, m_new, q, ee, cx, cm, invalid)  # t: the perturbation's queue and key advanced
         t, obs, reward, done, metrics, info = jax.tree.map(np.asarray, out)
         new = CpuPandaState(*(np.stack(x) for x in zip(*joints)), t)
         return states.replace(

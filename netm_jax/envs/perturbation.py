@@ -84,7 +84,7 @@ def execute(cfg: EnvConfig, p: Optional[Perturbation], action):
 def sensor_noise(cfg: EnvConfig, p: Optional[Perturbation]):
     """This step's measurement errors: (state, dict of arm_pos, arm_vel, target_pos, target_vel (3,) and
     cube_pos, cube_vel (n_obstacles, 3)), or (None, None) where ``p`` is None."""
-    if p is None or not (any(cfg.noise_arm) or any(cfg.noise_target) or any(cfg.noise_cubes)):
+    if p is None or not cfg.noisy_sensors:
         return p, None
     n = cfg.n_obstacles
     key, k = jax.random.split(p.key)
